@@ -1,0 +1,30 @@
+//! quadrs: fast, exact simulation of quadcopter state-space models.
+//!
+//! The crate is pure Rust; the Python bindings live in `src/python/` behind the `python`
+//! feature. Frame, orderings and matrices follow the project's CONVENTIONS (NED, "+" layout,
+//! the paper's corrected 6DOF matrices): see the README.
+//!
+//! ```
+//! use quadrs::{params::QuadParams, model};
+//! let p = QuadParams::preset("f450").unwrap();
+//! let s = model::model_6dof(&p, model::Inputs::Wrench);
+//! assert_eq!(s.a[(3, 7)], -9.81);
+//! assert_eq!(s.b[(5, 0)], -1.0 / 0.468);
+//! ```
+#![deny(missing_docs)]
+
+pub mod discretize;
+pub mod error;
+pub mod integrate;
+pub mod model;
+pub mod nonlinear;
+pub mod params;
+pub mod propagate;
+pub mod riccati;
+pub mod threads;
+
+#[cfg(feature = "python")]
+mod python;
+
+pub use error::{Error, Result};
+pub use params::{Layout, QuadParams};

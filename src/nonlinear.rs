@@ -1,0 +1,1 @@
+//! Nonlinear Newton–Euler quadcopter model (being written).

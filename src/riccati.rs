@@ -1,0 +1,1 @@
+//! Riccati equations (CARE/DARE) and LQR gains (being written).

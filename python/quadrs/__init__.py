@@ -1,0 +1,41 @@
+"""quadrs: fast, exact simulation of quadcopter state-space models, with a Rust core.
+
+Conventions (see the README): NED frame (z down), "+" rotor layout, ZYX Euler angles,
+time on axis 0 with a batch of runs before it.
+"""
+
+from __future__ import annotations
+
+from . import _core, paper
+from ._core import get_num_threads
+from .params import PRESETS, QuadParams, presets
+from .statespace import StateSpace, Trajectory, ctrb, model_3dof, model_6dof, obsv
+
+__version__: str = _core.__version__
+
+
+def set_num_threads(n: int) -> None:
+    """Set the default number of worker threads for batch work (0: all cores).
+
+    Results are bit-identical for any thread count.
+    """
+    from ._validate import count
+
+    _core.set_num_threads(count("n", n, 0))
+
+
+__all__ = [
+    "PRESETS",
+    "QuadParams",
+    "StateSpace",
+    "Trajectory",
+    "__version__",
+    "ctrb",
+    "get_num_threads",
+    "model_3dof",
+    "model_6dof",
+    "obsv",
+    "paper",
+    "presets",
+    "set_num_threads",
+]

@@ -1,0 +1,82 @@
+//! Conversions between NumPy arrays / Python objects and the core's types, and error mapping.
+
+use crate::error::Error;
+use crate::params::{Layout, QuadParams};
+use nalgebra::DMatrix;
+use numpy::ndarray::{Array2, ArrayD, IxDyn};
+use numpy::{IntoPyArray, PyArray2, PyArrayDyn, PyReadonlyArray2, PyReadonlyArrayDyn, PyUntypedArrayMethods};
+use pyo3::exceptions::{PyKeyboardInterrupt, PyMemoryError, PyValueError};
+use pyo3::prelude::*;
+
+impl From<Error> for PyErr {
+    fn from(e: Error) -> PyErr {
+        match e {
+            Error::Value { .. } | Error::Numerical(_) => PyValueError::new_err(e.to_string()),
+            Error::Memory { .. } => PyMemoryError::new_err(e.to_string()),
+            Error::Interrupted => PyKeyboardInterrupt::new_err("interrupted"),
+        }
+    }
+}
+
+/// A `QuadParams`-like Python object, read by attribute.
+#[derive(FromPyObject)]
+pub struct PyParams {
+    #[pyo3(attribute("mass"))]
+    mass: f64,
+    #[pyo3(attribute("arm"))]
+    arm: f64,
+    #[pyo3(attribute("inertia"))]
+    inertia: [f64; 3],
+    #[pyo3(attribute("yaw_coeff"))]
+    yaw_coeff: f64,
+    #[pyo3(attribute("g"))]
+    g: f64,
+    #[pyo3(attribute("max_rotor_force"))]
+    max_rotor_force: Option<f64>,
+    #[pyo3(attribute("layout"))]
+    layout: String,
+}
+
+impl PyParams {
+    /// Convert and validate.
+    pub fn to_params(&self) -> Result<QuadParams, Error> {
+        QuadParams::new(
+            self.mass,
+            self.arm,
+            self.inertia,
+            self.yaw_coeff,
+            self.g,
+            self.max_rotor_force,
+            Layout::parse(&self.layout)?,
+        )
+    }
+}
+
+/// A 2-D float64 array as a `DMatrix`; `arg` names it in errors.
+pub fn matrix(arr: &PyReadonlyArray2<'_, f64>) -> DMatrix<f64> {
+    let a = arr.as_array();
+    let (r, c) = a.dim();
+    DMatrix::from_fn(r, c, |i, j| a[[i, j]])
+}
+
+/// A `DMatrix` as a new 2-D NumPy array.
+pub fn to_numpy<'py>(py: Python<'py>, m: &DMatrix<f64>) -> Bound<'py, PyArray2<f64>> {
+    Array2::from_shape_fn((m.nrows(), m.ncols()), |(i, j)| m[(i, j)]).into_pyarray(py)
+}
+
+/// Move a flat row-major vector into a NumPy array of `shape` (no copy).
+pub fn shaped<'py>(py: Python<'py>, v: Vec<f64>, shape: &[usize]) -> PyResult<Bound<'py, PyArrayDyn<f64>>> {
+    let a = ArrayD::from_shape_vec(IxDyn(shape), v)
+        .map_err(|e| PyValueError::new_err(format!("internal shape error: {e}")))?;
+    Ok(a.into_pyarray(py))
+}
+
+/// The contiguous data of an array argument, or a ValueError naming `arg`.
+pub fn slice<'a>(arg: &str, arr: &'a PyReadonlyArrayDyn<'_, f64>) -> PyResult<&'a [f64]> {
+    arr.as_slice().map_err(|_| PyValueError::new_err(format!("{arg}: array must be C-contiguous")))
+}
+
+/// The shape of an array argument.
+pub fn shape(arr: &PyReadonlyArrayDyn<'_, f64>) -> Vec<usize> {
+    arr.shape().to_vec()
+}

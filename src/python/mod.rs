@@ -1,0 +1,16 @@
+//! Python bindings (`quadrs._core`): the only place that knows about Python.
+//!
+//! Each wrapper extracts and checks its arguments with the GIL held, runs the work inside
+//! `py.detach` (GIL released), and moves the result into a NumPy array without copying.
+
+mod convert;
+mod linear;
+
+use pyo3::prelude::*;
+
+#[pymodule]
+fn _core(m: &Bound<'_, PyModule>) -> PyResult<()> {
+    m.add("__version__", env!("CARGO_PKG_VERSION"))?;
+    linear::register(m)?;
+    Ok(())
+}

@@ -1,0 +1,140 @@
+"""Benchmarks of quadrs against the NumPy reference (and scipy), printed as one table.
+
+    python benches/compare.py            # the full workloads of the issues
+    python benches/compare.py --quick    # smaller sizes, for a smoke run
+
+Each row: workload, quadrs time, baseline time, speed-up, quadrs rate (state steps per second).
+The workloads are those named in the issues (W1–W3 of "Core"; nonlinear, closed loop and Monte
+Carlo ones are added by their issues). Times are the best of a few repeats (the baselines, which
+take seconds, run fewer times).
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import platform
+import subprocess
+import sys
+import time
+
+import numpy as np
+import scipy.signal
+
+import quadrs as qr
+from quadrs import reference as ref
+
+
+def best(fn, repeat):
+    times = []
+    for _ in range(repeat):
+        t0 = time.perf_counter()
+        fn()
+        times.append(time.perf_counter() - t0)
+    return min(times)
+
+
+def machine():
+    cpu = "unknown"
+    try:
+        with open("/proc/cpuinfo") as f:
+            for line in f:
+                if line.startswith("model name"):
+                    cpu = line.split(":", 1)[1].strip()
+                    break
+    except OSError:
+        pass
+    return f"{cpu}, {os.cpu_count()} logical cores, {platform.system()} {platform.machine()}, Python {platform.python_version()}, numpy {np.__version__}"
+
+
+ROWS = []
+
+
+def row(name, t_rust, t_base, base_name, steps):
+    ROWS.append((name, t_rust, t_base, base_name, steps))
+    speed = t_base / t_rust if t_base else float("nan")
+    print(f"{name:<46} {t_rust * 1e3:>10.2f} ms {t_base * 1e3:>11.1f} ms  {base_name:<22} {speed:>8.1f}x  {steps / t_rust:>10.3g} steps/s",
+          flush=True)
+
+
+def peak_rss_w3(runs, steps):
+    code = f"""
+import resource, numpy as np, quadrs as qr
+p = qr.QuadParams.preset("f450")
+d = qr.model_6dof(p).discretize(2e-3)
+X0 = np.random.default_rng(0).normal(size=({runs}, 12))
+Acl = qr.StateSpace(d.A * 0.999, np.zeros((12, 0)), dt=2e-3)
+Acl.propagate(None, X0[:10], steps=2)
+before = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss
+Acl.propagate(None, X0, steps={steps})
+after = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss
+print(before, after)
+"""
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True).stdout.split()
+    return int(out[0]) / 1024, int(out[1]) / 1024
+
+
+def core(quick):
+    p = qr.QuadParams.preset("f450")
+    s6 = qr.model_6dof(p)
+    rng = np.random.default_rng(1)
+    T = 100_000 if quick else 1_000_000
+    u = rng.normal(scale=1e-3, size=(T, 4))
+    x0 = np.zeros(12)
+    d = s6.discretize(1e-3)
+
+    # W1: one discrete run, all states.
+    t_rust = best(lambda: d.simulate(u, x0), 5)
+    t_ref = best(lambda: ref.dsim(d.A, d.B, u, x0), 1)
+    row(f"W1 discrete 6DOF, T={T:,}, all states", t_rust, t_ref, "NumPy reference loop", T)
+    t_dlsim = best(lambda: scipy.signal.dlsim((d.A, d.B, d.C, d.D, d.dt), u, x0=x0), 1)
+    row(f"W1 discrete 6DOF, T={T:,}, all states", t_rust, t_dlsim, "scipy.signal.dlsim", T)
+
+    # W2: one RK4 run, all states.
+    t_rust = best(lambda: s6.simulate(u, x0, dt=1e-3, method="rk4"), 5)
+    t_ref = best(lambda: ref.rk4(s6.A, s6.B, u, x0, 1e-3), 1)
+    row(f"W2 RK4 6DOF, T={T:,}, all states", t_rust, t_ref, "NumPy reference RK4", T)
+
+    # W3: closed-loop batch, final states only.
+    dd = s6.discretize(2e-3)
+    Q = np.diag([1, 1, 1, 0.1, 0.1, 0.1, 1, 1, 1, 0.1, 0.1, 0.1])
+    R = np.eye(4)
+    S = scipy.linalg.solve_discrete_are(dd.A, dd.B, Q, R)
+    K = np.linalg.solve(R + dd.B.T @ S @ dd.B, dd.B.T @ S @ dd.A)
+    Acl = dd.A - dd.B @ K
+    cl = qr.StateSpace(Acl, np.zeros((12, 0)), dt=2e-3)
+    steps = 1000
+    sizes = [100, 1_000, 10_000, 100_000] + ([] if quick else [1_000_000])
+    for N in sizes:
+        X0 = rng.normal(size=(N, 12))
+        reps = 5 if N <= 100_000 else 2
+        t1 = best(lambda: cl.propagate(None, X0, steps=steps, threads=1), reps)
+        t2 = best(lambda: cl.propagate(None, X0, steps=steps, threads=2), reps)
+        if N <= 100_000 or not quick:
+            t_np = best(lambda: ref.propagate_batch_closed(Acl, X0, steps), 1 if N >= 100_000 else 3)
+        row(f"W3 closed loop N={N:,} T={steps} final, 2 threads", t2, t_np, "NumPy X @ Acl.T", N * steps)
+        row(f"W3 closed loop N={N:,} T={steps} final, 1 thread", t1, t_np, "NumPy X @ Acl.T", N * steps)
+    before, after = peak_rss_w3(100_000, steps)
+    print(f"W3 N=100,000 T=1000 peak RSS: {after:.1f} MiB (before the call {before:.1f} MiB; inputs and output are 9.2 MiB each)")
+
+
+def main():
+    ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    ap.add_argument("--quick", action="store_true", help="smaller sizes")
+    ap.add_argument("--only", choices=["core"], nargs="*", help="run only these groups")
+    ap.add_argument("--json", metavar="FILE", help="also write the rows as JSON")
+    args = ap.parse_args()
+    print(f"machine: {machine()}")
+    print(f"quadrs {qr.__version__}, default threads {qr.get_num_threads()}")
+    print(f"{'workload':<46} {'quadrs':>13} {'baseline':>14}  {'(baseline)':<22} {'speed-up':>9}  {'quadrs rate':>18}")
+    groups = {"core": core}
+    for name in args.only or groups:
+        groups[name](args.quick)
+    if args.json:
+        with open(args.json, "w") as f:
+            json.dump([dict(workload=r[0], quadrs_s=r[1], baseline_s=r[2], baseline=r[3], steps=r[4]) for r in ROWS], f, indent=1)
+
+
+if __name__ == "__main__":
+    main()

@@ -13,10 +13,12 @@
 //! ```
 #![deny(missing_docs)]
 
+pub mod closed_loop;
 pub mod discretize;
 pub mod error;
 pub mod integrate;
 pub mod model;
+pub mod montecarlo;
 pub mod nonlinear;
 pub mod params;
 pub mod propagate;

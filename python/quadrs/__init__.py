@@ -8,6 +8,20 @@ from __future__ import annotations
 
 from . import _core, paper
 from ._core import get_num_threads
+from .control import (
+    ClosedLoopResult,
+    Envelope,
+    bryson,
+    care,
+    closed_loop,
+    closed_loop_poles,
+    dare,
+    default_weights,
+    dlqr,
+    lqr,
+)
+from .montecarlo import LQR, Dispersion, Disturbance, InitialState, MonteCarlo, MonteCarloResult
+from .nonlinear import NonlinearQuad, NonlinearTrajectory, QuadrsWarning, linearize
 from .params import PRESETS, QuadParams, presets
 from .statespace import StateSpace, Trajectory, ctrb, model_3dof, model_6dof, obsv
 
@@ -25,13 +39,33 @@ def set_num_threads(n: int) -> None:
 
 
 __all__ = [
+    "LQR",
     "PRESETS",
+    "ClosedLoopResult",
+    "Dispersion",
+    "Disturbance",
+    "Envelope",
+    "InitialState",
+    "MonteCarlo",
+    "MonteCarloResult",
+    "NonlinearQuad",
+    "NonlinearTrajectory",
     "QuadParams",
+    "QuadrsWarning",
     "StateSpace",
     "Trajectory",
     "__version__",
+    "bryson",
+    "care",
+    "closed_loop",
+    "closed_loop_poles",
     "ctrb",
+    "dare",
+    "default_weights",
+    "dlqr",
     "get_num_threads",
+    "linearize",
+    "lqr",
     "model_3dof",
     "model_6dof",
     "obsv",

@@ -3,8 +3,11 @@
 //! Each wrapper extracts and checks its arguments with the GIL held, runs the work inside
 //! `py.detach` (GIL released), and moves the result into a NumPy array without copying.
 
+mod control;
 mod convert;
 mod linear;
+mod montecarlo;
+mod nonlinear;
 
 use pyo3::prelude::*;
 
@@ -12,5 +15,8 @@ use pyo3::prelude::*;
 fn _core(m: &Bound<'_, PyModule>) -> PyResult<()> {
     m.add("__version__", env!("CARGO_PKG_VERSION"))?;
     linear::register(m)?;
+    control::register(m)?;
+    montecarlo::register(m)?;
+    nonlinear::register(m)?;
     Ok(())
 }

@@ -1,0 +1,332 @@
+"""LQR design (CARE/DARE solved in the Rust core) and closed-loop flight with rotor saturation.
+
+Closed loop, per control period (zero-order hold, every ``control_every`` plant steps):
+
+1. U = −K (x − x_ref[k]) + ff[k]   (the paper's 6DOF inputs [U1..U4]);
+2. F = M_nom⁻¹ (U + [m_nom g, 0, 0, 0])   (the controller's nominal mixer);
+3. each F_i clipped to [0, max_rotor_force] of the flown vehicle (upper limit only when set);
+4. one RK4 step of the plant with its own parameters: the nonlinear Newton–Euler model, or
+   the linear 6DOF model ẋ = A x + B_U (M_true F − [m_true g, 0, 0, 0]).
+"""
+
+from __future__ import annotations
+
+import dataclasses
+from typing import Any, Optional, Sequence, Tuple, Union
+
+import numpy as np
+
+from . import _core
+from ._validate import as_float_array, as_matrix, check_output_size, choice, count, positive_float, real
+from ._validate import threads as _threads
+from .params import QuadParams
+from .statespace import StateSpace, model_6dof
+
+__all__ = [
+    "care",
+    "dare",
+    "lqr",
+    "dlqr",
+    "bryson",
+    "default_weights",
+    "ClosedLoopResult",
+    "closed_loop",
+    "closed_loop_poles",
+    "Envelope",
+    "STATUS",
+]
+
+#: Run status codes of closed-loop and Monte Carlo results.
+STATUS = ("ok", "diverged", "singular", "nonfinite")
+
+
+def _are_args(A, B, Q, R):
+    A = as_matrix("A", A)
+    n = A.shape[0]
+    if A.shape != (n, n) or n == 0:
+        raise ValueError(f"A: must be square, got shape {A.shape}")
+    B = as_matrix("B", B)
+    if B.shape[0] != n:
+        raise ValueError(f"B: must have {n} rows, got shape {B.shape}")
+    m = B.shape[1]
+    Q = as_matrix("Q", Q, (n, n))
+    R = as_matrix("R", np.atleast_2d(R) if np.ndim(R) < 2 else R, (m, m))
+    return A, B, Q, R
+
+
+def care(A: Any, B: Any, Q: Any, R: Any) -> np.ndarray:
+    """Stabilizing solution S of AᵀS + SA − SBR⁻¹BᵀS + Q = 0 (Q ⪰ 0, R ≻ 0), shape (n, n)."""
+    return _core.care(*_are_args(A, B, Q, R))
+
+
+def dare(A: Any, B: Any, Q: Any, R: Any) -> np.ndarray:
+    """Stabilizing solution S of AᵀSA − S − AᵀSB(R + BᵀSB)⁻¹BᵀSA + Q = 0, shape (n, n)."""
+    return _core.dare(*_are_args(A, B, Q, R))
+
+
+def _split(args, name):
+    if len(args) == 3 and isinstance(args[0], StateSpace):
+        return args[0], args[0].A, args[0].B, args[1], args[2]
+    if len(args) == 4:
+        return None, args[0], args[1], args[2], args[3]
+    raise TypeError(f"{name}: call as {name}(sys, Q, R) or {name}(A, B, Q, R)")
+
+
+def lqr(*args: Any) -> Tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Continuous LQR: minimise ∫ xᵀQx + uᵀRu dt for ẋ = Ax + Bu with u = −Kx.
+
+    ``lqr(sys, Q, R)`` or ``lqr(A, B, Q, R)``. Returns ``K`` (m, n), ``S`` (n, n) the CARE
+    solution, and ``E`` (n,) the closed-loop eigenvalues of A − BK (complex, sorted), like
+    python-control.
+    """
+    sys, A, B, Q, R = _split(args, "lqr")
+    if sys is not None and sys.is_discrete:
+        raise ValueError("sys: lqr needs a continuous system; use dlqr for a discrete one")
+    K, S, re, im = _core.lqr_design(*_are_args(A, B, Q, R), False)
+    return K, S, re + 1j * im
+
+
+def dlqr(*args: Any) -> Tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Discrete LQR: minimise Σ xᵀQx + uᵀRu for x[k+1] = Ax + Bu with u = −Kx.
+
+    ``dlqr(dsys, Q, R)`` or ``dlqr(A, B, Q, R)``. Returns ``K``, ``S`` (the DARE solution) and
+    ``E``, the eigenvalues of A − BK.
+    """
+    sys, A, B, Q, R = _split(args, "dlqr")
+    if sys is not None and not sys.is_discrete:
+        raise ValueError("sys: dlqr needs a discrete system; discretize it first or use lqr")
+    K, S, re, im = _core.lqr_design(*_are_args(A, B, Q, R), True)
+    return K, S, re + 1j * im
+
+
+def bryson(max_state: Sequence[float], max_input: Sequence[float]) -> Tuple[np.ndarray, np.ndarray]:
+    """Bryson's rule: Q = diag(1 / x_max²), R = diag(1 / u_max²) (each maximum > 0)."""
+    xs = as_float_array("max_state", max_state, (1,))
+    us = as_float_array("max_input", max_input, (1,))
+    for name, v in (("max_state", xs), ("max_input", us)):
+        if np.any(v <= 0):
+            raise ValueError(f"{name}: every tolerance must be > 0")
+    return np.diag(1.0 / xs**2), np.diag(1.0 / us**2)
+
+
+def default_weights(p: QuadParams) -> Tuple[np.ndarray, np.ndarray]:
+    """Default LQR weights of the 6DOF model (wrench inputs), by Bryson's rule.
+
+    Tolerated excursions: position 0.1 m, velocity 0.5 m/s, roll/pitch 0.1 rad, yaw 0.2 rad,
+    body rates 1 rad/s; inputs: U1 up to 0.3 m g, roll/pitch torque up to 0.3 · d · m g / 2,
+    yaw torque up to 0.3 · c · m g / 2 (i.e. rotor forces moving by about 30 % of hover).
+    """
+    if not isinstance(p, QuadParams):
+        raise TypeError(f"p: must be a QuadParams, got {type(p).__name__}")
+    mg = p.mass * p.g
+    max_state = [0.1] * 3 + [0.5] * 3 + [0.1, 0.1, 0.2] + [1.0] * 3
+    max_input = [0.3 * mg, 0.3 * p.arm * mg / 2, 0.3 * p.arm * mg / 2, 0.3 * p.yaw_coeff * mg / 2]
+    return bryson(max_state, max_input)
+
+
+@dataclasses.dataclass(frozen=True)
+class Envelope:
+    """Flight envelope: a run with |φ| or |θ| > ``max_tilt`` (rad) or a position coordinate
+    beyond ``max_position`` (m) is marked diverged and frozen. ``inf`` switches a bound off."""
+
+    max_tilt: float = 1.4
+    max_position: float = 1000.0
+
+    def __post_init__(self) -> None:
+        for name in ("max_tilt", "max_position"):
+            v = getattr(self, name)
+            if isinstance(v, bool) or not isinstance(v, (int, float, np.floating, np.integer)):
+                raise TypeError(f"{name}: must be a number, got {v!r}")
+            if not float(v) > 0:
+                raise ValueError(f"{name}: must be > 0 (or inf), got {v}")
+            object.__setattr__(self, name, float(v))
+
+
+@dataclasses.dataclass(frozen=True)
+class ClosedLoopResult:
+    """A closed-loop flight.
+
+    Attributes
+    ----------
+    t : (T+1,) times.
+    x : (T+1, 12) or (N, T+1, 12) states (a stopped run repeats its frozen state).
+    u : (T, 4) or (N, T, 4) commanded U held over each step.
+    F : (T, 4) or (N, T, 4) rotor forces applied (after clipping).
+    saturated : (T, 4) or (N, T, 4) bool, rotor clipped.
+    status : str or (N,) array of str: "ok", "diverged", "singular", "nonfinite".
+    status_step : int or (N,): step at which the run stopped, −1 if it did not.
+    saturated_steps : int or (N,): steps with any rotor clipped.
+    """
+
+    t: np.ndarray
+    x: np.ndarray
+    u: Optional[np.ndarray]
+    F: Optional[np.ndarray]
+    saturated: Optional[np.ndarray]
+    status: Any
+    status_step: Any
+    saturated_steps: Any
+
+    @property
+    def stable(self) -> Any:
+        """True where the run flew to the end inside the envelope."""
+        return np.asarray(self.status) == "ok" if np.ndim(self.status) else self.status == "ok"
+
+
+def _setpoint(reference: Any, steps: int, runs: Optional[int]) -> Tuple[np.ndarray, bool]:
+    """(array to pass, per_run) from a reference of shape (4,), (12,), (T,4), (T,12), (N,1,4), (N,1,12)."""
+    if reference is None:
+        return np.zeros((1, 12)), False
+    r = as_float_array("reference", reference, (1, 2, 3))
+    if r.shape[-1] not in (4, 12):
+        raise ValueError(f"reference: last axis must be 4 (x, y, z, yaw) or 12 (full state), got {r.shape}")
+    if r.shape[-1] == 4:
+        full = np.zeros(r.shape[:-1] + (12,))
+        full[..., 0:3] = r[..., 0:3]
+        full[..., 8] = r[..., 3]
+        r = full
+    if r.ndim == 1:
+        return r.reshape(1, 12), False
+    if r.ndim == 2:
+        if r.shape[0] != steps:
+            raise ValueError(f"reference: a series must have T = {steps} rows, got {r.shape[0]}")
+        return np.ascontiguousarray(r), False
+    if r.shape[1] != 1:
+        raise ValueError(f"reference: per-run setpoints must be (N, 1, 4|12), got {r.shape}")
+    if runs is not None and r.shape[0] != runs:
+        raise ValueError(f"reference: {r.shape[0]} per-run setpoints for {runs} runs")
+    return np.ascontiguousarray(r[:, 0, :]), True
+
+
+def _fleet(p_true: Any, nominal: QuadParams, runs: int) -> Optional[np.ndarray]:
+    """Per-run parameter table (N, 8) [m, Ix, Iy, Iz, d, c, g, Fmax] or None (nominal)."""
+    if p_true is None:
+        return None
+    if isinstance(p_true, QuadParams):
+        plist = [p_true] * runs
+    elif isinstance(p_true, dict):
+        unknown = set(p_true) - {"mass", "inertia", "arm", "yaw_coeff", "g", "max_rotor_force"}
+        if unknown:
+            raise ValueError(f"p_true: unknown key(s) {sorted(unknown)}")
+        base = np.array([[nominal.mass, *nominal.inertia, nominal.arm, nominal.yaw_coeff, nominal.g,
+                          np.inf if nominal.max_rotor_force is None else nominal.max_rotor_force]] * runs)
+        cols = {"mass": [0], "inertia": [1, 2, 3], "arm": [4], "yaw_coeff": [5], "g": [6], "max_rotor_force": [7]}
+        for key, idx in cols.items():
+            if key in p_true:
+                v = np.asarray(p_true[key], dtype=float)
+                v = v.reshape(runs, len(idx)) if v.size == runs * len(idx) else None
+                if v is None:
+                    raise ValueError(f"p_true: {key!r} must have {runs} x {len(idx)} values")
+                base[:, idx] = np.where(np.isnan(v), np.inf, v) if key == "max_rotor_force" else v
+        return np.ascontiguousarray(base)
+    else:
+        plist = list(p_true)
+        if len(plist) != runs:
+            raise ValueError(f"p_true: {len(plist)} vehicles for {runs} runs")
+        for i, q in enumerate(plist):
+            if not isinstance(q, QuadParams):
+                raise TypeError(f"p_true[{i}]: must be a QuadParams, got {type(q).__name__}")
+    return np.array([[q.mass, *q.inertia, q.arm, q.yaw_coeff, q.g,
+                      np.inf if q.max_rotor_force is None else q.max_rotor_force] for q in plist])
+
+
+def closed_loop(
+    p: QuadParams,
+    K: Any,
+    plant: str = "nonlinear",
+    x0: Any = None,
+    reference: Any = None,
+    dt: float = 2e-3,
+    steps: int = 1000,
+    control_every: int = 1,
+    p_true: Any = None,
+    feedforward: Any = None,
+    envelope: Optional[Envelope] = None,
+    full: bool = True,
+    threads: Optional[int] = None,
+) -> ClosedLoopResult:
+    """Fly the closed loop (see the module docstring for the four steps).
+
+    Parameters
+    ----------
+    p : QuadParams
+        The nominal vehicle the controller was designed for (its mixer and m g are used).
+    K : array_like, (4, 12)
+        Gain on the 6DOF state: U = −K (x − x_ref).
+    plant : {"nonlinear", "linear"}
+    x0 : (12,) or (N, 12), optional
+        Initial state(s); default hover at the origin. (N, 12) makes a batch.
+    reference : optional
+        Hover setpoint (x, y, z, yaw) (4,), full state (12,), a series (T, 4) / (T, 12), or
+        per-run setpoints (N, 1, 4) / (N, 1, 12). Default: the origin.
+    dt : float
+        Plant step (s). ``steps``: number of plant steps T.
+    control_every : int
+        Control period in plant steps (zero-order hold in between).
+    p_true : QuadParams, list of N QuadParams, or dict of per-run arrays, optional
+        The vehicle(s) actually flown (mass, inertia, arm, yaw_coeff, g, max_rotor_force);
+        default: the nominal one.
+    feedforward : (4,) or (T, 4), optional
+        Added to U.
+    envelope : Envelope, optional
+        Divergence bounds (default ``Envelope()``: tilt 1.4 rad, position 1000 m).
+    full : bool
+        Return trajectories (default) or final states only (then ``x`` is (N, 12) and
+        u/F/saturated are None; memory O(N)).
+    """
+    if not isinstance(p, QuadParams):
+        raise TypeError(f"p: must be a QuadParams, got {type(p).__name__}")
+    K = as_matrix("K", K, (4, 12))
+    plant = choice("plant", plant, ("nonlinear", "linear"))
+    dt = positive_float("dt", dt)
+    steps = count("steps", steps, 0)
+    control_every = count("control_every", control_every, 1)
+    env = Envelope() if envelope is None else envelope
+    if not isinstance(env, Envelope):
+        raise TypeError(f"envelope: must be an Envelope, got {type(envelope).__name__}")
+    x0a = np.zeros(12) if x0 is None else as_float_array("x0", x0, (1, 2))
+    if x0a.shape[-1] != 12:
+        raise ValueError(f"x0: last axis must have 12 states, got shape {x0a.shape}")
+    batch = x0a.ndim == 2
+    ref, per_run = _setpoint(reference, steps, x0a.shape[0] if batch else None)
+    if per_run and not batch:
+        x0a = np.broadcast_to(x0a, (ref.shape[0], 12))
+        batch = True
+    X0 = np.ascontiguousarray(np.atleast_2d(x0a))
+    runs = X0.shape[0]
+    if runs == 0:
+        raise ValueError("x0: the batch is empty (0 runs)")
+    table = _fleet(p_true, p, runs)
+    if table is not None and not isinstance(p_true, QuadParams):
+        batch = True
+    ff = None
+    if feedforward is not None:
+        ff = as_float_array("feedforward", feedforward, (1, 2))
+        if ff.shape[-1] != 4 or (ff.ndim == 2 and ff.shape[0] != steps):
+            raise ValueError(f"feedforward: must be (4,) or (T={steps}, 4), got {ff.shape}")
+        ff = np.ascontiguousarray(ff.reshape(1, 4) if ff.ndim == 1 else ff)
+    if full:
+        check_output_size("x", runs, steps + 1, 12)
+    out = _core.closed_loop(K, p, table, plant, X0, ref, per_run, ff, dt, steps, control_every,
+                            env.max_tilt, env.max_position, bool(full), _threads(threads))
+    status = np.array(STATUS, dtype=object)[out["status"]].astype(str)
+    pick = (lambda a: a) if batch else (lambda a: a[0])
+    res = dict(
+        x=pick(out["x"]),
+        u=pick(out["u"]) if full else None,
+        F=pick(out["F"]) if full else None,
+        saturated=pick(out["saturated"]) if full else None,
+        status=pick(status) if batch else str(status[0]),
+        status_step=pick(out["status_step"]) if batch else int(out["status_step"][0]),
+        saturated_steps=pick(out["sat_steps"]) if batch else int(out["sat_steps"][0]),
+    )
+    return ClosedLoopResult(t=np.arange(steps + 1) * dt, **res)
+
+
+def closed_loop_poles(sys: StateSpace, K: Any) -> np.ndarray:
+    """Eigenvalues of A − B K (continuous or discrete ``sys``), sorted; the loop is stable when
+    every real part is < 0 (continuous) or every modulus < 1 (discrete)."""
+    if not isinstance(sys, StateSpace):
+        raise TypeError(f"sys: must be a StateSpace, got {type(sys).__name__}")
+    K = as_matrix("K", K, (sys.n_inputs, sys.n_states))
+    return np.sort_complex(np.linalg.eigvals(sys.A - sys.B @ K).astype(complex))

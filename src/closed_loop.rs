@@ -14,8 +14,10 @@
 //! run is frozen at its last state. This kernel is shared by [`closed_loop`] and the Monte
 //! Carlo engine; it works on blocks of [`LANES`] runs.
 
-use crate::error::{alloc_f64, all_finite, checked_len, positive, Error, Result};
-use crate::nonlinear::{derivative_lanes, mix_lanes, rk4_lanes, Plant, PlantLanes, StepStatus, V, LANES, SINGULAR_COS};
+use crate::error::{all_finite, alloc_f64, checked_len, positive, Error, Result};
+use crate::nonlinear::{
+    derivative_lanes, mix_lanes, rk4_lanes, Plant, PlantLanes, StepStatus, LANES, SINGULAR_COS, V,
+};
 use crate::params::QuadParams;
 use crate::threads;
 use nalgebra::DMatrix;
@@ -38,7 +40,10 @@ impl Controller {
     /// From a 4 × 12 gain (`u = −K (x − x_ref)`), the nominal vehicle and the control period.
     pub fn new(k: &DMatrix<f64>, nominal: &QuadParams, every: usize) -> Result<Self> {
         if k.nrows() != 4 || k.ncols() != 12 {
-            return Err(Error::value("K", format!("must be 4 x 12, got {} x {}", k.nrows(), k.ncols())));
+            return Err(Error::value(
+                "K",
+                format!("must be 4 x 12, got {} x {}", k.nrows(), k.ncols()),
+            ));
         }
         all_finite("K", k.as_slice())?;
         nominal.validate()?;
@@ -70,7 +75,10 @@ impl PlantModel {
         match s {
             "nonlinear" => Ok(PlantModel::Nonlinear),
             "linear" => Ok(PlantModel::Linear),
-            _ => Err(Error::value("plant", format!("unknown plant {s:?}; expected \"nonlinear\" or \"linear\""))),
+            _ => Err(Error::value(
+                "plant",
+                format!("unknown plant {s:?}; expected \"nonlinear\" or \"linear\""),
+            )),
         }
     }
 }
@@ -86,11 +94,17 @@ pub struct Envelope {
 
 impl Envelope {
     /// No bounds (only singular or non-finite steps stop a run).
-    pub const NONE: Envelope = Envelope { max_tilt: f64::INFINITY, max_position: f64::INFINITY };
+    pub const NONE: Envelope = Envelope {
+        max_tilt: f64::INFINITY,
+        max_position: f64::INFINITY,
+    };
 
     /// Check the bounds are positive (or infinite).
     pub fn validate(&self) -> Result<()> {
-        for (name, v) in [("max_tilt", self.max_tilt), ("max_position", self.max_position)] {
+        for (name, v) in [
+            ("max_tilt", self.max_tilt),
+            ("max_position", self.max_position),
+        ] {
             if !(v > 0.0) {
                 return Err(Error::value(name, format!("must be > 0 (or inf), got {v}")));
             }
@@ -143,7 +157,9 @@ impl Fate {
     pub fn step(&self) -> i64 {
         match *self {
             Fate::Ok => -1,
-            Fate::Diverged { step } | Fate::Singular { step } | Fate::NonFinite { step } => step as i64,
+            Fate::Diverged { step } | Fate::Singular { step } | Fate::NonFinite { step } => {
+                step as i64
+            }
         }
     }
     /// True unless Ok.
@@ -229,7 +245,11 @@ pub(crate) struct LaneOutcome<const W: usize> {
 }
 
 #[inline(always)]
-fn linear_derivative<const W: usize>(pl: &PlantLanes<W>, x: &[V<W>; 12], w: &[V<W>; 4]) -> [V<W>; 12] {
+fn linear_derivative<const W: usize>(
+    pl: &PlantLanes<W>,
+    x: &[V<W>; 12],
+    w: &[V<W>; 4],
+) -> [V<W>; 12] {
     [
         x[3],
         x[4],
@@ -341,7 +361,9 @@ pub(crate) fn fly<const W: usize, O: Observer<W>, D: Disturb<W>>(
     obs.state(0, &x, &active);
     let per_run_ref: Option<[V<W>; 12]> = match flight.setpoint {
         Setpoint::PerRun(r) => Some(std::array::from_fn(|j| {
-            V(std::array::from_fn(|i| r[(first_run + i.min(lanes - 1)) * 12 + j]))
+            V(std::array::from_fn(|i| {
+                r[(first_run + i.min(lanes - 1)) * 12 + j]
+            }))
         })),
         _ => None,
     };
@@ -412,7 +434,9 @@ pub(crate) fn fly<const W: usize, O: Observer<W>, D: Disturb<W>>(
         } else {
             match flight.model {
                 PlantModel::Nonlinear => rk4_lanes(pl, &x, &w, flight.dt),
-                PlantModel::Linear => rk4_extra(flight.model, pl, &x, &w, &[V::splat(0.0); 3], flight.dt),
+                PlantModel::Linear => {
+                    rk4_extra(flight.model, pl, &x, &w, &[V::splat(0.0); 3], flight.dt)
+                }
             }
         };
         for i in 0..W {
@@ -442,6 +466,76 @@ pub(crate) fn fly<const W: usize, O: Observer<W>, D: Disturb<W>>(
     LaneOutcome { x, fate, sat_steps }
 }
 
+/// Which vector instructions the kernels use (detected once; `QUADRS_SIMD=base|avx2|avx512`
+/// forces a level for benchmarks). Every level gives the same bits: no FMA is used.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum Simd {
+    /// SSE2 only.
+    Base,
+    /// AVX2.
+    Avx2,
+    /// AVX-512F.
+    Avx512,
+}
+
+/// The detected (or forced) vector level.
+pub fn simd_level() -> Simd {
+    static LEVEL: std::sync::OnceLock<Simd> = std::sync::OnceLock::new();
+    *LEVEL.get_or_init(|| {
+        #[cfg(target_arch = "x86_64")]
+        {
+            let want = std::env::var("QUADRS_SIMD").unwrap_or_default();
+            if want != "base" && want != "avx2" && std::arch::is_x86_feature_detected!("avx512f") {
+                return Simd::Avx512;
+            }
+            if want != "base" && std::arch::is_x86_feature_detected!("avx2") {
+                return Simd::Avx2;
+            }
+        }
+        Simd::Base
+    })
+}
+
+macro_rules! fly_versions {
+    ($($name:ident = $feat:literal),*) => {$(
+        #[cfg(target_arch = "x86_64")]
+        #[target_feature(enable = $feat)]
+        unsafe fn $name<O: Observer<LANES>, D: Disturb<LANES>>(
+            flight: &Flight,
+            pl: &PlantLanes<LANES>,
+            x0: [V<LANES>; 12],
+            lanes: usize,
+            first: usize,
+            disturb: &mut D,
+            obs: &mut O,
+        ) -> LaneOutcome<LANES> {
+            fly(flight, pl, x0, lanes, first, disturb, obs)
+        }
+    )*};
+}
+fly_versions!(fly_avx512 = "avx512f", fly_avx2 = "avx2");
+
+/// [`fly`] compiled for the best vector level of the CPU.
+pub(crate) fn fly_dispatch<O: Observer<LANES>, D: Disturb<LANES>>(
+    flight: &Flight,
+    pl: &PlantLanes<LANES>,
+    x0: [V<LANES>; 12],
+    lanes: usize,
+    first: usize,
+    disturb: &mut D,
+    obs: &mut O,
+) -> LaneOutcome<LANES> {
+    #[cfg(target_arch = "x86_64")]
+    match simd_level() {
+        // SAFETY: simd_level() checked that the CPU has these features.
+        Simd::Avx512 => return unsafe { fly_avx512(flight, pl, x0, lanes, first, disturb, obs) },
+        // SAFETY: as above.
+        Simd::Avx2 => return unsafe { fly_avx2(flight, pl, x0, lanes, first, disturb, obs) },
+        Simd::Base => {}
+    }
+    fly(flight, pl, x0, lanes, first, disturb, obs)
+}
+
 /// Build the lanes of a block: plants and initial states of runs `first .. first + lanes`
 /// (padding lanes repeat the last run).
 pub(crate) fn block_lanes(
@@ -463,7 +557,13 @@ pub(crate) fn block_lanes(
         }
     };
     let x: [V<LANES>; 12] = std::array::from_fn(|j| {
-        V(std::array::from_fn(|i| if x0_per_run { x0[run(i) * 12 + j] } else { x0[j] }))
+        V(std::array::from_fn(|i| {
+            if x0_per_run {
+                x0[run(i) * 12 + j]
+            } else {
+                x0[j]
+            }
+        }))
     });
     (pl, x)
 }
@@ -502,12 +602,22 @@ impl Problem<'_> {
             return Err(Error::value("x0", "the batch is empty (0 runs)"));
         }
         if self.x0.len() != 12 && self.x0.len() != checked_len("x0", &[self.runs, 12])? {
-            return Err(Error::value("x0", format!("expected 12 or N x 12 = {} values, got {}", self.runs * 12, self.x0.len())));
+            return Err(Error::value(
+                "x0",
+                format!(
+                    "expected 12 or N x 12 = {} values, got {}",
+                    self.runs * 12,
+                    self.x0.len()
+                ),
+            ));
         }
         all_finite("x0", self.x0)?;
         if let Fleet::PerRun(ps) = self.fleet {
             if ps.len() != self.runs {
-                return Err(Error::value("params", format!("expected {} vehicles, got {}", self.runs, ps.len())));
+                return Err(Error::value(
+                    "params",
+                    format!("expected {} vehicles, got {}", self.runs, ps.len()),
+                ));
             }
         }
         let want = |arg: &str, got: usize, n: usize| -> Result<()> {
@@ -518,11 +628,21 @@ impl Problem<'_> {
         };
         match self.setpoint {
             Setpoint::Fixed(r) => want("reference", r.len(), 12)?,
-            Setpoint::Series(r) => want("reference", r.len(), checked_len("reference", &[self.steps, 12])?)?,
-            Setpoint::PerRun(r) => want("reference", r.len(), checked_len("reference", &[self.runs, 12])?)?,
+            Setpoint::Series(r) => want(
+                "reference",
+                r.len(),
+                checked_len("reference", &[self.steps, 12])?,
+            )?,
+            Setpoint::PerRun(r) => want(
+                "reference",
+                r.len(),
+                checked_len("reference", &[self.runs, 12])?,
+            )?,
         }
         match self.setpoint {
-            Setpoint::Fixed(r) | Setpoint::Series(r) | Setpoint::PerRun(r) => all_finite("reference", r)?,
+            Setpoint::Fixed(r) | Setpoint::Series(r) | Setpoint::PerRun(r) => {
+                all_finite("reference", r)?
+            }
         }
         match self.feedforward {
             Feedforward::Zero => {}
@@ -531,7 +651,11 @@ impl Problem<'_> {
                 all_finite("feedforward", v)?;
             }
             Feedforward::Series(v) => {
-                want("feedforward", v.len(), checked_len("feedforward", &[self.steps, 4])?)?;
+                want(
+                    "feedforward",
+                    v.len(),
+                    checked_len("feedforward", &[self.steps, 4])?,
+                )?;
                 all_finite("feedforward", v)?;
             }
         }
@@ -611,13 +735,28 @@ impl<const W: usize> Observer<W> for Nothing {
 pub fn closed_loop(prob: &Problem, full: bool, threads: Option<usize>) -> Result<ClosedLoop> {
     prob.validate()?;
     let (n, t) = (prob.runs, prob.steps);
-    let mut x = if full { alloc_f64("x", &[n, t + 1, 12])? } else { alloc_f64("x", &[n, 12])? };
-    let mut u = if full { alloc_f64("u", &[n, t, 4])? } else { Vec::new() };
-    let mut f = if full { alloc_f64("F", &[n, t, 4])? } else { Vec::new() };
+    let mut x = if full {
+        alloc_f64("x", &[n, t + 1, 12])?
+    } else {
+        alloc_f64("x", &[n, 12])?
+    };
+    let mut u = if full {
+        alloc_f64("u", &[n, t, 4])?
+    } else {
+        Vec::new()
+    };
+    let mut f = if full {
+        alloc_f64("F", &[n, t, 4])?
+    } else {
+        Vec::new()
+    };
     let mut s: Vec<bool> = Vec::new();
     if full {
         let len = checked_len("saturated", &[n, t, 4])?;
-        s.try_reserve_exact(len).map_err(|_| Error::Memory { what: "saturated".into(), bytes: Some(len as u128) })?;
+        s.try_reserve_exact(len).map_err(|_| Error::Memory {
+            what: "saturated".into(),
+            bytes: Some(len as u128),
+        })?;
         s.resize(len, false);
     }
     let mut sat_steps = vec![0u64; n];
@@ -642,10 +781,17 @@ pub fn closed_loop(prob: &Problem, full: bool, threads: Option<usize>) -> Result
                 let lanes = fateb.len();
                 let (pl, x0) = block_lanes(prob.fleet, prob.x0, per_run, first, lanes);
                 let out = if full {
-                    let mut rec = Recorder { steps: t, lanes, x: xb, u: ub, f: fb, s: sb };
-                    fly(&flight, &pl, x0, lanes, first, &mut Calm, &mut rec)
+                    let mut rec = Recorder {
+                        steps: t,
+                        lanes,
+                        x: xb,
+                        u: ub,
+                        f: fb,
+                        s: sb,
+                    };
+                    fly_dispatch(&flight, &pl, x0, lanes, first, &mut Calm, &mut rec)
                 } else {
-                    let o = fly(&flight, &pl, x0, lanes, first, &mut Calm, &mut Nothing);
+                    let o = fly_dispatch(&flight, &pl, x0, lanes, first, &mut Calm, &mut Nothing);
                     for i in 0..lanes {
                         for j in 0..12 {
                             xb[i * 12 + j] = o.x[j].0[i];
@@ -657,7 +803,14 @@ pub fn closed_loop(prob: &Problem, full: bool, threads: Option<usize>) -> Result
                 fateb.copy_from_slice(&out.fate[..lanes]);
             });
     })?;
-    Ok(ClosedLoop { x, u, f, saturated: s, sat_steps, fate })
+    Ok(ClosedLoop {
+        x,
+        u,
+        f,
+        saturated: s,
+        sat_steps,
+        fate,
+    })
 }
 
 /// Split `v` into `count` chunks of `size` (all empty when `v` is empty).
@@ -671,4 +824,125 @@ fn chunks<T: Send>(v: &mut [T], size: usize, count: usize) -> rayon::vec::IntoIt
         out.extend(v.chunks_mut(size));
     }
     out.into_par_iter()
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::discretize::{discretize, Method};
+    use crate::model::{model_6dof, Inputs};
+    use crate::riccati::dlqr;
+
+    fn gain(p: &QuadParams, dt: f64) -> DMatrix<f64> {
+        let d = discretize(&model_6dof(p, Inputs::Wrench), dt, Method::Zoh).unwrap();
+        dlqr(
+            &d.a,
+            &d.b,
+            &DMatrix::identity(12, 12),
+            &DMatrix::identity(4, 4),
+        )
+        .unwrap()
+        .k
+    }
+
+    fn problem<'a>(
+        ctrl: &'a Controller,
+        plant: &'a Plant,
+        x0: &'a [f64],
+        runs: usize,
+        model: PlantModel,
+    ) -> Problem<'a> {
+        Problem {
+            ctrl,
+            model,
+            fleet: Fleet::One(plant),
+            x0,
+            runs,
+            setpoint: Setpoint::Fixed(&[0.0; 12]),
+            feedforward: Feedforward::Zero,
+            envelope: Envelope::NONE,
+            dt: 2e-3,
+            steps: 400,
+        }
+    }
+
+    #[test]
+    fn hover_is_an_equilibrium_and_offsets_converge() {
+        let p = QuadParams::preset("f450").unwrap();
+        let ctrl = Controller::new(&gain(&p, 2e-3), &p, 1).unwrap();
+        let plant = Plant::new(&p).unwrap();
+        for model in [PlantModel::Nonlinear, PlantModel::Linear] {
+            let out =
+                closed_loop(&problem(&ctrl, &plant, &[0.0; 12], 1, model), false, None).unwrap();
+            assert!(
+                out.x.iter().all(|v| v.abs() < 1e-12),
+                "{model:?}: {:?}",
+                out.x
+            );
+            let mut x0 = [0.0; 12];
+            x0[0] = 0.3;
+            let mut prob = problem(&ctrl, &plant, &x0, 1, model);
+            prob.steps = 5000;
+            let out = closed_loop(&prob, false, None).unwrap();
+            assert!(out.x[0].abs() < 1e-3, "{model:?}: x = {}", out.x[0]);
+            assert_eq!(out.fate[0], Fate::Ok);
+        }
+    }
+
+    #[test]
+    fn batch_equals_singles_and_threads_agree() {
+        let p = QuadParams::preset("crazyflie").unwrap();
+        let ctrl = Controller::new(&gain(&p, 2e-3), &p, 2).unwrap();
+        let plant = Plant::new(&p).unwrap();
+        let runs = 21;
+        let x0: Vec<f64> = (0..runs * 12)
+            .map(|i| ((i * 37 % 101) as f64 / 101.0 - 0.5) * 0.4)
+            .collect();
+        let prob = problem(&ctrl, &plant, &x0, runs, PlantModel::Nonlinear);
+        let all = closed_loop(&prob, true, Some(2)).unwrap();
+        let fin = closed_loop(&prob, false, Some(1)).unwrap();
+        assert!(
+            all.sat_steps.iter().any(|&s| s > 0),
+            "the crazyflie should saturate"
+        );
+        for r in 0..runs {
+            let one = closed_loop(
+                &problem(
+                    &ctrl,
+                    &plant,
+                    &x0[r * 12..r * 12 + 12],
+                    1,
+                    PlantModel::Nonlinear,
+                ),
+                true,
+                None,
+            )
+            .unwrap();
+            let per = 401 * 12;
+            assert_eq!(&all.x[r * per..(r + 1) * per], &one.x[..], "run {r}");
+            assert_eq!(&fin.x[r * 12..r * 12 + 12], &one.x[per - 12..], "run {r}");
+            assert_eq!(all.sat_steps[r], one.sat_steps[0]);
+        }
+    }
+
+    #[test]
+    fn envelope_stops_runs() {
+        let p = QuadParams::preset("f450").unwrap();
+        let ctrl = Controller::new(&gain(&p, 2e-3), &p, 1).unwrap();
+        let plant = Plant::new(&p).unwrap();
+        let mut x0 = [0.0; 12];
+        x0[6] = 0.5;
+        let mut prob = problem(&ctrl, &plant, &x0, 1, PlantModel::Nonlinear);
+        prob.envelope = Envelope {
+            max_tilt: 0.4,
+            max_position: f64::INFINITY,
+        };
+        let out = closed_loop(&prob, true, None).unwrap();
+        assert_eq!(out.fate[0], Fate::Diverged { step: 0 });
+        assert!(out.x.chunks(12).all(|s| s == &x0[..]));
+        assert!(Controller::new(&DMatrix::zeros(3, 12), &p, 1).is_err());
+        assert!(Controller::new(&DMatrix::zeros(4, 12), &p, 0).is_err());
+        prob.dt = 0.0;
+        assert!(closed_loop(&prob, false, None).is_err());
+    }
 }

@@ -37,7 +37,10 @@ pub fn zoh(a: &DMatrix<f64>, b: &DMatrix<f64>, dt: f64) -> (DMatrix<f64>, DMatri
     aug.view_mut((0, 0), (n, n)).copy_from(&(a * dt));
     aug.view_mut((0, n), (n, m)).copy_from(&(b * dt));
     let e = aug.exp();
-    (e.view((0, 0), (n, n)).into_owned(), e.view((0, n), (n, m)).into_owned())
+    (
+        e.view((0, 0), (n, n)).into_owned(),
+        e.view((0, n), (n, m)).into_owned(),
+    )
 }
 
 /// Discretize a continuous system with sample time `dt`.
@@ -53,7 +56,12 @@ pub fn discretize(sys: &StateSpace, dt: f64, method: Method) -> Result<StateSpac
             let (ad, bd) = zoh(&sys.a, &sys.b, dt);
             (ad, bd, sys.c.clone(), sys.d.clone())
         }
-        Method::Euler => (&eye + &sys.a * dt, &sys.b * dt, sys.c.clone(), sys.d.clone()),
+        Method::Euler => (
+            &eye + &sys.a * dt,
+            &sys.b * dt,
+            sys.c.clone(),
+            sys.d.clone(),
+        ),
         Method::Tustin => {
             let ima = &eye - &sys.a * (0.5 * dt);
             let lu = ima.clone().lu();
@@ -75,10 +83,18 @@ pub fn discretize(sys: &StateSpace, dt: f64, method: Method) -> Result<StateSpac
     };
     for (name, m) in [("A", &ad), ("B", &bd), ("C", &cd), ("D", &dd)] {
         if m.iter().any(|v| !v.is_finite()) {
-            return Err(Error::Numerical(format!("discretization overflowed: {name} has non-finite entries (dt too large?)")));
+            return Err(Error::Numerical(format!(
+                "discretization overflowed: {name} has non-finite entries (dt too large?)"
+            )));
         }
     }
-    Ok(StateSpace { a: ad, b: bd, c: cd, d: dd, dt: Some(dt) })
+    Ok(StateSpace {
+        a: ad,
+        b: bd,
+        c: cd,
+        d: dd,
+        dt: Some(dt),
+    })
 }
 
 #[cfg(test)]

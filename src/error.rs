@@ -29,7 +29,10 @@ pub enum Error {
 impl Error {
     /// Shorthand for [`Error::Value`].
     pub fn value(arg: impl Into<String>, msg: impl Into<String>) -> Self {
-        Error::Value { arg: arg.into(), msg: msg.into() }
+        Error::Value {
+            arg: arg.into(),
+            msg: msg.into(),
+        }
     }
 }
 
@@ -37,10 +40,19 @@ impl fmt::Display for Error {
     fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
         match self {
             Error::Value { arg, msg } => write!(f, "{arg}: {msg}"),
-            Error::Memory { what, bytes: Some(b) } => {
-                write!(f, "{what}: cannot allocate {b} bytes ({:.3e} GiB)", *b as f64 / 1073741824.0)
+            Error::Memory {
+                what,
+                bytes: Some(b),
+            } => {
+                write!(
+                    f,
+                    "{what}: cannot allocate {b} bytes ({:.3e} GiB)",
+                    *b as f64 / 1073741824.0
+                )
             }
-            Error::Memory { what, bytes: None } => write!(f, "{what}: size overflows the address space"),
+            Error::Memory { what, bytes: None } => {
+                write!(f, "{what}: size overflows the address space")
+            }
             Error::Numerical(msg) => write!(f, "{msg}"),
             Error::Interrupted => write!(f, "interrupted"),
         }
@@ -66,7 +78,10 @@ pub fn positive(arg: &str, value: f64) -> Result<f64> {
     if value.is_finite() && value > 0.0 {
         Ok(value)
     } else {
-        Err(Error::value(arg, format!("must be a finite number > 0, got {value}")))
+        Err(Error::value(
+            arg,
+            format!("must be a finite number > 0, got {value}"),
+        ))
     }
 }
 
@@ -74,7 +89,10 @@ pub fn positive(arg: &str, value: f64) -> Result<f64> {
 pub fn all_finite(arg: &str, values: &[f64]) -> Result<()> {
     match values.iter().position(|v| !v.is_finite()) {
         None => Ok(()),
-        Some(i) => Err(Error::value(arg, format!("must be finite; element {i} is {}", values[i]))),
+        Some(i) => Err(Error::value(
+            arg,
+            format!("must be finite; element {i} is {}", values[i]),
+        )),
     }
 }
 
@@ -92,7 +110,10 @@ pub fn checked_len(what: &str, dims: &[usize]) -> Result<usize> {
     }
     let bytes = wide.saturating_mul(8);
     if overflow || bytes > isize::MAX as u128 {
-        return Err(Error::Memory { what: what.into(), bytes: Some(bytes) });
+        return Err(Error::Memory {
+            what: what.into(),
+            bytes: Some(bytes),
+        });
     }
     Ok(n)
 }
@@ -102,7 +123,10 @@ pub fn checked_len(what: &str, dims: &[usize]) -> Result<usize> {
 pub fn alloc_f64(what: &str, dims: &[usize]) -> Result<Vec<f64>> {
     let n = checked_len(what, dims)?;
     let mut v: Vec<f64> = Vec::new();
-    v.try_reserve_exact(n).map_err(|_| Error::Memory { what: what.into(), bytes: Some(n as u128 * 8) })?;
+    v.try_reserve_exact(n).map_err(|_| Error::Memory {
+        what: what.into(),
+        bytes: Some(n as u128 * 8),
+    })?;
     v.resize(n, 0.0);
     Ok(v)
 }
@@ -117,9 +141,18 @@ mod tests {
         assert!(positive("mass", f64::NAN).is_err());
         assert_eq!(positive("mass", 1.5), Ok(1.5));
         assert!(finite("x", f64::INFINITY).is_err());
-        assert!(all_finite("u", &[1.0, f64::NAN]).unwrap_err().to_string().contains("element 1"));
-        assert!(matches!(checked_len("x", &[usize::MAX, 2]), Err(Error::Memory { .. })));
+        assert!(all_finite("u", &[1.0, f64::NAN])
+            .unwrap_err()
+            .to_string()
+            .contains("element 1"));
+        assert!(matches!(
+            checked_len("x", &[usize::MAX, 2]),
+            Err(Error::Memory { .. })
+        ));
         assert_eq!(checked_len("x", &[3, 4]), Ok(12));
-        assert!(matches!(alloc_f64("x", &[1 << 40, 1 << 20]), Err(Error::Memory { .. })));
+        assert!(matches!(
+            alloc_f64("x", &[1 << 40, 1 << 20]),
+            Err(Error::Memory { .. })
+        ));
     }
 }

@@ -10,7 +10,11 @@ use crate::error::{positive, Result};
 use nalgebra::DMatrix;
 
 /// The one-step RK4 matrices (Φ, Γ) of ẋ = A x + B u with step `dt` and u held over the step.
-pub fn rk4_step_matrices(a: &DMatrix<f64>, b: &DMatrix<f64>, dt: f64) -> Result<(DMatrix<f64>, DMatrix<f64>)> {
+pub fn rk4_step_matrices(
+    a: &DMatrix<f64>,
+    b: &DMatrix<f64>,
+    dt: f64,
+) -> Result<(DMatrix<f64>, DMatrix<f64>)> {
     positive("dt", dt)?;
     let n = a.nrows();
     let eye = DMatrix::<f64>::identity(n, n);
@@ -27,11 +31,18 @@ pub fn rk4_step_matrices(a: &DMatrix<f64>, b: &DMatrix<f64>, dt: f64) -> Result<
 /// One classic four-stage RK4 step of ẋ = f(x) (any dimension), for tests and small systems.
 pub fn rk4_stage_step(f: impl Fn(&[f64]) -> Vec<f64>, x: &[f64], dt: f64) -> Vec<f64> {
     let k1 = f(x);
-    let shift = |k: &[f64], s: f64| x.iter().zip(k).map(|(xi, ki)| xi + s * ki).collect::<Vec<_>>();
+    let shift = |k: &[f64], s: f64| {
+        x.iter()
+            .zip(k)
+            .map(|(xi, ki)| xi + s * ki)
+            .collect::<Vec<_>>()
+    };
     let k2 = f(&shift(&k1, dt / 2.0));
     let k3 = f(&shift(&k2, dt / 2.0));
     let k4 = f(&shift(&k3, dt));
-    (0..x.len()).map(|i| x[i] + dt / 6.0 * (k1[i] + 2.0 * k2[i] + 2.0 * k3[i] + k4[i])).collect()
+    (0..x.len())
+        .map(|i| x[i] + dt / 6.0 * (k1[i] + 2.0 * k2[i] + 2.0 * k3[i] + k4[i]))
+        .collect()
 }
 
 #[cfg(test)]
@@ -45,7 +56,11 @@ mod tests {
         let (phi, gamma) = rk4_step_matrices(&a, &b, 0.05).unwrap();
         let x = [0.3, -0.2, 1.0];
         let u = 0.7;
-        let f = |x: &[f64]| (0..3).map(|i| (0..3).map(|j| a[(i, j)] * x[j]).sum::<f64>() + b[(i, 0)] * u).collect();
+        let f = |x: &[f64]| {
+            (0..3)
+                .map(|i| (0..3).map(|j| a[(i, j)] * x[j]).sum::<f64>() + b[(i, 0)] * u)
+                .collect()
+        };
         let stages = rk4_stage_step(f, &x, 0.05);
         for i in 0..3 {
             let lin: f64 = (0..3).map(|j| phi[(i, j)] * x[j]).sum::<f64>() + gamma[(i, 0)] * u;

@@ -32,18 +32,37 @@ impl StateSpace {
     ) -> Result<Self> {
         let n = a.nrows();
         if n == 0 || a.ncols() != n {
-            return Err(Error::value("A", format!("must be square with n >= 1, got {}x{}", a.nrows(), a.ncols())));
+            return Err(Error::value(
+                "A",
+                format!(
+                    "must be square with n >= 1, got {}x{}",
+                    a.nrows(),
+                    a.ncols()
+                ),
+            ));
         }
         if b.nrows() != n {
-            return Err(Error::value("B", format!("must have n = {n} rows, got {}", b.nrows())));
+            return Err(Error::value(
+                "B",
+                format!("must have n = {n} rows, got {}", b.nrows()),
+            ));
         }
         if c.ncols() != n {
-            return Err(Error::value("C", format!("must have n = {n} columns, got {}", c.ncols())));
+            return Err(Error::value(
+                "C",
+                format!("must have n = {n} columns, got {}", c.ncols()),
+            ));
         }
         if d.nrows() != c.nrows() || d.ncols() != b.ncols() {
             return Err(Error::value(
                 "D",
-                format!("must be {}x{} (p x m), got {}x{}", c.nrows(), b.ncols(), d.nrows(), d.ncols()),
+                format!(
+                    "must be {}x{} (p x m), got {}x{}",
+                    c.nrows(),
+                    b.ncols(),
+                    d.nrows(),
+                    d.ncols()
+                ),
             ));
         }
         for (name, m) in [("A", &a), ("B", &b), ("C", &c), ("D", &d)] {
@@ -84,7 +103,10 @@ impl Inputs {
         match s {
             "wrench" | "U" => Ok(Inputs::Wrench),
             "rotor" => Ok(Inputs::Rotor),
-            _ => Err(Error::value("inputs", format!("unknown inputs {s:?}; expected \"wrench\" or \"rotor\""))),
+            _ => Err(Error::value(
+                "inputs",
+                format!("unknown inputs {s:?}; expected \"wrench\" or \"rotor\""),
+            )),
         }
     }
 }
@@ -109,7 +131,13 @@ pub fn model_3dof(p: &QuadParams) -> StateSpace {
     for i in 0..3 {
         c[(i, i)] = 1.0;
     }
-    StateSpace { a, b, c, d: DMatrix::zeros(3, 4), dt: None }
+    StateSpace {
+        a,
+        b,
+        c,
+        d: DMatrix::zeros(3, 4),
+        dt: None,
+    }
 }
 
 /// The corrected 6DOF model (CONVENTIONS.md): x = [x, y, z, x', y', z', φ, θ, ψ, φ', θ', ψ'],
@@ -141,14 +169,31 @@ pub fn model_6dof(p: &QuadParams, inputs: Inputs) -> StateSpace {
     for (row, col) in [0usize, 1, 2, 6, 7, 8].iter().enumerate() {
         c[(row, *col)] = 1.0;
     }
-    StateSpace { a, b, c, d: DMatrix::zeros(6, 4), dt: None }
+    StateSpace {
+        a,
+        b,
+        c,
+        d: DMatrix::zeros(6, 4),
+        dt: None,
+    }
 }
 
 /// State names of the 3DOF model.
 pub const STATES_3DOF: [&str; 6] = ["phi", "theta", "psi", "phi_dot", "theta_dot", "psi_dot"];
 /// State names of the 6DOF model.
 pub const STATES_6DOF: [&str; 12] = [
-    "x", "y", "z", "x_dot", "y_dot", "z_dot", "phi", "theta", "psi", "phi_dot", "theta_dot", "psi_dot",
+    "x",
+    "y",
+    "z",
+    "x_dot",
+    "y_dot",
+    "z_dot",
+    "phi",
+    "theta",
+    "psi",
+    "phi_dot",
+    "theta_dot",
+    "psi_dot",
 ];
 
 #[cfg(test)]
@@ -187,7 +232,10 @@ mod tests {
         assert!(StateSpace::new(z(2, 2), z(2, 1), z(1, 2), z(1, 1), Some(0.0)).is_err());
         let mut a = z(2, 2);
         a[(0, 0)] = f64::NAN;
-        assert!(StateSpace::new(a, z(2, 1), z(1, 2), z(1, 1), None).unwrap_err().to_string().starts_with('A'));
+        assert!(StateSpace::new(a, z(2, 1), z(1, 2), z(1, 1), None)
+            .unwrap_err()
+            .to_string()
+            .starts_with('A'));
         assert!(StateSpace::new(z(2, 2), z(2, 0), z(0, 2), z(0, 0), Some(0.1)).is_ok());
     }
 }

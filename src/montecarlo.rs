@@ -11,9 +11,12 @@
 //! * Memory: O(N·12) for final states, O(blocks in flight · T·12) for statistics, plus the
 //!   kept trajectories; never O(N·T·12).
 
-use crate::closed_loop::{block_lanes, fly, Calm, Controller, Disturb, Envelope, Fate, Flight, Fleet, Observer, PlantModel, Setpoint};
-use crate::error::{alloc_f64, all_finite, checked_len, positive, Error, Result};
-use crate::nonlinear::{Plant, V, LANES};
+use crate::closed_loop::{
+    block_lanes, fly_dispatch, Calm, Controller, Disturb, Envelope, Fate, Fleet, Flight, Observer,
+    PlantModel, Setpoint,
+};
+use crate::error::{all_finite, alloc_f64, checked_len, positive, Error, Result};
+use crate::nonlinear::{Plant, LANES, V};
 use crate::params::QuadParams;
 use crate::threads;
 use rand::{Rng, SeedableRng};
@@ -32,7 +35,7 @@ pub fn cancel() {
     CANCEL.store(true, Ordering::SeqCst);
 }
 
-/// Clear a cancellation request (done at the start of every chunk).
+/// Clear a cancellation request (the Python runner does this when a study starts).
 pub fn reset_cancel() {
     CANCEL.store(false, Ordering::SeqCst);
 }
@@ -52,7 +55,10 @@ impl Kind {
         match s {
             "uniform" => Ok(Kind::Uniform),
             "normal" => Ok(Kind::Normal),
-            _ => Err(Error::value("kind", format!("unknown dispersion kind {s:?}; expected \"uniform\" or \"normal\""))),
+            _ => Err(Error::value(
+                "kind",
+                format!("unknown dispersion kind {s:?}; expected \"uniform\" or \"normal\""),
+            )),
         }
     }
 }
@@ -88,11 +94,17 @@ impl Dispersion {
             ("dispersion.max_rotor_force", self.max_rotor_force),
         ] {
             if !(v >= 0.0 && v < limit) {
-                return Err(Error::value(name, format!("must be in [0, {limit}) for kind {:?}, got {v}", self.kind)));
+                return Err(Error::value(
+                    name,
+                    format!("must be in [0, {limit}) for kind {:?}, got {v}", self.kind),
+                ));
             }
         }
         if self.max_rotor_force > 0.0 && nominal.max_rotor_force.is_none() {
-            return Err(Error::value("dispersion.max_rotor_force", "the nominal vehicle has no max_rotor_force to disperse"));
+            return Err(Error::value(
+                "dispersion.max_rotor_force",
+                "the nominal vehicle has no max_rotor_force to disperse",
+            ));
         }
         Ok(())
     }
@@ -165,15 +177,28 @@ impl Study<'_> {
         if self.x0_std.iter().any(|s| *s < 0.0) {
             return Err(Error::value("initial.std", "must be >= 0"));
         }
-        for (name, v) in [("disturbance.force_std", self.force_std), ("disturbance.torque_std", self.torque_std)] {
+        for (name, v) in [
+            ("disturbance.force_std", self.force_std),
+            ("disturbance.torque_std", self.torque_std),
+        ] {
             if !(v >= 0.0 && v.is_finite()) {
-                return Err(Error::value(name, format!("must be finite and >= 0, got {v}")));
+                return Err(Error::value(
+                    name,
+                    format!("must be finite and >= 0, got {v}"),
+                ));
             }
         }
         match self.setpoint {
             Setpoint::Fixed(r) if r.len() == 12 => all_finite("reference", r)?,
-            Setpoint::Series(r) if r.len() == checked_len("reference", &[self.steps, 12])? => all_finite("reference", r)?,
-            _ => return Err(Error::value("reference", "must be 12 values or a T x 12 series")),
+            Setpoint::Series(r) if r.len() == checked_len("reference", &[self.steps, 12])? => {
+                all_finite("reference", r)?
+            }
+            _ => {
+                return Err(Error::value(
+                    "reference",
+                    "must be 12 values or a T x 12 series",
+                ))
+            }
         }
         Ok(())
     }
@@ -203,7 +228,12 @@ fn disperse(rng: &mut ChaCha8Rng, nominal: f64, width: f64, kind: Kind) -> f64 {
 }
 
 /// Vehicle and initial state of run `run` (global index), `local` its index in `samples`.
-pub fn draw_run(study: &Study, samples: &Samples, run: usize, local: usize) -> Result<(QuadParams, [f64; 12], ChaCha8Rng)> {
+pub fn draw_run(
+    study: &Study,
+    samples: &Samples,
+    run: usize,
+    local: usize,
+) -> Result<(QuadParams, [f64; 12], ChaCha8Rng)> {
     let mut rng = stream(study.seed, run);
     let d = &study.dispersion;
     let n = &study.nominal;
@@ -214,7 +244,12 @@ pub fn draw_run(study: &Study, samples: &Samples, run: usize, local: usize) -> R
     }
     p.arm = disperse(&mut rng, n.arm, d.arm, d.kind);
     p.yaw_coeff = disperse(&mut rng, n.yaw_coeff, d.yaw_coeff, d.kind);
-    let fmax = disperse(&mut rng, n.max_rotor_force.unwrap_or(1.0), d.max_rotor_force, d.kind);
+    let fmax = disperse(
+        &mut rng,
+        n.max_rotor_force.unwrap_or(1.0),
+        d.max_rotor_force,
+        d.kind,
+    );
     p.max_rotor_force = n.max_rotor_force.map(|_| fmax);
     let mut x0 = [0.0; 12];
     for j in 0..12 {
@@ -234,13 +269,20 @@ pub fn draw_run(study: &Study, samples: &Samples, run: usize, local: usize) -> R
         p.yaw_coeff = v[local];
     }
     if let Some(v) = samples.max_rotor_force {
-        p.max_rotor_force = if v[local].is_infinite() { None } else { Some(v[local]) };
+        p.max_rotor_force = if v[local].is_infinite() {
+            None
+        } else {
+            Some(v[local])
+        };
     }
     if let Some(v) = samples.x0 {
         x0.copy_from_slice(&v[local * 12..local * 12 + 12]);
     }
     p.validate().map_err(|e| match e {
-        Error::Value { arg, msg } => Error::value(format!("samples[{run}].{arg}"), format!("{msg} (run {run})")),
+        Error::Value { arg, msg } => Error::value(
+            format!("samples[{run}].{arg}"),
+            format!("{msg} (run {run})"),
+        ),
         other => other,
     })?;
     Ok((p, x0, rng))
@@ -271,7 +313,14 @@ impl Stats {
         let mut max = alloc_f64("statistics", &[n])?;
         min.fill(f64::INFINITY);
         max.fill(f64::NEG_INFINITY);
-        Ok(Stats { len, count: vec![0; len], mean: alloc_f64("statistics", &[n])?, m2: alloc_f64("statistics", &[n])?, min, max })
+        Ok(Stats {
+            len,
+            count: vec![0; len],
+            mean: alloc_f64("statistics", &[n])?,
+            m2: alloc_f64("statistics", &[n])?,
+            min,
+            max,
+        })
     }
 
     #[inline(always)]
@@ -292,7 +341,13 @@ impl Stats {
     /// Fold `b` (the statistics of later runs) into `self` (Chan et al.).
     pub fn merge(&mut self, b: &Stats) -> Result<()> {
         if b.len != self.len {
-            return Err(Error::value("stats", format!("cannot merge statistics of {} and {} steps", self.len, b.len)));
+            return Err(Error::value(
+                "stats",
+                format!(
+                    "cannot merge statistics of {} and {} steps",
+                    self.len, b.len
+                ),
+            ));
         }
         for k in 0..self.len {
             let (na, nb) = (self.count[k], b.count[k]);
@@ -408,13 +463,29 @@ impl Observer<LANES> for Gather<'_> {
 
 /// Fly runs `start .. start + count` of `study`. `start` must be a multiple of [`STAT_BLOCK`]
 /// (so that block boundaries are global) unless it is 0. `samples` hold the chunk's rows.
-pub fn run_chunk(study: &Study, samples: &Samples, start: usize, count: usize, threads: Option<usize>) -> Result<Chunk> {
+pub fn run_chunk(
+    study: &Study,
+    samples: &Samples,
+    start: usize,
+    count: usize,
+    threads: Option<usize>,
+) -> Result<Chunk> {
     study.validate()?;
     if start % STAT_BLOCK != 0 {
-        return Err(Error::value("start", format!("a chunk must start at a multiple of {STAT_BLOCK} runs, got {start}")));
+        return Err(Error::value(
+            "start",
+            format!("a chunk must start at a multiple of {STAT_BLOCK} runs, got {start}"),
+        ));
     }
     if count == 0 || start.checked_add(count).is_none_or(|e| e > study.runs) {
-        return Err(Error::value("count", format!("runs {start}..{} are outside the study of {} runs", start.saturating_add(count), study.runs)));
+        return Err(Error::value(
+            "count",
+            format!(
+                "runs {start}..{} are outside the study of {} runs",
+                start.saturating_add(count),
+                study.runs
+            ),
+        ));
     }
     for (name, v, w) in [
         ("samples.mass", samples.mass, 1),
@@ -426,7 +497,14 @@ pub fn run_chunk(study: &Study, samples: &Samples, start: usize, count: usize, t
     ] {
         if let Some(v) = v {
             if v.len() != count * w {
-                return Err(Error::value(name, format!("expected {} values for {count} runs, got {}", count * w, v.len())));
+                return Err(Error::value(
+                    name,
+                    format!(
+                        "expected {} values for {count} runs, got {}",
+                        count * w,
+                        v.len()
+                    ),
+                ));
             }
             if name != "samples.max_rotor_force" {
                 all_finite(name, v)?;
@@ -439,9 +517,13 @@ pub fn run_chunk(study: &Study, samples: &Samples, start: usize, count: usize, t
     let len = steps + 1;
     checked_len("statistics", &[len, 12, 5])?;
     // Draw every run's vehicle and start (cheap, sequential per run, parallel over runs).
-    let drawn: Vec<Result<(QuadParams, [f64; 12], ChaCha8Rng)>> = threads::install(threads, || {
-        (0..count).into_par_iter().map(|l| draw_run(study, samples, start + l, l)).collect()
-    })?;
+    let drawn: Vec<Result<(QuadParams, [f64; 12], ChaCha8Rng)>> =
+        threads::install(threads, || {
+            (0..count)
+                .into_par_iter()
+                .map(|l| draw_run(study, samples, start + l, l))
+                .collect()
+        })?;
     let mut plants = Vec::with_capacity(count);
     let mut x0 = alloc_f64("x0", &[count, 12])?;
     let mut params = alloc_f64("params", &[count, 7])?;
@@ -479,7 +561,9 @@ pub fn run_chunk(study: &Study, samples: &Samples, start: usize, count: usize, t
     };
     let noisy = study.force_std > 0.0 || study.torque_std > 0.0;
     // Kept trajectories are split along blocks like everything else.
-    let kept_per_block: Vec<usize> = (0..nblocks).map(|b| kept_runs.saturating_sub(b * STAT_BLOCK).min(STAT_BLOCK)).collect();
+    let kept_per_block: Vec<usize> = (0..nblocks)
+        .map(|b| kept_runs.saturating_sub(b * STAT_BLOCK).min(STAT_BLOCK))
+        .collect();
     let mut kept_slices: Vec<&mut [f64]> = Vec::with_capacity(nblocks);
     {
         let mut rest: &mut [f64] = &mut kept;
@@ -522,16 +606,27 @@ pub fn run_chunk(study: &Study, samples: &Samples, start: usize, count: usize, t
                     let kept_lanes = kp.len() / (len * 12);
                     let kept_lanes_here = kept_lanes.saturating_sub(g * LANES).min(lanes);
                     let kslice = &mut kp[(g * LANES).min(kept_lanes) * len * 12..];
-                    let mut obs = Gather { stats: &mut stats, lanes, max_tilt: [0.0; LANES], kept: kslice, kept_lanes: kept_lanes_here, steps };
+                    let mut obs = Gather {
+                        stats: &mut stats,
+                        lanes,
+                        max_tilt: [0.0; LANES],
+                        kept: kslice,
+                        kept_lanes: kept_lanes_here,
+                        steps,
+                    };
                     let mut lane_rngs: Vec<ChaCha8Rng> = rg.by_ref().take(lanes).collect();
                     let out = if noisy {
                         while lane_rngs.len() < LANES {
                             lane_rngs.push(lane_rngs[0].clone());
                         }
-                        let mut noise = Noise { rngs: lane_rngs, force: study.force_std, torque: study.torque_std };
-                        fly(&flight, &pl, xs, lanes, first, &mut noise, &mut obs)
+                        let mut noise = Noise {
+                            rngs: lane_rngs,
+                            force: study.force_std,
+                            torque: study.torque_std,
+                        };
+                        fly_dispatch(&flight, &pl, xs, lanes, first, &mut noise, &mut obs)
                     } else {
-                        fly(&flight, &pl, xs, lanes, first, &mut Calm, &mut obs)
+                        fly_dispatch(&flight, &pl, xs, lanes, first, &mut Calm, &mut obs)
                     };
                     let tilt = obs.max_tilt;
                     for i in 0..lanes {
@@ -549,5 +644,149 @@ pub fn run_chunk(study: &Study, samples: &Samples, start: usize, count: usize, t
             .collect()
     })?;
     let blocks = blocks.into_iter().collect::<Result<Vec<_>>>()?;
-    Ok(Chunk { start, runs: count, blocks, final_x, fate, sat_steps, max_tilt, params, x0, kept, kept_runs })
+    Ok(Chunk {
+        start,
+        runs: count,
+        blocks,
+        final_x,
+        fate,
+        sat_steps,
+        max_tilt,
+        params,
+        x0,
+        kept,
+        kept_runs,
+    })
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::discretize::{discretize, Method};
+    use crate::model::{model_6dof, Inputs};
+    use crate::riccati::dlqr;
+    use nalgebra::DMatrix;
+
+    fn study(runs: usize, keep: usize) -> Study<'static> {
+        let p = QuadParams::preset("f450").unwrap();
+        let d = discretize(&model_6dof(&p, Inputs::Wrench), 2e-3, Method::Zoh).unwrap();
+        let k = dlqr(
+            &d.a,
+            &d.b,
+            &DMatrix::identity(12, 12),
+            &DMatrix::identity(4, 4),
+        )
+        .unwrap()
+        .k;
+        let mut std = [0.0; 12];
+        std[0] = 0.3;
+        std[6] = 0.1;
+        Study {
+            nominal: p,
+            ctrl: Controller::new(&k, &p, 1).unwrap(),
+            model: PlantModel::Nonlinear,
+            setpoint: Setpoint::Fixed(&[0.0; 12]),
+            dt: 2e-3,
+            steps: 50,
+            runs,
+            seed: 11,
+            dispersion: Dispersion {
+                mass: 0.1,
+                inertia: 0.1,
+                arm: 0.0,
+                yaw_coeff: 0.0,
+                max_rotor_force: 0.0,
+                kind: Kind::Uniform,
+            },
+            x0_mean: [0.0; 12],
+            x0_std: std,
+            force_std: 0.01,
+            torque_std: 1e-4,
+            envelope: Envelope {
+                max_tilt: 1.4,
+                max_position: 100.0,
+            },
+            keep,
+        }
+    }
+
+    fn fold(chunks: &[Chunk]) -> Stats {
+        let mut total = Stats::new(chunks[0].blocks[0].len).unwrap();
+        for c in chunks {
+            for b in &c.blocks {
+                total.merge(b).unwrap();
+            }
+        }
+        total
+    }
+
+    #[test]
+    fn chunking_and_threads_do_not_change_bits() {
+        let s = study(2500, 3);
+        let none = Samples::default();
+        let whole = run_chunk(&s, &none, 0, 2500, Some(1)).unwrap();
+        let parts = [
+            run_chunk(&s, &none, 0, 1000, Some(2)).unwrap(),
+            run_chunk(&s, &none, 1000, 1500, Some(2)).unwrap(),
+        ];
+        assert_eq!(fold(&[whole.clone()]), fold(&parts));
+        assert_eq!(&whole.final_x[..1000 * 12], &parts[0].final_x[..]);
+        assert_eq!(&whole.final_x[1000 * 12..], &parts[1].final_x[..]);
+        assert_eq!(whole.kept_runs, 3);
+        // run i is the same in a smaller study
+        let small = study(10, 0);
+        let few = run_chunk(&small, &none, 0, 10, None).unwrap();
+        assert_eq!(&few.final_x[..], &whole.final_x[..120]);
+        assert!(run_chunk(&s, &none, 500, 100, None).is_err());
+        assert!(run_chunk(&s, &none, 2000, 1000, None).is_err());
+    }
+
+    #[test]
+    fn statistics_match_a_direct_computation() {
+        let s = study(1200, 0);
+        let c = run_chunk(&s, &Samples::default(), 0, 1200, None).unwrap();
+        let st = fold(&[c.clone()]);
+        let n = st.count[50] as usize;
+        assert_eq!(n, c.fate.iter().filter(|f| !f.stopped()).count());
+        for j in 0..12 {
+            let vals: Vec<f64> = (0..1200)
+                .filter(|&r| !c.fate[r].stopped())
+                .map(|r| c.final_x[r * 12 + j])
+                .collect();
+            let mean = vals.iter().sum::<f64>() / n as f64;
+            let var = vals.iter().map(|v| (v - mean).powi(2)).sum::<f64>() / n as f64;
+            let scale = 1e-300f64.max(mean.abs()).max(var.sqrt());
+            assert!(
+                (st.mean[50 * 12 + j] - mean).abs() <= 1e-12 * scale,
+                "mean {j}"
+            );
+            assert!(
+                (st.m2[50 * 12 + j] / n as f64 - var).abs() <= 1e-12 * var.max(1e-300),
+                "var {j}"
+            );
+        }
+    }
+
+    #[test]
+    fn bad_dispersions_are_rejected() {
+        let mut s = study(10, 0);
+        s.dispersion.mass = 1.0;
+        assert!(run_chunk(&s, &Samples::default(), 0, 10, None)
+            .unwrap_err()
+            .to_string()
+            .contains("dispersion.mass"));
+        let mut s = study(10, 0);
+        s.dispersion.max_rotor_force = 0.1;
+        assert!(run_chunk(&s, &Samples::default(), 0, 10, None).is_err());
+        let s = study(10, 0);
+        let m = [1.0; 9];
+        let smp = Samples {
+            mass: Some(&m),
+            ..Samples::default()
+        };
+        assert!(run_chunk(&s, &smp, 0, 10, None)
+            .unwrap_err()
+            .to_string()
+            .contains("samples.mass"));
+    }
 }

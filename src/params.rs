@@ -18,7 +18,10 @@ impl Layout {
         match s {
             "plus" | "+" => Ok(Layout::Plus),
             "x" | "X" => Ok(Layout::X),
-            _ => Err(Error::value("layout", format!("unknown layout {s:?}; expected \"plus\" or \"x\""))),
+            _ => Err(Error::value(
+                "layout",
+                format!("unknown layout {s:?}; expected \"plus\" or \"x\""),
+            )),
         }
     }
 
@@ -64,7 +67,15 @@ impl QuadParams {
         max_rotor_force: Option<f64>,
         layout: Layout,
     ) -> Result<Self> {
-        let p = QuadParams { mass, arm, inertia, yaw_coeff, g, max_rotor_force, layout };
+        let p = QuadParams {
+            mass,
+            arm,
+            inertia,
+            yaw_coeff,
+            g,
+            max_rotor_force,
+            layout,
+        };
         p.validate()?;
         Ok(p)
     }
@@ -92,7 +103,10 @@ impl QuadParams {
             }),
             _ => Err(Error::value(
                 "preset",
-                format!("unknown preset {name:?}; known presets: {}", PRESETS.join(", ")),
+                format!(
+                    "unknown preset {name:?}; known presets: {}",
+                    PRESETS.join(", ")
+                ),
             )),
         }
     }
@@ -102,7 +116,10 @@ impl QuadParams {
     pub fn validate(&self) -> Result<()> {
         positive("mass", self.mass)?;
         positive("arm", self.arm)?;
-        for (i, name) in ["inertia[0] (Ix)", "inertia[1] (Iy)", "inertia[2] (Iz)"].iter().enumerate() {
+        for (i, name) in ["inertia[0] (Ix)", "inertia[1] (Iy)", "inertia[2] (Iz)"]
+            .iter()
+            .enumerate()
+        {
             positive(name, self.inertia[i])?;
         }
         positive("yaw_coeff", self.yaw_coeff)?;
@@ -204,9 +221,23 @@ mod tests {
     #[test]
     fn rejects_bad_values() {
         let p = QuadParams::preset("f450").unwrap();
-        assert!(QuadParams { mass: -1.0, ..p }.validate().unwrap_err().to_string().starts_with("mass"));
-        assert!(QuadParams { inertia: [1.0, 0.0, 1.0], ..p }.validate().is_err());
-        assert!(QuadParams { max_rotor_force: Some(0.1), ..p }.validate().is_err());
+        assert!(QuadParams { mass: -1.0, ..p }
+            .validate()
+            .unwrap_err()
+            .to_string()
+            .starts_with("mass"));
+        assert!(QuadParams {
+            inertia: [1.0, 0.0, 1.0],
+            ..p
+        }
+        .validate()
+        .is_err());
+        assert!(QuadParams {
+            max_rotor_force: Some(0.1),
+            ..p
+        }
+        .validate()
+        .is_err());
         assert!(QuadParams::preset("nope").is_err());
         assert!(Layout::parse("h").is_err());
     }

@@ -13,7 +13,7 @@
 //!   x[n-1] + Γ[i,0] u[0] + … (no fused multiply-add), so run r gives the same bits alone,
 //!   inside any batch, at any position and for any thread count.
 
-use crate::error::{alloc_f64, all_finite, checked_len, Error, Result};
+use crate::error::{all_finite, alloc_f64, checked_len, Error, Result};
 use crate::threads;
 use nalgebra::DMatrix;
 use rayon::prelude::*;
@@ -37,10 +37,20 @@ impl Discrete {
     pub fn new(phi: &DMatrix<f64>, gamma: &DMatrix<f64>) -> Result<Self> {
         let n = phi.nrows();
         if n == 0 || phi.ncols() != n {
-            return Err(Error::value("A", format!("must be square with n >= 1, got {}x{}", phi.nrows(), phi.ncols())));
+            return Err(Error::value(
+                "A",
+                format!(
+                    "must be square with n >= 1, got {}x{}",
+                    phi.nrows(),
+                    phi.ncols()
+                ),
+            ));
         }
         if gamma.nrows() != n {
-            return Err(Error::value("B", format!("must have n = {n} rows, got {}", gamma.nrows())));
+            return Err(Error::value(
+                "B",
+                format!("must have n = {n} rows, got {}", gamma.nrows()),
+            ));
         }
         all_finite("A", phi.as_slice())?;
         all_finite("B", gamma.as_slice())?;
@@ -112,7 +122,10 @@ impl Problem<'_> {
         let expect = |arg: &str, got: usize, dims: &[usize], shape: &str| -> Result<()> {
             let want = checked_len(arg, dims)?;
             if got != want {
-                return Err(Error::value(arg, format!("expected {want} values ({shape}), got {got}")));
+                return Err(Error::value(
+                    arg,
+                    format!("expected {want} values ({shape}), got {got}"),
+                ));
             }
             Ok(())
         };
@@ -179,24 +192,40 @@ pub fn propagate(prob: &Problem, threads: Option<usize>) -> Result<Vec<f64>> {
     Ok(out)
 }
 
-fn run_all(prob: &Problem, threads: Option<usize>, out: &mut [f64], per_run: usize, all: bool) -> Result<()> {
+fn run_all(
+    prob: &Problem,
+    threads: Option<usize>,
+    out: &mut [f64],
+    per_run: usize,
+    all: bool,
+) -> Result<()> {
     if prob.runs == 1 {
         single(prob, out, all);
         return Ok(());
     }
     threads::install(threads, || {
-        out.par_chunks_mut(LANES * per_run).enumerate().for_each(|(b, chunk)| {
-            let first = b * LANES;
-            let count = chunk.len() / per_run;
-            block(prob, first, count, chunk, all);
-        })
+        out.par_chunks_mut(LANES * per_run)
+            .enumerate()
+            .for_each(|(b, chunk)| {
+                let first = b * LANES;
+                let count = chunk.len() / per_run;
+                block(prob, first, count, chunk, all);
+            })
     })
 }
 
 // ---- one run ---------------------------------------------------------------------------------
 
 #[inline(always)]
-fn step1(n: usize, m: usize, phi_cm: &[f64], gam_cm: &[f64], x: &[f64], u: Option<&[f64]>, out: &mut [f64]) {
+fn step1(
+    n: usize,
+    m: usize,
+    phi_cm: &[f64],
+    gam_cm: &[f64],
+    x: &[f64],
+    u: Option<&[f64]>,
+    out: &mut [f64],
+) {
     let (x, out, phi_cm) = (&x[..n], &mut out[..n], &phi_cm[..n * n]);
     let x0 = x[0];
     for i in 0..n {
@@ -245,7 +274,15 @@ fn single_impl(n: usize, m: usize, prob: &Problem, out: &mut [f64], all: bool) {
 // ---- a block of LANES runs -------------------------------------------------------------------
 
 #[inline(always)]
-fn step_lanes(n: usize, m: usize, phi_rm: &[f64], gam_rm: &[f64], x: &[f64], u: &[f64], out: &mut [f64]) {
+fn step_lanes(
+    n: usize,
+    m: usize,
+    phi_rm: &[f64],
+    gam_rm: &[f64],
+    x: &[f64],
+    u: &[f64],
+    out: &mut [f64],
+) {
     let (x, out) = (&x[..n * LANES], &mut out[..n * LANES]);
     for i in 0..n {
         let row = &phi_rm[i * n..(i + 1) * n];
@@ -274,7 +311,15 @@ fn step_lanes(n: usize, m: usize, phi_rm: &[f64], gam_rm: &[f64], x: &[f64], u: 
 }
 
 #[inline(always)]
-fn block_impl(n: usize, m: usize, prob: &Problem, first: usize, count: usize, out: &mut [f64], all: bool) {
+fn block_impl(
+    n: usize,
+    m: usize,
+    prob: &Problem,
+    first: usize,
+    count: usize,
+    out: &mut [f64],
+    all: bool,
+) {
     let sys = prob.sys;
     let steps = prob.steps;
     let mut x = vec![0.0; n * LANES];
@@ -383,7 +428,9 @@ mod tests {
         let mut s = seed;
         (0..n)
             .map(|_| {
-                s = s.wrapping_mul(6364136223846793005).wrapping_add(1442695040888963407);
+                s = s
+                    .wrapping_mul(6364136223846793005)
+                    .wrapping_add(1442695040888963407);
                 ((s >> 11) as f64 / (1u64 << 53) as f64) - 0.5
             })
             .collect()
@@ -429,20 +476,42 @@ mod tests {
             let steps = 37;
             let x0 = random(runs * n, 3);
             let u = random(runs * steps * m, 4);
-            let drive = if m == 0 { Drive::Zero } else { Drive::PerRun(&u) };
-            let prob = Problem { sys: &sys, x0: Start::PerRun(&x0), u: drive, runs, steps };
+            let drive = if m == 0 {
+                Drive::Zero
+            } else {
+                Drive::PerRun(&u)
+            };
+            let prob = Problem {
+                sys: &sys,
+                x0: Start::PerRun(&x0),
+                u: drive,
+                runs,
+                steps,
+            };
             let all = simulate(&prob, Some(2)).unwrap();
             let fin = propagate(&prob, Some(1)).unwrap();
             for r in 0..runs {
-                let ur = if m == 0 { vec![0.0; steps * m] } else { u[r * steps * m..(r + 1) * steps * m].to_vec() };
+                let ur = if m == 0 {
+                    vec![0.0; steps * m]
+                } else {
+                    u[r * steps * m..(r + 1) * steps * m].to_vec()
+                };
                 let want = naive(&sys, &x0[r * n..(r + 1) * n], &ur, steps);
                 let got = &all[r * (steps + 1) * n..(r + 1) * (steps + 1) * n];
                 assert_eq!(got, &want[..], "n={n} m={m} run {r}");
-                assert_eq!(&fin[r * n..(r + 1) * n], &want[steps * n..], "final n={n} run {r}");
+                assert_eq!(
+                    &fin[r * n..(r + 1) * n],
+                    &want[steps * n..],
+                    "final n={n} run {r}"
+                );
                 let one = Problem {
                     sys: &sys,
                     x0: Start::One(&x0[r * n..(r + 1) * n]),
-                    u: if m == 0 { Drive::Zero } else { Drive::Shared(&ur) },
+                    u: if m == 0 {
+                        Drive::Zero
+                    } else {
+                        Drive::Shared(&ur)
+                    },
                     runs: 1,
                     steps,
                 };
@@ -456,12 +525,36 @@ mod tests {
     fn validation_names_arguments() {
         let sys = system(3, 2);
         let x0 = [0.0; 3];
-        let bad = Problem { sys: &sys, x0: Start::One(&x0[..2]), u: Drive::Zero, runs: 1, steps: 3 };
-        assert!(simulate(&bad, None).unwrap_err().to_string().starts_with("x0"));
+        let bad = Problem {
+            sys: &sys,
+            x0: Start::One(&x0[..2]),
+            u: Drive::Zero,
+            runs: 1,
+            steps: 3,
+        };
+        assert!(simulate(&bad, None)
+            .unwrap_err()
+            .to_string()
+            .starts_with("x0"));
         let u = [0.0, f64::NAN];
-        let bad = Problem { sys: &sys, x0: Start::One(&x0), u: Drive::Const(&u), runs: 1, steps: 3 };
-        assert!(propagate(&bad, None).unwrap_err().to_string().starts_with("u"));
-        let huge = Problem { sys: &sys, x0: Start::One(&x0), u: Drive::Zero, runs: usize::MAX / 2, steps: 10 };
+        let bad = Problem {
+            sys: &sys,
+            x0: Start::One(&x0),
+            u: Drive::Const(&u),
+            runs: 1,
+            steps: 3,
+        };
+        assert!(propagate(&bad, None)
+            .unwrap_err()
+            .to_string()
+            .starts_with("u"));
+        let huge = Problem {
+            sys: &sys,
+            x0: Start::One(&x0),
+            u: Drive::Zero,
+            runs: usize::MAX / 2,
+            steps: 10,
+        };
         assert!(matches!(simulate(&huge, None), Err(Error::Memory { .. })));
     }
 }

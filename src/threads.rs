@@ -16,7 +16,9 @@ pub const MAX_THREADS: usize = 1024;
 
 /// The number of logical cores.
 pub fn available() -> usize {
-    std::thread::available_parallelism().map(|n| n.get()).unwrap_or(1)
+    std::thread::available_parallelism()
+        .map(|n| n.get())
+        .unwrap_or(1)
 }
 
 /// Set the default thread count for later calls; `0` means all cores.
@@ -38,7 +40,10 @@ pub fn num_threads() -> usize {
 
 fn check(arg: &str, n: usize) -> Result<()> {
     if n > MAX_THREADS {
-        return Err(Error::value(arg, format!("at most {MAX_THREADS} threads, got {n}")));
+        return Err(Error::value(
+            arg,
+            format!("at most {MAX_THREADS} threads, got {n}"),
+        ));
     }
     Ok(())
 }

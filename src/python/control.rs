@@ -1,7 +1,9 @@
 //! Bindings of the Riccati solvers, LQR design and the closed loop.
 
 use super::convert::{matrix, shaped, to_numpy, PyParams};
-use crate::closed_loop::{self as cl, Controller, Envelope, Feedforward, Fleet, PlantModel, Setpoint};
+use crate::closed_loop::{
+    self as cl, Controller, Envelope, Feedforward, Fleet, PlantModel, Setpoint,
+};
 use crate::error::Error;
 use crate::nonlinear::Plant;
 use crate::params::QuadParams;
@@ -11,7 +13,12 @@ use numpy::{IntoPyArray, PyArray1, PyArray2, PyReadonlyArray2, PyUntypedArrayMet
 use pyo3::prelude::*;
 use pyo3::types::PyDict;
 
-type Design<'py> = (Bound<'py, PyArray2<f64>>, Bound<'py, PyArray2<f64>>, Bound<'py, PyArray1<f64>>, Bound<'py, PyArray1<f64>>);
+type Design<'py> = (
+    Bound<'py, PyArray2<f64>>,
+    Bound<'py, PyArray2<f64>>,
+    Bound<'py, PyArray1<f64>>,
+    Bound<'py, PyArray1<f64>>,
+);
 
 fn mats4(
     a: &PyReadonlyArray2<'_, f64>,
@@ -61,7 +68,13 @@ fn lqr_design<'py>(
     discrete: bool,
 ) -> PyResult<Design<'py>> {
     let [a, b, q, r] = mats4(&a, &b, &q, &r);
-    let d = py.detach(|| if discrete { riccati::dlqr(&a, &b, &q, &r) } else { riccati::lqr(&a, &b, &q, &r) })?;
+    let d = py.detach(|| {
+        if discrete {
+            riccati::dlqr(&a, &b, &q, &r)
+        } else {
+            riccati::lqr(&a, &b, &q, &r)
+        }
+    })?;
     Ok((
         to_numpy(py, &d.k),
         to_numpy(py, &d.s),
@@ -72,10 +85,19 @@ fn lqr_design<'py>(
 
 /// Per-run vehicles from an N × 8 array [mass, Ix, Iy, Iz, arm, yaw_coeff, g, max_rotor_force
 /// (inf: none)] with the nominal layout.
-pub fn fleet_from(arr: &PyReadonlyArray2<'_, f64>, layout: crate::params::Layout) -> Result<Vec<Plant>, Error> {
+pub fn fleet_from(
+    arr: &PyReadonlyArray2<'_, f64>,
+    layout: crate::params::Layout,
+) -> Result<Vec<Plant>, Error> {
     let a = arr.as_array();
     if a.ncols() != 8 {
-        return Err(Error::value("p_true", format!("per-run parameter table must have 8 columns, got {}", a.ncols())));
+        return Err(Error::value(
+            "p_true",
+            format!(
+                "per-run parameter table must have 8 columns, got {}",
+                a.ncols()
+            ),
+        ));
     }
     (0..a.nrows())
         .map(|i| {
@@ -86,7 +108,11 @@ pub fn fleet_from(arr: &PyReadonlyArray2<'_, f64>, layout: crate::params::Layout
                 arm: a[[i, 4]],
                 yaw_coeff: a[[i, 5]],
                 g: a[[i, 6]],
-                max_rotor_force: if fmax.is_infinite() && fmax > 0.0 { None } else { Some(fmax) },
+                max_rotor_force: if fmax.is_infinite() && fmax > 0.0 {
+                    None
+                } else {
+                    Some(fmax)
+                },
                 layout,
             };
             Plant::new(&p).map_err(|e| match e {
@@ -128,9 +154,13 @@ fn py_closed_loop<'py>(
         Some(arr) => Some(fleet_from(arr, nominal.layout)?),
         None => None,
     };
-    let x0s = x0.as_slice().map_err(|_| Error::value("x0", "must be C-contiguous"))?;
+    let x0s = x0
+        .as_slice()
+        .map_err(|_| Error::value("x0", "must be C-contiguous"))?;
     let runs = x0.shape()[0];
-    let rs = reference.as_slice().map_err(|_| Error::value("reference", "must be C-contiguous"))?;
+    let rs = reference
+        .as_slice()
+        .map_err(|_| Error::value("reference", "must be C-contiguous"))?;
     let setpoint = if reference_per_run {
         Setpoint::PerRun(rs)
     } else if reference.shape()[0] == 1 {
@@ -139,7 +169,10 @@ fn py_closed_loop<'py>(
         Setpoint::Series(rs)
     };
     let ffs = match &feedforward {
-        Some(a) => Some(a.as_slice().map_err(|_| Error::value("feedforward", "must be C-contiguous"))?),
+        Some(a) => Some(
+            a.as_slice()
+                .map_err(|_| Error::value("feedforward", "must be C-contiguous"))?,
+        ),
         None => None,
     };
     let ff = match (ffs, &feedforward) {
@@ -159,7 +192,10 @@ fn py_closed_loop<'py>(
         runs,
         setpoint,
         feedforward: ff,
-        envelope: Envelope { max_tilt, max_position },
+        envelope: Envelope {
+            max_tilt,
+            max_position,
+        },
         dt,
         steps,
     };
@@ -169,15 +205,24 @@ fn py_closed_loop<'py>(
         d.set_item("x", shaped(py, out.x, &[runs, steps + 1, 12])?)?;
         d.set_item("u", shaped(py, out.u, &[runs, steps, 4])?)?;
         d.set_item("F", shaped(py, out.f, &[runs, steps, 4])?)?;
-        let s = numpy::ndarray::ArrayD::from_shape_vec(numpy::ndarray::IxDyn(&[runs, steps, 4]), out.saturated)
-            .map_err(|e| Error::Numerical(e.to_string()))?;
+        let s = numpy::ndarray::ArrayD::from_shape_vec(
+            numpy::ndarray::IxDyn(&[runs, steps, 4]),
+            out.saturated,
+        )
+        .map_err(|e| Error::Numerical(e.to_string()))?;
         d.set_item("saturated", s.into_pyarray(py))?;
     } else {
         d.set_item("x", shaped(py, out.x, &[runs, 12])?)?;
     }
     d.set_item("sat_steps", Array1::from(out.sat_steps).into_pyarray(py))?;
-    d.set_item("status", Array1::from_iter(out.fate.iter().map(|f| f.code())).into_pyarray(py))?;
-    d.set_item("status_step", Array1::from_iter(out.fate.iter().map(|f| f.step())).into_pyarray(py))?;
+    d.set_item(
+        "status",
+        Array1::from_iter(out.fate.iter().map(|f| f.code())).into_pyarray(py),
+    )?;
+    d.set_item(
+        "status_step",
+        Array1::from_iter(out.fate.iter().map(|f| f.step())).into_pyarray(py),
+    )?;
     Ok(d)
 }
 

@@ -4,7 +4,9 @@ use crate::error::Error;
 use crate::params::{Layout, QuadParams};
 use nalgebra::DMatrix;
 use numpy::ndarray::{Array2, ArrayD, IxDyn};
-use numpy::{IntoPyArray, PyArray2, PyArrayDyn, PyReadonlyArray2, PyReadonlyArrayDyn, PyUntypedArrayMethods};
+use numpy::{
+    IntoPyArray, PyArray2, PyArrayDyn, PyReadonlyArray2, PyReadonlyArrayDyn, PyUntypedArrayMethods,
+};
 use pyo3::exceptions::{PyKeyboardInterrupt, PyMemoryError, PyValueError};
 use pyo3::prelude::*;
 
@@ -65,7 +67,11 @@ pub fn to_numpy<'py>(py: Python<'py>, m: &DMatrix<f64>) -> Bound<'py, PyArray2<f
 }
 
 /// Move a flat row-major vector into a NumPy array of `shape` (no copy).
-pub fn shaped<'py>(py: Python<'py>, v: Vec<f64>, shape: &[usize]) -> PyResult<Bound<'py, PyArrayDyn<f64>>> {
+pub fn shaped<'py>(
+    py: Python<'py>,
+    v: Vec<f64>,
+    shape: &[usize],
+) -> PyResult<Bound<'py, PyArrayDyn<f64>>> {
     let a = ArrayD::from_shape_vec(IxDyn(shape), v)
         .map_err(|e| PyValueError::new_err(format!("internal shape error: {e}")))?;
     Ok(a.into_pyarray(py))
@@ -73,7 +79,8 @@ pub fn shaped<'py>(py: Python<'py>, v: Vec<f64>, shape: &[usize]) -> PyResult<Bo
 
 /// The contiguous data of an array argument, or a ValueError naming `arg`.
 pub fn slice<'a>(arg: &str, arr: &'a PyReadonlyArrayDyn<'_, f64>) -> PyResult<&'a [f64]> {
-    arr.as_slice().map_err(|_| PyValueError::new_err(format!("{arg}: array must be C-contiguous")))
+    arr.as_slice()
+        .map_err(|_| PyValueError::new_err(format!("{arg}: array must be C-contiguous")))
 }
 
 /// The shape of an array argument.

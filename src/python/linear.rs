@@ -18,7 +18,12 @@ type Mats<'py> = (
 );
 
 fn mats<'py>(py: Python<'py>, s: &StateSpace) -> Mats<'py> {
-    (to_numpy(py, &s.a), to_numpy(py, &s.b), to_numpy(py, &s.c), to_numpy(py, &s.d))
+    (
+        to_numpy(py, &s.a),
+        to_numpy(py, &s.b),
+        to_numpy(py, &s.c),
+        to_numpy(py, &s.d),
+    )
 }
 
 /// Validate a parameter object; raises ValueError naming the bad field.
@@ -32,14 +37,20 @@ fn check_params(p: PyParams) -> PyResult<()> {
 #[pyfunction]
 fn mixer<'py>(py: Python<'py>, p: PyParams) -> PyResult<Bound<'py, PyArray2<f64>>> {
     let m = p.to_params()?.mixer();
-    Ok(to_numpy(py, &nalgebra::DMatrix::from_fn(4, 4, |i, j| m[(i, j)])))
+    Ok(to_numpy(
+        py,
+        &nalgebra::DMatrix::from_fn(4, 4, |i, j| m[(i, j)]),
+    ))
 }
 
 /// Inverse mixer M⁻¹ (4×4).
 #[pyfunction]
 fn mixer_inverse<'py>(py: Python<'py>, p: PyParams) -> PyResult<Bound<'py, PyArray2<f64>>> {
     let m = p.to_params()?.mixer_inverse();
-    Ok(to_numpy(py, &nalgebra::DMatrix::from_fn(4, 4, |i, j| m[(i, j)])))
+    Ok(to_numpy(
+        py,
+        &nalgebra::DMatrix::from_fn(4, 4, |i, j| m[(i, j)]),
+    ))
 }
 
 /// (A, B, C, D) of the 3DOF model.
@@ -51,7 +62,10 @@ fn py_model_3dof<'py>(py: Python<'py>, p: PyParams) -> PyResult<Mats<'py>> {
 /// (A, B, C, D) of the 6DOF model with `inputs` = "wrench" or "rotor".
 #[pyfunction(name = "model_6dof")]
 fn py_model_6dof<'py>(py: Python<'py>, p: PyParams, inputs: &str) -> PyResult<Mats<'py>> {
-    Ok(mats(py, &model_6dof(&p.to_params()?, Inputs::parse(inputs)?)))
+    Ok(mats(
+        py,
+        &model_6dof(&p.to_params()?, Inputs::parse(inputs)?),
+    ))
 }
 
 /// Discretize (A, B, C, D) with step `dt` and `method` ("zoh", "euler", "tustin").
@@ -80,7 +94,13 @@ fn rk4_matrices<'py>(
     dt: f64,
 ) -> PyResult<(Bound<'py, PyArray2<f64>>, Bound<'py, PyArray2<f64>>)> {
     let (a, b) = (matrix(&a), matrix(&b));
-    StateSpace::new(a.clone(), b.clone(), nalgebra::DMatrix::zeros(0, a.nrows()), nalgebra::DMatrix::zeros(0, b.ncols()), None)?;
+    StateSpace::new(
+        a.clone(),
+        b.clone(),
+        nalgebra::DMatrix::zeros(0, a.nrows()),
+        nalgebra::DMatrix::zeros(0, b.ncols()),
+        None,
+    )?;
     let (phi, gam) = rk4_step_matrices(&a, &b, dt)?;
     Ok((to_numpy(py, &phi), to_numpy(py, &gam)))
 }
@@ -109,7 +129,11 @@ fn propagate_linear<'py>(
     let start = match shape(&x0).len() {
         1 => Start::One(xs),
         2 => Start::PerRun(xs),
-        k => return Err(Error::value("x0", format!("must be (n,) or (N, n), got {k} dimensions")).into()),
+        k => {
+            return Err(
+                Error::value("x0", format!("must be (n,) or (N, n), got {k} dimensions")).into(),
+            )
+        }
     };
     let drive = match &u {
         None => Drive::Zero,
@@ -119,12 +143,24 @@ fn propagate_linear<'py>(
                 1 => Drive::Const(us),
                 2 => Drive::Shared(us),
                 3 => Drive::PerRun(us),
-                k => return Err(Error::value("u", format!("must be (m,), (T, m) or (N, T, m), got {k} dimensions")).into()),
+                k => {
+                    return Err(Error::value(
+                        "u",
+                        format!("must be (m,), (T, m) or (N, T, m), got {k} dimensions"),
+                    )
+                    .into())
+                }
             }
         }
     };
     let n = sys.n();
-    let prob = Problem { sys: &sys, x0: start, u: drive, runs, steps };
+    let prob = Problem {
+        sys: &sys,
+        x0: start,
+        u: drive,
+        runs,
+        steps,
+    };
     let out = py.detach(|| {
         if full {
             propagate::simulate(&prob, threads)

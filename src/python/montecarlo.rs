@@ -5,13 +5,21 @@ use crate::closed_loop::{Controller, Envelope, PlantModel, Setpoint};
 use crate::error::Error;
 use crate::montecarlo::{self, Dispersion, Kind, Samples, Stats, Study};
 use numpy::ndarray::{Array1, Array2};
-use numpy::{IntoPyArray, PyReadonlyArray1, PyReadonlyArray2, PyReadonlyArray3, PyUntypedArrayMethods};
+use numpy::{
+    IntoPyArray, PyReadonlyArray1, PyReadonlyArray2, PyReadonlyArray3, PyUntypedArrayMethods,
+};
 use pyo3::prelude::*;
 use pyo3::types::PyDict;
 
-fn opt_slice<'a>(name: &str, a: &'a Option<PyReadonlyArray1<'_, f64>>) -> PyResult<Option<&'a [f64]>> {
+fn opt_slice<'a>(
+    name: &str,
+    a: &'a Option<PyReadonlyArray1<'_, f64>>,
+) -> PyResult<Option<&'a [f64]>> {
     match a {
-        Some(a) => Ok(Some(a.as_slice().map_err(|_| Error::value(name, "must be C-contiguous"))?)),
+        Some(a) => Ok(Some(
+            a.as_slice()
+                .map_err(|_| Error::value(name, "must be C-contiguous"))?,
+        )),
         None => Ok(None),
     }
 }
@@ -49,15 +57,28 @@ fn mc_chunk<'py>(
 ) -> PyResult<Bound<'py, PyDict>> {
     let nominal = nominal.to_params()?;
     let ctrl = Controller::new(&matrix(&k), &nominal, control_every)?;
-    let rs = reference.as_slice().map_err(|_| Error::value("reference", "must be C-contiguous"))?;
-    let setpoint = if reference.shape()[0] == 1 { Setpoint::Fixed(rs) } else { Setpoint::Series(rs) };
+    let rs = reference
+        .as_slice()
+        .map_err(|_| Error::value("reference", "must be C-contiguous"))?;
+    let setpoint = if reference.shape()[0] == 1 {
+        Setpoint::Fixed(rs)
+    } else {
+        Setpoint::Series(rs)
+    };
     let get = |name: &str| -> PyResult<Option<PyReadonlyArray1<'py, f64>>> {
         match samples.get_item(name)? {
             Some(v) if !v.is_none() => Ok(Some(v.extract()?)),
             _ => Ok(None),
         }
     };
-    let (sm, si, sa, sy, sf, sx) = (get("mass")?, get("inertia")?, get("arm")?, get("yaw_coeff")?, get("max_rotor_force")?, get("x0")?);
+    let (sm, si, sa, sy, sf, sx) = (
+        get("mass")?,
+        get("inertia")?,
+        get("arm")?,
+        get("yaw_coeff")?,
+        get("max_rotor_force")?,
+        get("x0")?,
+    );
     let smp = Samples {
         mass: opt_slice("samples.mass", &sm)?,
         inertia: opt_slice("samples.inertia", &si)?,
@@ -87,7 +108,10 @@ fn mc_chunk<'py>(
         x0_std,
         force_std,
         torque_std,
-        envelope: Envelope { max_tilt, max_position },
+        envelope: Envelope {
+            max_tilt,
+            max_position,
+        },
         keep,
     };
     let ch = py.detach(|| montecarlo::run_chunk(&study, &smp, start, count, threads))?;
@@ -104,7 +128,12 @@ fn mc_chunk<'py>(
         mx.extend_from_slice(&b.max);
     }
     let sh = |e: numpy::ndarray::ShapeError| Error::Numerical(e.to_string());
-    d.set_item("count", Array2::from_shape_vec((nb, len), counts).map_err(sh)?.into_pyarray(py))?;
+    d.set_item(
+        "count",
+        Array2::from_shape_vec((nb, len), counts)
+            .map_err(sh)?
+            .into_pyarray(py),
+    )?;
     d.set_item("mean", shaped(py, mean, &[nb, len, 12])?)?;
     d.set_item("m2", shaped(py, m2, &[nb, len, 12])?)?;
     d.set_item("min", shaped(py, mn, &[nb, len, 12])?)?;
@@ -112,8 +141,14 @@ fn mc_chunk<'py>(
     d.set_item("final", shaped(py, ch.final_x, &[count, 12])?)?;
     d.set_item("x0", shaped(py, ch.x0, &[count, 12])?)?;
     d.set_item("params", shaped(py, ch.params, &[count, 7])?)?;
-    d.set_item("status", Array1::from_iter(ch.fate.iter().map(|f| f.code())).into_pyarray(py))?;
-    d.set_item("status_step", Array1::from_iter(ch.fate.iter().map(|f| f.step())).into_pyarray(py))?;
+    d.set_item(
+        "status",
+        Array1::from_iter(ch.fate.iter().map(|f| f.code())).into_pyarray(py),
+    )?;
+    d.set_item(
+        "status_step",
+        Array1::from_iter(ch.fate.iter().map(|f| f.step())).into_pyarray(py),
+    )?;
     d.set_item("sat_steps", Array1::from(ch.sat_steps).into_pyarray(py))?;
     d.set_item("max_tilt", Array1::from(ch.max_tilt).into_pyarray(py))?;
     d.set_item("kept", shaped(py, ch.kept, &[ch.kept_runs, len, 12])?)?;
@@ -125,13 +160,27 @@ fn mc_chunk<'py>(
 /// (B, T+1, 12)) into the running totals (`None` to start), left to right. Returns the new totals
 /// as a dict of (T+1,) / (T+1, 12) arrays.
 #[pyfunction]
-fn mc_fold<'py>(py: Python<'py>, total: Option<Bound<'py, PyDict>>, chunk: Bound<'py, PyDict>) -> PyResult<Bound<'py, PyDict>> {
+fn mc_fold<'py>(
+    py: Python<'py>,
+    total: Option<Bound<'py, PyDict>>,
+    chunk: Bound<'py, PyDict>,
+) -> PyResult<Bound<'py, PyDict>> {
     let get3 = |d: &Bound<'py, PyDict>, k: &str| -> PyResult<PyReadonlyArray3<'py, f64>> {
-        d.get_item(k)?.ok_or_else(|| Error::value("chunk", format!("missing {k:?}")))?.extract().map_err(Into::into)
+        d.get_item(k)?
+            .ok_or_else(|| Error::value("chunk", format!("missing {k:?}")))?
+            .extract()
+            .map_err(Into::into)
     };
-    let cnt: PyReadonlyArray2<'py, u64> =
-        chunk.get_item("count")?.ok_or_else(|| Error::value("chunk", "missing \"count\""))?.extract()?;
-    let (mean, m2, mn, mx) = (get3(&chunk, "mean")?, get3(&chunk, "m2")?, get3(&chunk, "min")?, get3(&chunk, "max")?);
+    let cnt: PyReadonlyArray2<'py, u64> = chunk
+        .get_item("count")?
+        .ok_or_else(|| Error::value("chunk", "missing \"count\""))?
+        .extract()?;
+    let (mean, m2, mn, mx) = (
+        get3(&chunk, "mean")?,
+        get3(&chunk, "m2")?,
+        get3(&chunk, "min")?,
+        get3(&chunk, "max")?,
+    );
     let (nb, len) = (cnt.shape()[0], cnt.shape()[1]);
     for a in [&mean, &m2, &mn, &mx] {
         if a.shape() != [nb, len, 12] {
@@ -141,28 +190,61 @@ fn mc_fold<'py>(py: Python<'py>, total: Option<Bound<'py, PyDict>>, chunk: Bound
     let mut acc = match &total {
         None => Stats::new(len)?,
         Some(t) => {
-            let c: PyReadonlyArray1<'py, u64> =
-                t.get_item("count")?.ok_or_else(|| Error::value("total", "missing \"count\""))?.extract()?;
+            let c: PyReadonlyArray1<'py, u64> = t
+                .get_item("count")?
+                .ok_or_else(|| Error::value("total", "missing \"count\""))?
+                .extract()?;
             let g = |k: &str| -> PyResult<Vec<f64>> {
-                let a: PyReadonlyArray2<'py, f64> =
-                    t.get_item(k)?.ok_or_else(|| Error::value("total", format!("missing {k:?}")))?.extract()?;
+                let a: PyReadonlyArray2<'py, f64> = t
+                    .get_item(k)?
+                    .ok_or_else(|| Error::value("total", format!("missing {k:?}")))?
+                    .extract()?;
                 if a.shape() != [len, 12] {
-                    return Err(Error::value("total", "statistics of a different number of steps").into());
+                    return Err(
+                        Error::value("total", "statistics of a different number of steps").into(),
+                    );
                 }
                 Ok(a.as_array().iter().copied().collect())
             };
-            Stats { len, count: c.as_array().to_vec(), mean: g("mean")?, m2: g("m2")?, min: g("min")?, max: g("max")? }
+            Stats {
+                len,
+                count: c.as_array().to_vec(),
+                mean: g("mean")?,
+                m2: g("m2")?,
+                min: g("min")?,
+                max: g("max")?,
+            }
         }
     };
-    let (c, mean, m2, mn, mx) = (cnt.as_array(), mean.as_array(), m2.as_array(), mn.as_array(), mx.as_array());
+    let (c, mean, m2, mn, mx) = (
+        cnt.as_array(),
+        mean.as_array(),
+        m2.as_array(),
+        mn.as_array(),
+        mx.as_array(),
+    );
     for b in 0..nb {
-        let flat = |a: &numpy::ndarray::ArrayView3<'_, f64>| a.slice(numpy::ndarray::s![b, .., ..]).iter().copied().collect::<Vec<f64>>();
-        let block = Stats { len, count: c.row(b).to_vec(), mean: flat(&mean), m2: flat(&m2), min: flat(&mn), max: flat(&mx) };
+        let flat = |a: &numpy::ndarray::ArrayView3<'_, f64>| {
+            a.slice(numpy::ndarray::s![b, .., ..])
+                .iter()
+                .copied()
+                .collect::<Vec<f64>>()
+        };
+        let block = Stats {
+            len,
+            count: c.row(b).to_vec(),
+            mean: flat(&mean),
+            m2: flat(&m2),
+            min: flat(&mn),
+            max: flat(&mx),
+        };
         acc.merge(&block)?;
     }
     let d = PyDict::new(py);
     d.set_item("count", Array1::from(acc.count).into_pyarray(py))?;
-    let to2 = |v: Vec<f64>| Array2::from_shape_vec((len, 12), v).map_err(|e| Error::Numerical(e.to_string()));
+    let to2 = |v: Vec<f64>| {
+        Array2::from_shape_vec((len, 12), v).map_err(|e| Error::Numerical(e.to_string()))
+    };
     d.set_item("mean", to2(acc.mean)?.into_pyarray(py))?;
     d.set_item("m2", to2(acc.m2)?.into_pyarray(py))?;
     d.set_item("min", to2(acc.min)?.into_pyarray(py))?;

@@ -28,7 +28,15 @@ fn nl_derivative<'py>(
     let plant = Plant::new(&p.to_params()?)?;
     let (xs, us) = (slice("x", &x)?, slice("F", &u)?);
     if xs.len() % 12 != 0 || us.len() % 4 != 0 || xs.len() / 12 != us.len() / 4 {
-        return Err(Error::value("x", format!("states {:?} and inputs {:?} do not pair up", shape(&x), shape(&u))).into());
+        return Err(Error::value(
+            "x",
+            format!(
+                "states {:?} and inputs {:?} do not pair up",
+                shape(&x),
+                shape(&u)
+            ),
+        )
+        .into());
     }
     let n = xs.len() / 12;
     let out = py.detach(|| -> Result<Vec<f64>, Error> {
@@ -36,10 +44,11 @@ fn nl_derivative<'py>(
         for i in 0..n {
             let xi: [f64; 12] = std::array::from_fn(|j| xs[i * 12 + j]);
             let ui: [f64; 4] = std::array::from_fn(|j| us[i * 4 + j]);
-            let d = nonlinear::derivative_checked(&plant, &xi, &ui, wrench).map_err(|e| match e {
-                Error::Value { arg, msg } if n > 1 => Error::value(format!("{arg}[{i}]"), msg),
-                other => other,
-            })?;
+            let d =
+                nonlinear::derivative_checked(&plant, &xi, &ui, wrench).map_err(|e| match e {
+                    Error::Value { arg, msg } if n > 1 => Error::value(format!("{arg}[{i}]"), msg),
+                    other => other,
+                })?;
             out[i * 12..i * 12 + 12].copy_from_slice(&d);
         }
         Ok(out)
@@ -69,13 +78,25 @@ fn nl_propagate<'py>(
     let states = match shape(&x0).len() {
         1 => States::One(xs),
         2 => States::PerRun(xs),
-        k => return Err(Error::value("x0", format!("must be (12,) or (N, 12), got {k} dimensions")).into()),
+        k => {
+            return Err(Error::value(
+                "x0",
+                format!("must be (12,) or (N, 12), got {k} dimensions"),
+            )
+            .into())
+        }
     };
     let inputs = match shape(&u).len() {
         1 => Inputs::Constant(us),
         2 => Inputs::Shared(us),
         3 => Inputs::PerRun(us),
-        k => return Err(Error::value("F", format!("must be (4,), (T, 4) or (N, T, 4), got {k} dimensions")).into()),
+        k => {
+            return Err(Error::value(
+                "F",
+                format!("must be (4,), (T, 4) or (N, T, 4), got {k} dimensions"),
+            )
+            .into())
+        }
     };
     let res = py.detach(|| {
         if full {
@@ -91,14 +112,23 @@ fn nl_propagate<'py>(
     } else {
         d.set_item("x", shaped(py, res.states, &[n, 12])?)?;
     }
-    d.set_item("sat_steps", Array1::from(res.saturated_steps).into_pyarray(py))?;
+    d.set_item(
+        "sat_steps",
+        Array1::from(res.saturated_steps).into_pyarray(py),
+    )?;
     let code = |s: &RunStatus| match s {
         RunStatus::Ok => (0i32, -1i64),
         RunStatus::Singular { step } => (2, *step as i64),
         RunStatus::NonFinite { step } => (3, *step as i64),
     };
-    d.set_item("status", Array1::from_iter(res.status.iter().map(|s| code(s).0)).into_pyarray(py))?;
-    d.set_item("status_step", Array1::from_iter(res.status.iter().map(|s| code(s).1)).into_pyarray(py))?;
+    d.set_item(
+        "status",
+        Array1::from_iter(res.status.iter().map(|s| code(s).0)).into_pyarray(py),
+    )?;
+    d.set_item(
+        "status_step",
+        Array1::from_iter(res.status.iter().map(|s| code(s).1)).into_pyarray(py),
+    )?;
     Ok(d)
 }
 
@@ -112,7 +142,11 @@ fn nl_linearize<'py>(
     wrench: bool,
 ) -> PyResult<(Bound<'py, PyArray2<f64>>, Bound<'py, PyArray2<f64>>)> {
     let q = p.to_params()?;
-    let (a, b) = if wrench { nonlinear::linearize_wrench(&q, &x_eq, &u_eq)? } else { nonlinear::linearize(&q, &x_eq, &u_eq)? };
+    let (a, b) = if wrench {
+        nonlinear::linearize_wrench(&q, &x_eq, &u_eq)?
+    } else {
+        nonlinear::linearize(&q, &x_eq, &u_eq)?
+    };
     Ok((to_numpy(py, &a), to_numpy(py, &b)))
 }
 

@@ -119,16 +119,93 @@ def core(quick):
     print(f"W3 N=100,000 T=1000 peak RSS: {after:.1f} MiB (before the call {before:.1f} MiB; inputs and output are 9.2 MiB each)")
 
 
+def _gain(p, dt):
+    Q, R = qr.default_weights(p)
+    return qr.dlqr(qr.model_6dof(p).discretize(dt), Q, R)[0]
+
+
+def _ref_time(fn, steps, sub_steps):
+    """Time a NumPy baseline on ``sub_steps`` of ``steps`` and scale linearly (its cost per step
+    is constant); returns (seconds for all steps, note)."""
+    if sub_steps >= steps:
+        return best(lambda: fn(steps), 1), ""
+    t = best(lambda: fn(sub_steps), 1)
+    return t * steps / sub_steps, f" (timed on {sub_steps} steps, scaled)"
+
+
+def nonlinear(quick):
+    p = qr.QuadParams.preset("f450")
+    nl = qr.NonlinearQuad(p)
+    rng = np.random.default_rng(2)
+    T, dt = 1000, 2e-3
+    for N in ([1_000, 10_000] if quick else [1_000, 10_000, 100_000]):
+        X0 = rng.normal(scale=0.1, size=(N, 12))
+        F = np.full((T, 4), p.hover_force) * (1 + 0.01 * rng.normal(size=(T, 4)))
+        t2 = best(lambda: nl.propagate(F, X0, dt=dt, threads=2), 3)
+        t1 = best(lambda: nl.propagate(F, X0, dt=dt, threads=1), 3)
+        t_np, note = _ref_time(lambda k: ref.nl_propagate(p, F[:k], X0, dt), T, 100 if N >= 10_000 else T)
+        row(f"NL RK4 N={N:,} T={T} final, 2 threads", t2, t_np, "NumPy vectorized", N * T)
+        row(f"NL RK4 N={N:,} T={T} final, 1 thread", t1, t_np, "NumPy vectorized", N * T)
+
+
+def closedloop(quick):
+    p = qr.QuadParams.preset("crazyflie")  # has a rotor limit: saturation is on
+    K = _gain(p, 2e-3)
+    rng = np.random.default_rng(3)
+    T, dt = 1000, 2e-3
+    for N in ([10_000] if quick else [1_000, 10_000, 100_000]):
+        X0 = np.zeros((N, 12))
+        X0[:, 0:3] = rng.normal(scale=0.3, size=(N, 3))
+        X0[:, 6:9] = rng.normal(scale=0.2, size=(N, 3))
+        t2 = best(lambda: qr.closed_loop(p, K, x0=X0, dt=dt, steps=T, full=False, threads=2), 3)
+        t1 = best(lambda: qr.closed_loop(p, K, x0=X0, dt=dt, steps=T, full=False, threads=1), 3)
+        t_np, _ = _ref_time(lambda k: ref.closed_loop_final(p, K, X0, np.zeros(4), dt, k), T, 100 if N >= 10_000 else T)
+        row(f"CL nonlinear+sat N={N:,} T={T} final, 2 thr", t2, t_np, "NumPy vectorized", N * T)
+        row(f"CL nonlinear+sat N={N:,} T={T} final, 1 thr", t1, t_np, "NumPy vectorized", N * T)
+
+
+def montecarlo(quick):
+    p = qr.QuadParams.preset("f450")
+    T, dt = 1000, 2e-3
+    Ns = [10_000] if quick else [10_000, 100_000]
+    std = [0.5] * 3 + [0.0] * 3 + [0.2] * 3 + [0.0] * 3
+    for plant in ("nonlinear", "linear"):
+        for N in Ns:
+            mc = qr.MonteCarlo(p, plant=plant, dt=dt, steps=T, runs=N, seed=7,
+                               dispersion=qr.Dispersion(mass=0.1, inertia=0.1), initial=qr.InitialState(std=std))
+            t2 = best(lambda: mc.run(threads=2, keep=0), 2)
+            t1 = best(lambda: mc.run(threads=1, keep=0), 1)
+            res = mc.run(keep=0)
+            samples = {k: v for k, v in res.samples.items() if k != "max_rotor_force"}
+            t_np, _ = _ref_time(lambda k: ref.montecarlo(p, mc.K, samples, np.zeros(4), dt, k, plant=plant), T, 50)
+            row(f"MC {plant} N={N:,} T={T}, 2 threads", t2, t_np, "NumPy reference MC", N * T)
+            row(f"MC {plant} N={N:,} T={T}, 1 thread", t1, t_np, "NumPy reference MC", N * T)
+            print(f"   threads 1 -> 2 speed-up: {t1 / t2:.2f}x")
+    N = 100_000 if not quick else 10_000
+    code = f"""
+import resource, numpy as np, quadrs as qr
+p = qr.QuadParams.preset("f450")
+mc = qr.MonteCarlo(p, runs={N}, steps=1000, seed=7, dispersion=qr.Dispersion(mass=0.1, inertia=0.1),
+                   initial=qr.InitialState(std=[0.5]*3+[0]*3+[0.2]*3+[0]*3))
+before = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss
+mc.run(keep=16)
+print(before, resource.getrusage(resource.RUSAGE_SELF).ru_maxrss)
+"""
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True).stdout.split()
+    print(f"MC nonlinear N={N:,} T=1000 peak RSS: {int(out[1]) / 1024:.1f} MiB (process before the run: {int(out[0]) / 1024:.1f} MiB)")
+
+
 def main():
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     ap.add_argument("--quick", action="store_true", help="smaller sizes")
-    ap.add_argument("--only", choices=["core"], nargs="*", help="run only these groups")
+    ap.add_argument("--only", choices=["core", "nonlinear", "closedloop", "montecarlo"], nargs="*",
+                    help="run only these groups")
     ap.add_argument("--json", metavar="FILE", help="also write the rows as JSON")
     args = ap.parse_args()
     print(f"machine: {machine()}")
     print(f"quadrs {qr.__version__}, default threads {qr.get_num_threads()}")
     print(f"{'workload':<46} {'quadrs':>13} {'baseline':>14}  {'(baseline)':<22} {'speed-up':>9}  {'quadrs rate':>18}")
-    groups = {"core": core}
+    groups = {"core": core, "nonlinear": nonlinear, "closedloop": closedloop, "montecarlo": montecarlo}
     for name in args.only or groups:
         groups[name](args.quick)
     if args.json:

@@ -946,3 +946,42 @@ mod tests {
         assert!(closed_loop(&prob, false, None).is_err());
     }
 }
+
+#[cfg(test)]
+mod speed {
+    use super::*;
+    use crate::nonlinear::{propagate, InputKind, Inputs, States};
+
+    #[test]
+    #[ignore]
+    fn closed_loop_vs_open_loop_rate() {
+        let p = QuadParams::preset("f450").unwrap();
+        let plant = Plant::new(&p).unwrap();
+        let k = DMatrix::from_element(4, 12, 0.01);
+        let ctrl = Controller::new(&k, &p, 1).unwrap();
+        let (runs, steps) = (10_000, 300);
+        let x0: Vec<f64> = (0..runs * 12).map(|i| ((i * 37 % 101) as f64 / 101.0 - 0.5) * 0.01).collect();
+        for model in [PlantModel::Nonlinear, PlantModel::Linear] {
+            let prob = Problem {
+                ctrl: &ctrl,
+                model,
+                fleet: Fleet::One(&plant),
+                x0: &x0,
+                runs,
+                setpoint: Setpoint::Fixed(&[0.0; 12]),
+                feedforward: Feedforward::Zero,
+                envelope: Envelope::NONE,
+                dt: 2e-3,
+                steps,
+            };
+            let t = std::time::Instant::now();
+            closed_loop(&prob, false, Some(1)).unwrap();
+            let s = t.elapsed().as_secs_f64();
+            println!("closed loop {model:?}: {:.3e} run-steps/s", (runs * steps) as f64 / s);
+        }
+        let f = [p.hover_force(); 4];
+        let t = std::time::Instant::now();
+        propagate(&plant, States::PerRun(&x0), Inputs::Constant(&f), InputKind::RotorForces, 2e-3, steps, Some(1)).unwrap();
+        println!("open loop: {:.3e} run-steps/s", (runs * steps) as f64 / t.elapsed().as_secs_f64());
+    }
+}

@@ -392,7 +392,7 @@ pub struct Chunk {
     pub fate: Vec<Fate>,
     /// Per run: steps with a rotor saturated.
     pub sat_steps: Vec<u64>,
-    /// Per run: largest max(|φ|, |θ|) seen.
+    /// Per run: largest max(|φ|, |θ|) seen (including the state it was frozen at).
     pub max_tilt: Vec<f64>,
     /// Per run: vehicle parameters used [mass, Ix, Iy, Iz, arm, yaw_coeff, max_rotor_force (inf: none)].
     pub params: Vec<f64>,
@@ -636,7 +636,8 @@ pub fn run_chunk(
                         }
                         fa[r] = out.fate[i];
                         ss[r] = out.sat_steps[i];
-                        mt[r] = tilt[i];
+                        // include the state a run was frozen at (it may be the one that left the envelope)
+                        mt[r] = tilt[i].max(out.x[6].0[i].abs()).max(out.x[7].0[i].abs());
                     }
                 }
                 Ok(stats)

@@ -24,6 +24,7 @@ from .montecarlo import LQR, Dispersion, Disturbance, InitialState, MonteCarlo, 
 from .nonlinear import NonlinearQuad, NonlinearTrajectory, QuadrsWarning, linearize
 from .params import PRESETS, QuadParams, presets
 from .statespace import StateSpace, Trajectory, ctrb, model_3dof, model_6dof, obsv
+from .validity import ValidityResult, validity
 
 __version__: str = _core.__version__
 
@@ -54,6 +55,7 @@ __all__ = [
     "QuadrsWarning",
     "StateSpace",
     "Trajectory",
+    "ValidityResult",
     "__version__",
     "bryson",
     "care",
@@ -72,4 +74,5 @@ __all__ = [
     "paper",
     "presets",
     "set_num_threads",
+    "validity",
 ]

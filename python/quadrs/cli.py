@@ -172,7 +172,10 @@ def _mc_settings(args: argparse.Namespace, parser: argparse.ArgumentParser) -> D
     """Defaults < --config FILE.toml < explicit flags."""
     cfg: Dict[str, Any] = {}
     if args.config:
-        import tomllib
+        if sys.version_info >= (3, 11):
+            import tomllib
+        else:  # pragma: no cover - Python < 3.11
+            import tomli as tomllib
 
         try:
             with open(args.config, "rb") as f:
@@ -309,6 +312,12 @@ def build_parser() -> argparse.ArgumentParser:
     a("--no-progress", action="store_true", default=None, help="no progress bar")
     a("--json", action="store_true", default=None, help="print the metrics as JSON instead of the table")
     mc.set_defaults(func=lambda args: cmd_montecarlo(args, mc))
+
+    from .validity import configure_parser as _validity_parser
+
+    pv = sub.add_parser("validity", help="how far the paper's linear model can be trusted: linear vs nonlinear "
+                                         "over a sweep of tilt amplitudes")
+    _validity_parser(pv)
     return parser
 
 

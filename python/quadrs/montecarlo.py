@@ -376,22 +376,29 @@ class MonteCarlo:
 def _interruptible(fn: Callable[[], Any]) -> Any:
     """Run ``fn`` (which releases the GIL) in a worker thread; Ctrl-C in the main thread cancels it."""
     box: Dict[str, Any] = {}
+    done = threading.Event()
 
     def target() -> None:
         try:
             box["value"] = fn()
         except BaseException as exc:  # re-raised in the caller's thread
             box["error"] = exc
+        finally:
+            done.set()
 
     t = threading.Thread(target=target, name="quadrs-mc", daemon=True)
     t.start()
+    # Wait on an Event, not on t.join(timeout): a join interrupted by KeyboardInterrupt marks the
+    # thread stopped while it still runs (CPython 3.11 bpo-45274), so a later join() would not wait.
     try:
-        while t.is_alive():
-            t.join(0.05)
+        while not done.wait(0.05):
+            pass
     except KeyboardInterrupt:
         _core.mc_cancel()
+        done.wait()
         t.join()
         raise
+    t.join()
     if "error" in box:
         raise box["error"]
     return box["value"]

@@ -512,8 +512,7 @@ class VehicleArrays:
         return self._mixers
 
     def _build_mixers(self):
-        d = self.arm
-        c = self.yaw_coeff
+        d, c = np.broadcast_arrays(self.arm, self.yaw_coeff)
         zero = np.zeros_like(d)
         one = np.ones_like(d)
         if self.layout == "plus":
@@ -1221,9 +1220,11 @@ def montecarlo(p_nom, K, samples, x_ref, dt, steps, plant="nonlinear", control_e
         As :func:`closed_loop`.
     envelope : None or mapping, optional
         None (default): no divergence handling, every run is in every statistic.
-        A mapping with optional keys ``"theta_max"`` (rad) and ``"position_max"`` (m): a run is
-        diverged at the first step ``k`` (including ``k = 0``) whose state is non-finite, has
-        ``|theta| > theta_max`` or any ``|x|, |y|, |z| > position_max``; it is then frozen at
+        A mapping with optional keys ``"theta_max"`` (rad), ``"tilt_max"`` (rad, bounds both
+        ``|phi|`` and ``|theta|`` like ``quadrs.Envelope.max_tilt``) and ``"position_max"`` (m): a
+        run is diverged at the first step ``k`` (including ``k = 0``) whose state is non-finite,
+        has ``|theta| > theta_max``, ``max(|phi|, |theta|) > tilt_max`` or any
+        ``|x|, |y|, |z| > position_max``; it is then frozen at
         that state and excluded from the statistics of steps ``>= k``.
 
     Returns
@@ -1262,6 +1263,8 @@ def montecarlo(p_nom, K, samples, x_ref, dt, steps, plant="nonlinear", control_e
         bad = ~np.all(np.isfinite(X), axis=0)
         if envelope.get("theta_max") is not None:
             bad |= np.abs(X[7]) > envelope["theta_max"]
+        if envelope.get("tilt_max") is not None:  # |phi| and |theta|, as quadrs.Envelope.max_tilt
+            bad |= np.maximum(np.abs(X[6]), np.abs(X[7])) > envelope["tilt_max"]
         if envelope.get("position_max") is not None:
             bad |= np.any(np.abs(X[0:3]) > envelope["position_max"], axis=0)
         return bad

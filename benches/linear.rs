@@ -13,7 +13,9 @@ fn inputs(steps: usize, m: usize) -> Vec<f64> {
     let mut s = 7u64;
     (0..steps * m)
         .map(|_| {
-            s = s.wrapping_mul(6364136223846793005).wrapping_add(1442695040888963407);
+            s = s
+                .wrapping_mul(6364136223846793005)
+                .wrapping_add(1442695040888963407);
             ((s >> 11) as f64 / (1u64 << 53) as f64 - 0.5) * 1e-3
         })
         .collect()
@@ -35,7 +37,13 @@ fn w1_w2(c: &mut Criterion) {
     for (name, sys) in [("W1_discrete_zoh", &zoh), ("W2_rk4", &rk4)] {
         g.bench_function(name, |b| {
             b.iter(|| {
-                let prob = Problem { sys, x0: Start::One(&x0), u: Drive::Shared(&u), runs: 1, steps };
+                let prob = Problem {
+                    sys,
+                    x0: Start::One(&x0),
+                    u: Drive::Shared(&u),
+                    runs: 1,
+                    steps,
+                };
                 black_box(simulate(&prob, None).unwrap())
             })
         });
@@ -59,7 +67,13 @@ fn w3(c: &mut Criterion) {
         for threads in [1usize, 2] {
             g.bench_function(format!("W3_N{runs}_threads{threads}"), |b| {
                 b.iter(|| {
-                    let prob = Problem { sys: &sys, x0: Start::PerRun(&x0), u: Drive::Zero, runs, steps };
+                    let prob = Problem {
+                        sys: &sys,
+                        x0: Start::PerRun(&x0),
+                        u: Drive::Zero,
+                        runs,
+                        steps,
+                    };
                     black_box(propagate(&prob, Some(threads)).unwrap())
                 })
             });

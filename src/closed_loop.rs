@@ -275,6 +275,42 @@ fn axpy<const W: usize>(x: &[V<W>; 12], h: V<W>, k: &[V<W>; 12]) -> [V<W>; 12] {
     y
 }
 
+/// The plant's derivative plus an extra world-frame acceleration, and cos θ (1 for the linear plant).
+#[inline(always)]
+fn derivative_extra<const W: usize>(
+    model: PlantModel,
+    pl: &PlantLanes<W>,
+    s: &[V<W>; 12],
+    w: &[V<W>; 4],
+    acc: &[V<W>; 3],
+) -> ([V<W>; 12], V<W>) {
+    let (mut d, c) = match model {
+        PlantModel::Nonlinear => derivative_lanes(pl, s, w),
+        PlantModel::Linear => (linear_derivative(pl, s, w), V::splat(1.0)),
+    };
+    for j in 0..3 {
+        d[3 + j] = d[3 + j] + acc[j];
+    }
+    (d, c)
+}
+
+/// Mark lanes that are active and outside the envelope as diverged at state index `k`.
+#[inline(always)]
+fn check_envelope<const W: usize>(
+    env: &Envelope,
+    x: &[V<W>; 12],
+    k: usize,
+    active: &mut [bool; W],
+    fate: &mut [Fate; W],
+) {
+    for i in 0..W {
+        if active[i] && env.outside(x, i) {
+            active[i] = false;
+            fate[i] = Fate::Diverged { step: k };
+        }
+    }
+}
+
 /// One RK4 step with an extra world-frame acceleration held over the step (disturbances), for
 /// either plant. Statuses as [`rk4_lanes`].
 #[inline(always)]
@@ -286,21 +322,11 @@ fn rk4_extra<const W: usize>(
     acc: &[V<W>; 3],
     dt: f64,
 ) -> ([V<W>; 12], [StepStatus; W]) {
-    let f = |s: &[V<W>; 12]| -> ([V<W>; 12], V<W>) {
-        let (mut d, c) = match model {
-            PlantModel::Nonlinear => derivative_lanes(pl, s, w),
-            PlantModel::Linear => (linear_derivative(pl, s, w), V::splat(1.0)),
-        };
-        for j in 0..3 {
-            d[3 + j] = d[3 + j] + acc[j];
-        }
-        (d, c)
-    };
     let h2 = V::splat(0.5 * dt);
-    let (k1, c1) = f(x);
-    let (k2, c2) = f(&axpy(x, h2, &k1));
-    let (k3, c3) = f(&axpy(x, h2, &k2));
-    let (k4, c4) = f(&axpy(x, V::splat(dt), &k3));
+    let (k1, c1) = derivative_extra(model, pl, x, w, acc);
+    let (k2, c2) = derivative_extra(model, pl, &axpy(x, h2, &k1), w, acc);
+    let (k3, c3) = derivative_extra(model, pl, &axpy(x, h2, &k2), w, acc);
+    let (k4, c4) = derivative_extra(model, pl, &axpy(x, V::splat(dt), &k3), w, acc);
     let two = V::splat(2.0);
     let dt6 = V::splat(dt / 6.0);
     let mut xn = *x;
@@ -349,15 +375,7 @@ pub(crate) fn fly<const W: usize, O: Observer<W>, D: Disturb<W>>(
     let mut active = [false; W];
     active[..lanes].iter_mut().for_each(|a| *a = true);
     let mut sat_steps = [0u64; W];
-    let check = |x: &[V<W>; 12], k: usize, active: &mut [bool; W], fate: &mut [Fate; W]| {
-        for i in 0..W {
-            if active[i] && env.outside(x, i) {
-                active[i] = false;
-                fate[i] = Fate::Diverged { step: k };
-            }
-        }
-    };
-    check(&x, 0, &mut active, &mut fate);
+    check_envelope(&env, &x, 0, &mut active, &mut fate);
     obs.state(0, &x, &active);
     let per_run_ref: Option<[V<W>; 12]> = match flight.setpoint {
         Setpoint::PerRun(r) => Some(std::array::from_fn(|j| {
@@ -403,14 +421,7 @@ pub(crate) fn fly<const W: usize, O: Observer<W>, D: Disturb<W>>(
                     + V::splat(row[3]) * shifted[3];
                 for i in 0..W {
                     let v = raw.0[i];
-                    let hi = pl.fmax.0[i];
-                    let c = if v < 0.0 {
-                        0.0
-                    } else if v > hi {
-                        hi
-                    } else {
-                        v
-                    };
+                    let c = v.max(0.0).min(pl.fmax.0[i]);
                     sat[rr][i] = c != v;
                     f[rr].0[i] = c;
                 }
@@ -439,28 +450,31 @@ pub(crate) fn fly<const W: usize, O: Observer<W>, D: Disturb<W>>(
                 }
             }
         };
+        let mut take = [false; W];
+        let mut failed = false;
         for i in 0..W {
-            if !active[i] {
-                continue;
+            take[i] = active[i] && code[i] == StepStatus::Ok;
+            failed |= active[i] && code[i] != StepStatus::Ok;
+            sat_steps[i] += (active[i] && any_sat[i]) as u64;
+        }
+        for j in 0..12 {
+            for i in 0..W {
+                x[j].0[i] = if take[i] { xn[j].0[i] } else { x[j].0[i] };
             }
-            sat_steps[i] += any_sat[i] as u64;
-            match code[i] {
-                StepStatus::Ok => {
-                    for j in 0..12 {
-                        x[j].0[i] = xn[j].0[i];
-                    }
-                }
-                StepStatus::Singular => {
+        }
+        if failed {
+            for i in 0..W {
+                if active[i] && code[i] != StepStatus::Ok {
                     active[i] = false;
-                    fate[i] = Fate::Singular { step: k };
-                }
-                StepStatus::NonFinite => {
-                    active[i] = false;
-                    fate[i] = Fate::NonFinite { step: k };
+                    fate[i] = if code[i] == StepStatus::Singular {
+                        Fate::Singular { step: k }
+                    } else {
+                        Fate::NonFinite { step: k }
+                    };
                 }
             }
         }
-        check(&x, k + 1, &mut active, &mut fate);
+        check_envelope(&env, &x, k + 1, &mut active, &mut fate);
         obs.state(k + 1, &x, &active);
     }
     LaneOutcome { x, fate, sat_steps }
@@ -960,7 +974,9 @@ mod speed {
         let k = DMatrix::from_element(4, 12, 0.01);
         let ctrl = Controller::new(&k, &p, 1).unwrap();
         let (runs, steps) = (10_000, 300);
-        let x0: Vec<f64> = (0..runs * 12).map(|i| ((i * 37 % 101) as f64 / 101.0 - 0.5) * 0.01).collect();
+        let x0: Vec<f64> = (0..runs * 12)
+            .map(|i| ((i * 37 % 101) as f64 / 101.0 - 0.5) * 0.01)
+            .collect();
         for model in [PlantModel::Nonlinear, PlantModel::Linear] {
             let prob = Problem {
                 ctrl: &ctrl,
@@ -977,11 +993,26 @@ mod speed {
             let t = std::time::Instant::now();
             closed_loop(&prob, false, Some(1)).unwrap();
             let s = t.elapsed().as_secs_f64();
-            println!("closed loop {model:?}: {:.3e} run-steps/s", (runs * steps) as f64 / s);
+            println!(
+                "closed loop {model:?}: {:.3e} run-steps/s",
+                (runs * steps) as f64 / s
+            );
         }
         let f = [p.hover_force(); 4];
         let t = std::time::Instant::now();
-        propagate(&plant, States::PerRun(&x0), Inputs::Constant(&f), InputKind::RotorForces, 2e-3, steps, Some(1)).unwrap();
-        println!("open loop: {:.3e} run-steps/s", (runs * steps) as f64 / t.elapsed().as_secs_f64());
+        propagate(
+            &plant,
+            States::PerRun(&x0),
+            Inputs::Constant(&f),
+            InputKind::RotorForces,
+            2e-3,
+            steps,
+            Some(1),
+        )
+        .unwrap();
+        println!(
+            "open loop: {:.3e} run-steps/s",
+            (runs * steps) as f64 / t.elapsed().as_secs_f64()
+        );
     }
 }

@@ -116,8 +116,12 @@ impl Envelope {
     fn outside<const W: usize>(&self, x: &[V<W>; 12], i: usize) -> bool {
         let t = self.max_tilt;
         let p = self.max_position;
-        !(x[6].0[i].abs() <= t && x[7].0[i].abs() <= t)
-            || !(x[0].0[i].abs() <= p && x[1].0[i].abs() <= p && x[2].0[i].abs() <= p)
+        let inside = x[6].0[i].abs() <= t
+            && x[7].0[i].abs() <= t
+            && x[0].0[i].abs() <= p
+            && x[1].0[i].abs() <= p
+            && x[2].0[i].abs() <= p;
+        !inside
     }
 }
 

@@ -12,6 +12,9 @@
 //! assert_eq!(s.b[(5, 0)], -1.0 / 0.468);
 //! ```
 #![deny(missing_docs)]
+// Numeric kernels index several arrays with one counter, and NaN-aware comparisons are written
+// as `!(a <= b)` on purpose.
+#![allow(clippy::needless_range_loop, clippy::neg_cmp_op_on_partial_ord)]
 
 pub mod closed_loop;
 pub mod discretize;

@@ -471,7 +471,7 @@ pub fn run_chunk(
     threads: Option<usize>,
 ) -> Result<Chunk> {
     study.validate()?;
-    if start % STAT_BLOCK != 0 {
+    if !start.is_multiple_of(STAT_BLOCK) {
         return Err(Error::value(
             "start",
             format!("a chunk must start at a multiple of {STAT_BLOCK} runs, got {start}"),
@@ -730,7 +730,7 @@ mod tests {
             run_chunk(&s, &none, 0, 1000, Some(2)).unwrap(),
             run_chunk(&s, &none, 1000, 1500, Some(2)).unwrap(),
         ];
-        assert_eq!(fold(&[whole.clone()]), fold(&parts));
+        assert_eq!(fold(std::slice::from_ref(&whole)), fold(&parts));
         assert_eq!(&whole.final_x[..1000 * 12], &parts[0].final_x[..]);
         assert_eq!(&whole.final_x[1000 * 12..], &parts[1].final_x[..]);
         assert_eq!(whole.kept_runs, 3);
@@ -746,7 +746,7 @@ mod tests {
     fn statistics_match_a_direct_computation() {
         let s = study(1200, 0);
         let c = run_chunk(&s, &Samples::default(), 0, 1200, None).unwrap();
-        let st = fold(&[c.clone()]);
+        let st = fold(std::slice::from_ref(&c));
         let n = st.count[50] as usize;
         assert_eq!(n, c.fate.iter().filter(|f| !f.stopped()).count());
         for j in 0..12 {

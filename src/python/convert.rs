@@ -54,7 +54,10 @@ impl PyParams {
     }
 }
 
-/// A 2-D float64 array as a `DMatrix`; `arg` names it in errors.
+/// Two matrices returned to Python.
+pub type Pair<'py> = (Bound<'py, PyArray2<f64>>, Bound<'py, PyArray2<f64>>);
+
+/// A 2-D float64 array as a `DMatrix`.
 pub fn matrix(arr: &PyReadonlyArray2<'_, f64>) -> DMatrix<f64> {
     let a = arr.as_array();
     let (r, c) = a.dim();

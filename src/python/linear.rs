@@ -1,6 +1,6 @@
 //! Bindings of the linear models, discretization and propagation.
 
-use super::convert::{matrix, shape, shaped, slice, to_numpy, PyParams};
+use super::convert::{matrix, shape, shaped, slice, to_numpy, Pair, PyParams};
 use crate::discretize::{discretize, Method};
 use crate::error::Error;
 use crate::integrate::rk4_step_matrices;
@@ -92,7 +92,7 @@ fn rk4_matrices<'py>(
     a: PyReadonlyArray2<'py, f64>,
     b: PyReadonlyArray2<'py, f64>,
     dt: f64,
-) -> PyResult<(Bound<'py, PyArray2<f64>>, Bound<'py, PyArray2<f64>>)> {
+) -> PyResult<Pair<'py>> {
     let (a, b) = (matrix(&a), matrix(&b));
     StateSpace::new(
         a.clone(),

@@ -1,6 +1,6 @@
 //! Bindings of the nonlinear Newton–Euler model.
 
-use super::convert::{shape, shaped, slice, to_numpy, PyParams};
+use super::convert::{shape, shaped, slice, to_numpy, Pair, PyParams};
 use crate::error::Error;
 use crate::nonlinear::{self, InputKind, Inputs, Plant, RunStatus, States};
 use numpy::ndarray::Array1;
@@ -140,7 +140,7 @@ fn nl_linearize<'py>(
     x_eq: [f64; 12],
     u_eq: [f64; 4],
     wrench: bool,
-) -> PyResult<(Bound<'py, PyArray2<f64>>, Bound<'py, PyArray2<f64>>)> {
+) -> PyResult<Pair<'py>> {
     let q = p.to_params()?;
     let (a, b) = if wrench {
         nonlinear::linearize_wrench(&q, &x_eq, &u_eq)?

@@ -1,0 +1,27 @@
+# The few commands a developer repeats. The README's Quick start is the reference for CI.
+.PHONY: build-dev build test test-py test-rs lint bench bench-rs
+
+build-dev:            ## optimized editable build (fast to compile): needs an active virtualenv
+	maturin develop --profile dev-opt
+
+build:                ## the release build, as pip builds it
+	pip install .
+
+test: test-py test-rs ## everything CI runs
+
+test-py:
+	python -m pytest
+
+test-rs:
+	cargo test
+
+lint:
+	cargo fmt --all -- --check
+	cargo clippy --all-targets -- -D warnings
+	cargo clippy --features python --lib -- -D warnings
+
+bench:                ## the Python comparison table (quadrs vs NumPy reference and scipy)
+	python benches/compare.py
+
+bench-rs:             ## criterion benches of the Rust core
+	cargo bench

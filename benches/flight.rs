@@ -3,7 +3,9 @@
 
 use criterion::{criterion_group, criterion_main, Criterion, Throughput};
 use nalgebra::DMatrix;
-use quadrs::closed_loop::{closed_loop, Controller, Envelope, Feedforward, Fleet, PlantModel, Problem, Setpoint};
+use quadrs::closed_loop::{
+    closed_loop, Controller, Envelope, Feedforward, Fleet, PlantModel, Problem, Setpoint,
+};
 use quadrs::discretize::{discretize, Method};
 use quadrs::model::{model_6dof, Inputs as ModelInputs};
 use quadrs::montecarlo::{run_chunk, Dispersion, Kind, Samples, Study};
@@ -16,7 +18,9 @@ fn starts(runs: usize, scale: f64) -> Vec<f64> {
     let mut s = 3u64;
     (0..runs * 12)
         .map(|_| {
-            s = s.wrapping_mul(6364136223846793005).wrapping_add(1442695040888963407);
+            s = s
+                .wrapping_mul(6364136223846793005)
+                .wrapping_add(1442695040888963407);
             ((s >> 11) as f64 / (1u64 << 53) as f64 - 0.5) * scale
         })
         .collect()
@@ -24,7 +28,14 @@ fn starts(runs: usize, scale: f64) -> Vec<f64> {
 
 fn gain(p: &QuadParams, dt: f64) -> DMatrix<f64> {
     let d = discretize(&model_6dof(p, ModelInputs::Wrench), dt, Method::Zoh).unwrap();
-    dlqr(&d.a, &d.b, &DMatrix::identity(12, 12), &DMatrix::identity(4, 4)).unwrap().k
+    dlqr(
+        &d.a,
+        &d.b,
+        &DMatrix::identity(12, 12),
+        &DMatrix::identity(4, 4),
+    )
+    .unwrap()
+    .k
 }
 
 fn nonlinear(c: &mut Criterion) {
@@ -40,8 +51,16 @@ fn nonlinear(c: &mut Criterion) {
         g.bench_function(format!("propagate_threads{threads}"), |b| {
             b.iter(|| {
                 black_box(
-                    propagate(&plant, States::PerRun(&x0), Inputs::Constant(&f), InputKind::RotorForces, 2e-3, steps, Some(threads))
-                        .unwrap(),
+                    propagate(
+                        &plant,
+                        States::PerRun(&x0),
+                        Inputs::Constant(&f),
+                        InputKind::RotorForces,
+                        2e-3,
+                        steps,
+                        Some(threads),
+                    )
+                    .unwrap(),
                 )
             })
         });
@@ -102,17 +121,31 @@ fn montecarlo(c: &mut Criterion) {
             steps,
             runs,
             seed: 7,
-            dispersion: Dispersion { mass: 0.1, inertia: 0.1, arm: 0.0, yaw_coeff: 0.0, max_rotor_force: 0.0, kind: Kind::Uniform },
+            dispersion: Dispersion {
+                mass: 0.1,
+                inertia: 0.1,
+                arm: 0.0,
+                yaw_coeff: 0.0,
+                max_rotor_force: 0.0,
+                kind: Kind::Uniform,
+            },
             x0_mean: [0.0; 12],
             x0_std: std,
             force_std: 0.0,
             torque_std: 0.0,
-            envelope: Envelope { max_tilt: 1.4, max_position: 1000.0 },
+            envelope: Envelope {
+                max_tilt: 1.4,
+                max_position: 1000.0,
+            },
             keep: 0,
         };
         for threads in [1usize, 2] {
             g.bench_function(format!("{model:?}_threads{threads}"), |b| {
-                b.iter(|| black_box(run_chunk(&study, &Samples::default(), 0, runs, Some(threads)).unwrap()))
+                b.iter(|| {
+                    black_box(
+                        run_chunk(&study, &Samples::default(), 0, runs, Some(threads)).unwrap(),
+                    )
+                })
             });
         }
     }

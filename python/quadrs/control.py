@@ -198,6 +198,23 @@ def _setpoint(reference: Any, steps: int, runs: Optional[int]) -> Tuple[np.ndarr
     return np.ascontiguousarray(r[:, 0, :]), True
 
 
+_FLEET_WIDTH = {"mass": 1, "inertia": 3, "arm": 1, "yaw_coeff": 1, "g": 1, "max_rotor_force": 1}
+
+
+def _fleet_size(p_true: Any) -> Optional[int]:
+    """Number of vehicles a per-run ``p_true`` (list or dict) describes, None if it is shared or
+    cannot tell (then :func:`_fleet` reports the problem)."""
+    if p_true is None or isinstance(p_true, QuadParams):
+        return None
+    if isinstance(p_true, dict):
+        sizes = {np.size(v) // _FLEET_WIDTH[k] for k, v in p_true.items() if k in _FLEET_WIDTH}
+        return sizes.pop() if len(sizes) == 1 else None
+    try:
+        return len(p_true)
+    except TypeError:
+        return None
+
+
 def _fleet(p_true: Any, nominal: QuadParams, runs: int) -> Optional[np.ndarray]:
     """Per-run parameter table (N, 8) [m, Ix, Iy, Iz, d, c, g, Fmax] or None (nominal)."""
     if p_true is None:
@@ -265,7 +282,8 @@ def closed_loop(
         Control period in plant steps (zero-order hold in between).
     p_true : QuadParams, list of N QuadParams, or dict of per-run arrays, optional
         The vehicle(s) actually flown (mass, inertia, arm, yaw_coeff, g, max_rotor_force);
-        default: the nominal one.
+        default: the nominal one. A list or dict of N vehicles with a single ``x0`` flies all
+        N from that initial state.
     feedforward : (4,) or (T, 4), optional
         Added to U.
     envelope : Envelope, optional
@@ -291,6 +309,11 @@ def closed_loop(
     ref, per_run = _setpoint(reference, steps, x0a.shape[0] if batch else None)
     if per_run and not batch:
         x0a = np.broadcast_to(x0a, (ref.shape[0], 12))
+        batch = True
+    fleet = _fleet_size(p_true)
+    if not batch and fleet is not None and fleet > 0:
+        # one initial state, N vehicles: every vehicle starts from it (like per-run setpoints)
+        x0a = np.broadcast_to(x0a, (fleet, 12))
         batch = True
     X0 = np.ascontiguousarray(np.atleast_2d(x0a))
     runs = X0.shape[0]

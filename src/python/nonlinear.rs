@@ -4,7 +4,7 @@ use super::convert::{shape, shaped, slice, to_numpy, Pair, PyParams};
 use crate::error::Error;
 use crate::nonlinear::{self, InputKind, Inputs, Plant, RunStatus, States};
 use numpy::ndarray::Array1;
-use numpy::{IntoPyArray, PyArray2, PyArrayDyn, PyReadonlyArrayDyn};
+use numpy::{IntoPyArray, PyArrayDyn, PyReadonlyArrayDyn};
 use pyo3::prelude::*;
 use pyo3::types::PyDict;
 

@@ -120,16 +120,50 @@ pub fn checked_len(what: &str, dims: &[usize]) -> Result<usize> {
 
 /// Allocate a zeroed `Vec<f64>` of `dims` elements, reporting failure as [`Error::Memory`]
 /// instead of aborting.
+///
+/// The memory comes zeroed from the allocator (fresh pages are not written twice), and on Linux
+/// a large buffer is advised to use transparent huge pages, so that filling a result of
+/// hundreds of megabytes costs a few page faults instead of tens of thousands.
 pub fn alloc_f64(what: &str, dims: &[usize]) -> Result<Vec<f64>> {
     let n = checked_len(what, dims)?;
-    let mut v: Vec<f64> = Vec::new();
-    v.try_reserve_exact(n).map_err(|_| Error::Memory {
+    if n == 0 {
+        return Ok(Vec::new());
+    }
+    let fail = || Error::Memory {
         what: what.into(),
         bytes: Some(n as u128 * 8),
-    })?;
-    v.resize(n, 0.0);
-    Ok(v)
+    };
+    let layout = std::alloc::Layout::array::<f64>(n).map_err(|_| fail())?;
+    // SAFETY: the layout has a non-zero size (n > 0).
+    let ptr = unsafe { std::alloc::alloc_zeroed(layout) } as *mut f64;
+    if ptr.is_null() {
+        return Err(fail());
+    }
+    advise_huge_pages(ptr as *mut u8, layout.size());
+    // SAFETY: `ptr` was allocated by the global allocator with the layout of `n` f64 (the one
+    // `Vec<f64>` uses for capacity n), and all its bytes are zero, a valid f64 (0.0).
+    Ok(unsafe { Vec::from_raw_parts(ptr, n, n) })
 }
+
+#[cfg(target_os = "linux")]
+fn advise_huge_pages(ptr: *mut u8, len: usize) {
+    const HUGE: usize = 2 << 20;
+    if len < 4 * HUGE {
+        return;
+    }
+    let start = (ptr as usize + 4095) & !4095;
+    let end = (ptr as usize + len) & !4095;
+    if end > start {
+        // SAFETY: [start, end) lies inside the allocation just made; MADV_HUGEPAGE only changes
+        // how the kernel backs those pages, never their contents. A failure is harmless.
+        unsafe {
+            libc::madvise(start as *mut libc::c_void, end - start, libc::MADV_HUGEPAGE);
+        }
+    }
+}
+
+#[cfg(not(target_os = "linux"))]
+fn advise_huge_pages(_: *mut u8, _: usize) {}
 
 #[cfg(test)]
 mod tests {

@@ -521,7 +521,12 @@ pub fn run_chunk(
         threads::install(threads, || {
             (0..count)
                 .into_par_iter()
-                .map(|l| draw_run(study, samples, start + l, l))
+                .map(|l| {
+                    if CANCEL.load(Ordering::Relaxed) {
+                        return Err(Error::Interrupted);
+                    }
+                    draw_run(study, samples, start + l, l)
+                })
                 .collect()
         })?;
     let mut plants = Vec::with_capacity(count);

@@ -16,7 +16,8 @@
 
 use crate::error::{all_finite, alloc_f64, checked_len, positive, Error, Result};
 use crate::nonlinear::{
-    derivative_lanes, mix_lanes, rk4_lanes, Plant, PlantLanes, StepStatus, LANES, SINGULAR_COS, V,
+    derivative_lanes, mix_lanes, rk4_lanes, sincos_lanes, step_status, Plant, PlantLanes,
+    StepStatus, LANES, V,
 };
 use crate::params::QuadParams;
 use crate::threads;
@@ -334,29 +335,18 @@ fn rk4_extra<const W: usize>(
     let two = V::splat(2.0);
     let dt6 = V::splat(dt / 6.0);
     let mut xn = *x;
+    let mut fin = [0.0; W];
     for j in 0..12 {
         xn[j] = x[j] + dt6 * (((k1[j] + two * k2[j]) + two * k3[j]) + k4[j]);
-    }
-    let mut status = [StepStatus::Ok; W];
-    for (i, st) in status.iter_mut().enumerate() {
-        let mut singular = false;
-        if model == PlantModel::Nonlinear {
-            let c5 = xn[7].0[i].cos();
-            let pos = c1.0[i] > 0.0;
-            for c in [c1.0[i], c2.0[i], c3.0[i], c4.0[i], c5] {
-                singular |= !(c.abs() >= SINGULAR_COS) || (c > 0.0) != pos;
-            }
+        for i in 0..W {
+            fin[i] += xn[j].0[i] * 0.0; // 0 when finite, NaN otherwise
         }
-        let finite = xn.iter().all(|v| v.0[i].is_finite());
-        *st = if singular {
-            StepStatus::Singular
-        } else if !finite {
-            StepStatus::NonFinite
-        } else {
-            StepStatus::Ok
-        };
     }
-    (xn, status)
+    let c5 = match model {
+        PlantModel::Nonlinear => sincos_lanes(xn[7]).1,
+        PlantModel::Linear => V::splat(1.0),
+    };
+    (xn, step_status(&[c1, c2, c3, c4, c5], &fin))
 }
 
 /// Fly one block of up to `W` runs from `x` for `flight.steps` steps.

@@ -441,9 +441,17 @@ pub fn rk4_lanes<const W: usize>(
         }
     }
     let (_, c5) = sincos_lanes(xn[7]);
-    // Regular: every |cos θ| ≥ SINGULAR_COS (false for NaN) and all with the sign of c1.
+    (xn, step_status(&[c1, c2, c3, c4, c5], &fin))
+}
+
+/// Status of an RK4 step per lane from the cos θ of its four stages and of the new state, and
+/// `fin` (0 where the new state is finite, NaN elsewhere). Singular: some |cos θ| below
+/// [`SINGULAR_COS`] (or NaN), or a sign change of cos θ within the step (θ crossed ±π/2).
+#[inline(always)]
+pub(crate) fn step_status<const W: usize>(cos: &[V<W>; 5], fin: &[f64; W]) -> [StepStatus; W] {
+    let c1 = cos[0];
     let mut regular = [true; W];
-    for c in [c1, c2, c3, c4, c5] {
+    for c in cos {
         for i in 0..W {
             regular[i] &= (c.0[i].abs() >= SINGULAR_COS) & (c1.0[i] * c.0[i] > 0.0);
         }
@@ -458,7 +466,7 @@ pub fn rk4_lanes<const W: usize>(
             StepStatus::Ok
         };
     }
-    (xn, status)
+    status
 }
 
 // ---------------------------------------------------------------------------------------------

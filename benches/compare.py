@@ -86,14 +86,15 @@ def core(quick):
 
     # W1: one discrete run, all states.
     t_rust = best(lambda: d.simulate(u, x0), 5)
-    t_ref = best(lambda: ref.dsim(d.A, d.B, u, x0), 1)
+    sub = min(T, 200_000)
+    t_ref, _ = _ref_time(lambda k: ref.dsim(d.A, d.B, u[:k], x0), T, sub)
     row(f"W1 discrete 6DOF, T={T:,}, all states", t_rust, t_ref, "NumPy reference loop", T)
-    t_dlsim = best(lambda: scipy.signal.dlsim((d.A, d.B, d.C, d.D, d.dt), u, x0=x0), 1)
+    t_dlsim, _ = _ref_time(lambda k: scipy.signal.dlsim((d.A, d.B, d.C, d.D, d.dt), u[:k], x0=x0), T, sub)
     row(f"W1 discrete 6DOF, T={T:,}, all states", t_rust, t_dlsim, "scipy.signal.dlsim", T)
 
     # W2: one RK4 run, all states.
     t_rust = best(lambda: s6.simulate(u, x0, dt=1e-3, method="rk4"), 5)
-    t_ref = best(lambda: ref.rk4(s6.A, s6.B, u, x0, 1e-3), 1)
+    t_ref, _ = _ref_time(lambda k: ref.rk4(s6.A, s6.B, u[:k], x0, 1e-3), T, min(T, 50_000))
     row(f"W2 RK4 6DOF, T={T:,}, all states", t_rust, t_ref, "NumPy reference RK4", T)
 
     # W3: closed-loop batch, final states only.
@@ -111,8 +112,10 @@ def core(quick):
         reps = 5 if N <= 100_000 else 2
         t1 = best(lambda: cl.propagate(None, X0, steps=steps, threads=1), reps)
         t2 = best(lambda: cl.propagate(None, X0, steps=steps, threads=2), reps)
-        if N <= 100_000 or not quick:
-            t_np = best(lambda: ref.propagate_batch_closed(Acl, X0, steps), 1 if N >= 100_000 else 3)
+        if N >= 100_000:
+            t_np, _ = _ref_time(lambda k: ref.propagate_batch_closed(Acl, X0, k), steps, 100)
+        else:
+            t_np = best(lambda: ref.propagate_batch_closed(Acl, X0, steps), 3)
         row(f"W3 closed loop N={N:,} T={steps} final, 2 threads", t2, t_np, "NumPy X @ Acl.T", N * steps)
         row(f"W3 closed loop N={N:,} T={steps} final, 1 thread", t1, t_np, "NumPy X @ Acl.T", N * steps)
     before, after = peak_rss_w3(100_000, steps)
@@ -181,6 +184,12 @@ def montecarlo(quick):
             row(f"MC {plant} N={N:,} T={T}, 2 threads", t2, t_np, "NumPy reference MC", N * T)
             row(f"MC {plant} N={N:,} T={T}, 1 thread", t1, t_np, "NumPy reference MC", N * T)
             print(f"   threads 1 -> 2 speed-up: {t1 / t2:.2f}x")
+    # Scaling with the number of steps (N = 10,000, nonlinear, 2 threads).
+    for T2 in ([250, 2000] if not quick else [250]):
+        mc = qr.MonteCarlo(p, dt=dt, steps=T2, runs=10_000, seed=7,
+                           dispersion=qr.Dispersion(mass=0.1, inertia=0.1), initial=qr.InitialState(std=std))
+        t2 = best(lambda: mc.run(threads=2, keep=0), 2)
+        print(f"MC nonlinear N=10,000 T={T2:,}: {t2 * 1e3:.1f} ms, {10_000 * T2 / t2:.3g} run-steps/s")
     N = 100_000 if not quick else 10_000
     code = f"""
 import resource, numpy as np, quadrs as qr

@@ -574,13 +574,21 @@ def test_interrupt_in_process_leaves_nothing_running():
     before = small.run(keep=2)
     big = qr.MonteCarlo(F450, runs=1_000_000, steps=1000, seed=2, dispersion=qr.Dispersion(mass=0.1),
                         initial=qr.InitialState(std=SPREAD))
+    # A process started in the background by a non-interactive shell (as CI may be) inherits
+    # SIGINT ignored, and then Python installs no handler that interrupt_main could trigger:
+    # install the default one for this test, as an interactive session has it.
+    old_handler = signal.signal(signal.SIGINT, signal.default_int_handler)
     timer = threading.Timer(0.4, _thread.interrupt_main)
-    timer.start()
-    t0 = time.monotonic()
-    with pytest.raises(KeyboardInterrupt):
-        big.run(threads=2, keep_final=False)
-    assert time.monotonic() - t0 < 0.4 + 0.5 + 0.5
-    timer.join()
+    try:
+        timer.start()
+        t0 = time.monotonic()
+        with pytest.raises(KeyboardInterrupt):
+            big.run(threads=2, keep_final=False)
+        assert time.monotonic() - t0 < 0.4 + 0.5 + 0.5
+        timer.join()
+    finally:
+        timer.cancel()
+        signal.signal(signal.SIGINT, old_handler)
     assert not [t for t in threading.enumerate() if t.name.startswith("quadrs")]
     cpu = time.process_time()
     time.sleep(0.5)

@@ -87,6 +87,13 @@ pub fn positive(arg: &str, value: f64) -> Result<f64> {
 
 /// Check that every element of `values` is finite.
 pub fn all_finite(arg: &str, values: &[f64]) -> Result<()> {
+    // Branch-free pass first (x · 0 is 0 for finite x and NaN otherwise), the search only on failure.
+    let clean = values
+        .chunks(256)
+        .all(|c| c.iter().fold(0.0, |a, v| a + v * 0.0) == 0.0);
+    if clean {
+        return Ok(());
+    }
     match values.iter().position(|v| !v.is_finite()) {
         None => Ok(()),
         Some(i) => Err(Error::value(

@@ -26,6 +26,7 @@ pub mod nonlinear;
 pub mod params;
 pub mod propagate;
 pub mod riccati;
+pub mod simd;
 pub mod threads;
 
 #[cfg(feature = "python")]

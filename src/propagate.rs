@@ -9,9 +9,11 @@
 //!   spread over the threads with rayon;
 //! * the common sizes (n = 12 or 6, m = 4 or 0) get kernels specialized at compile time, and
 //!   AVX-512/AVX2 versions are picked at run time;
-//! * every state element is summed in the same order everywhere, Φ[i,0] x[0] + … + Φ[i,n-1]
-//!   x[n-1] + Γ[i,0] u[0] + … (no fused multiply-add), so run r gives the same bits alone,
-//!   inside any batch, at any position and for any thread count.
+//! * every state element is summed in the same order everywhere (no fused multiply-add): with
+//!   z = [x; u] and c = [Φ[i,:], Γ[i,:]], four partial sums p_r = Σ_{j ≡ r (mod 4)} c_j z_j
+//!   (j ascending, each starting from 0), then (p0 + p1) + (p2 + p3). Four independent chains
+//!   keep the one-run kernel from waiting on a single chain of additions, and run r gives the
+//!   same bits alone, inside any batch, at any position and for any thread count.
 
 use crate::error::{all_finite, alloc_f64, checked_len, Error, Result};
 use crate::threads;
@@ -216,7 +218,11 @@ fn run_all(
 
 // ---- one run ---------------------------------------------------------------------------------
 
+/// Largest n whose partial sums live on the stack (larger systems use a heap scratch).
+const SMALL: usize = 16;
+
 #[inline(always)]
+#[allow(clippy::too_many_arguments)]
 fn step1(
     n: usize,
     m: usize,
@@ -224,18 +230,17 @@ fn step1(
     gam_cm: &[f64],
     x: &[f64],
     u: Option<&[f64]>,
+    acc: &mut [f64],
     out: &mut [f64],
 ) {
-    let (x, out, phi_cm) = (&x[..n], &mut out[..n], &phi_cm[..n * n]);
-    let x0 = x[0];
-    for i in 0..n {
-        out[i] = phi_cm[i] * x0;
-    }
-    for j in 1..n {
+    let (x, out, phi_cm, acc) = (&x[..n], &mut out[..n], &phi_cm[..n * n], &mut acc[..4 * n]);
+    acc.fill(0.0);
+    for j in 0..n {
         let xj = x[j];
         let col = &phi_cm[j * n..(j + 1) * n];
+        let a = &mut acc[(j & 3) * n..((j & 3) + 1) * n];
         for i in 0..n {
-            out[i] += col[i] * xj;
+            a[i] += col[i] * xj;
         }
     }
     if let Some(u) = u {
@@ -243,10 +248,15 @@ fn step1(
         for k in 0..m {
             let uk = u[k];
             let col = &gam_cm[k * n..(k + 1) * n];
+            let r = (n + k) & 3;
+            let a = &mut acc[r * n..(r + 1) * n];
             for i in 0..n {
-                out[i] += col[i] * uk;
+                a[i] += col[i] * uk;
             }
         }
+    }
+    for i in 0..n {
+        out[i] = (acc[i] + acc[n + i]) + (acc[2 * n + i] + acc[3 * n + i]);
     }
 }
 
@@ -254,17 +264,25 @@ fn step1(
 fn single_impl(n: usize, m: usize, prob: &Problem, out: &mut [f64], all: bool) {
     let sys = prob.sys;
     let (phi, gam) = (&sys.phi_cm[..], &sys.gam_cm[..]);
+    let mut small = [0.0f64; 4 * SMALL];
+    let mut large = Vec::new();
+    let acc: &mut [f64] = if n <= SMALL {
+        &mut small
+    } else {
+        large.resize(4 * n, 0.0);
+        &mut large
+    };
     if all {
         out[..n].copy_from_slice(prob.start(0));
         for k in 0..prob.steps {
             let (done, rest) = out.split_at_mut((k + 1) * n);
-            step1(n, m, phi, gam, &done[k * n..], prob.input(0, k), rest);
+            step1(n, m, phi, gam, &done[k * n..], prob.input(0, k), acc, rest);
         }
     } else {
         let mut a = prob.start(0).to_vec();
         let mut b = vec![0.0; n];
         for k in 0..prob.steps {
-            step1(n, m, phi, gam, &a, prob.input(0, k), &mut b);
+            step1(n, m, phi, gam, &a, prob.input(0, k), acc, &mut b);
             std::mem::swap(&mut a, &mut b);
         }
         out[..n].copy_from_slice(&a);
@@ -286,27 +304,28 @@ fn step_lanes(
     let (x, out) = (&x[..n * LANES], &mut out[..n * LANES]);
     for i in 0..n {
         let row = &phi_rm[i * n..(i + 1) * n];
-        let mut acc = [0.0f64; LANES];
-        let a0 = row[0];
-        for l in 0..LANES {
-            acc[l] = a0 * x[l];
-        }
-        for j in 1..n {
+        let mut acc = [[0.0f64; LANES]; 4];
+        for j in 0..n {
             let a = row[j];
             let xj = &x[j * LANES..(j + 1) * LANES];
+            let p = &mut acc[j & 3];
             for l in 0..LANES {
-                acc[l] += a * xj[l];
+                p[l] += a * xj[l];
             }
         }
         let g = &gam_rm[i * m..(i + 1) * m];
         for k in 0..m {
             let b = g[k];
             let uk = &u[k * LANES..(k + 1) * LANES];
+            let p = &mut acc[(n + k) & 3];
             for l in 0..LANES {
-                acc[l] += b * uk[l];
+                p[l] += b * uk[l];
             }
         }
-        out[i * LANES..(i + 1) * LANES].copy_from_slice(&acc);
+        let o = &mut out[i * LANES..(i + 1) * LANES];
+        for l in 0..LANES {
+            o[l] = (acc[0][l] + acc[1][l]) + (acc[2][l] + acc[3][l]);
+        }
     }
 }
 
@@ -394,8 +413,11 @@ fn block_dispatch(prob: &Problem, first: usize, count: usize, out: &mut [f64], a
 
 /// Generate a function that runs `$inner` compiled for wider vector units when the CPU has them.
 /// The arithmetic is the same (no FMA), so every version gives the same bits.
+/// `$widest` caps the level: the one-run kernel is a chain of dependent steps, and there
+/// AVX-512's wider registers cost more in lane shuffles than they save (measured: W1 27 ms with
+/// AVX2, 40 ms with AVX-512).
 macro_rules! multiversion {
-    ($name:ident, $inner:ident, ($($arg:ident: $ty:ty),*)) => {
+    ($name:ident, $inner:ident, $widest:expr, ($($arg:ident: $ty:ty),*)) => {
         fn $name($($arg: $ty),*) {
             #[cfg(target_arch = "x86_64")]
             {
@@ -403,13 +425,14 @@ macro_rules! multiversion {
                 unsafe fn avx512($($arg: $ty),*) { $inner($($arg),*) }
                 #[target_feature(enable = "avx2")]
                 unsafe fn avx2($($arg: $ty),*) { $inner($($arg),*) }
-                if std::arch::is_x86_feature_detected!("avx512f") {
-                    // SAFETY: the CPU supports AVX-512F (checked just above).
-                    return unsafe { avx512($($arg),*) };
-                }
-                if std::arch::is_x86_feature_detected!("avx2") {
-                    // SAFETY: the CPU supports AVX2 (checked just above).
-                    return unsafe { avx2($($arg),*) };
+                let level = crate::simd::simd_level();
+                let level = if level == crate::simd::Simd::Avx512 { $widest } else { level };
+                match level {
+                    // SAFETY: simd_level() checked that the CPU supports AVX-512F.
+                    crate::simd::Simd::Avx512 => return unsafe { avx512($($arg),*) },
+                    // SAFETY: simd_level() checked that the CPU supports AVX2.
+                    crate::simd::Simd::Avx2 => return unsafe { avx2($($arg),*) },
+                    crate::simd::Simd::Base => {}
                 }
             }
             $inner($($arg),*)
@@ -417,8 +440,13 @@ macro_rules! multiversion {
     };
 }
 
-multiversion!(single, single_dispatch, (prob: &Problem, out: &mut [f64], all: bool));
-multiversion!(block, block_dispatch, (prob: &Problem, first: usize, count: usize, out: &mut [f64], all: bool));
+multiversion!(single, single_dispatch, crate::simd::Simd::Avx2, (prob: &Problem, out: &mut [f64], all: bool));
+multiversion!(
+    block,
+    block_dispatch,
+    crate::simd::Simd::Avx512,
+    (prob: &Problem, first: usize, count: usize, out: &mut [f64], all: bool)
+);
 
 #[cfg(test)]
 mod tests {
@@ -452,14 +480,14 @@ mod tests {
         for k in 0..steps {
             let xn: Vec<f64> = (0..n)
                 .map(|i| {
-                    let mut acc = sys.phi_rm[i * n] * x[0];
-                    for j in 1..n {
-                        acc += sys.phi_rm[i * n + j] * x[j];
+                    let mut p = [0.0; 4];
+                    for j in 0..n {
+                        p[j % 4] += sys.phi_rm[i * n + j] * x[j];
                     }
                     for q in 0..m {
-                        acc += sys.gam_rm[i * m + q] * u[k * m + q];
+                        p[(n + q) % 4] += sys.gam_rm[i * m + q] * u[k * m + q];
                     }
-                    acc
+                    (p[0] + p[1]) + (p[2] + p[3])
                 })
                 .collect();
             x = xn;

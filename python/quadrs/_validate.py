@@ -28,7 +28,8 @@ def as_float_array(name: str, value: Any, ndims: Sequence[int]) -> np.ndarray:
     if arr.ndim not in ndims:
         want = " or ".join(f"{d}-D" for d in ndims)
         raise ValueError(f"{name}: must be {want}, got shape {arr.shape}")
-    if not np.all(np.isfinite(arr)):
+    # Fast path: a sum of finite numbers is finite unless it overflows; only then look closer.
+    if arr.size and not np.isfinite(np.add.reduce(arr, axis=None)) and not np.all(np.isfinite(arr)):
         bad = np.argwhere(~np.isfinite(arr))[0]
         raise ValueError(f"{name}: must be finite; entry {tuple(int(i) for i in bad)} is {arr[tuple(bad)]}")
     return arr

@@ -315,7 +315,9 @@ class StateSpace:
         x = _core.propagate_linear(phi, gam, x0a, ua, T, runs, True, _threads(threads))
         if not batch:
             x = x[0]
-        return Trajectory(np.arange(T + 1) * h, x, u_shown, self._C, self._D)
+        t = np.arange(T + 1, dtype=np.float64)
+        t *= h
+        return Trajectory(t, x, u_shown, self._C, self._D)
 
     def propagate(
         self,

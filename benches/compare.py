@@ -58,21 +58,34 @@ def row(name, t_rust, t_base, base_name, steps):
           flush=True)
 
 
+_PEAK = """
+def _status(key):
+    with open("/proc/self/status") as f:
+        for line in f:
+            if line.startswith(key):
+                return int(line.split()[1]) / 1024
+def reset_peak():
+    with open("/proc/self/clear_refs", "w") as f:  # resets VmHWM (the peak RSS) on Linux
+        f.write("5")
+"""
+
+
+def _peak_rss(setup, call):
+    """(RSS before the call, peak RSS during it) in MiB, in a fresh process (Linux)."""
+    code = _PEAK + setup + "\nreset_peak()\nbefore = _status('VmRSS')\n" + call + "\nprint(before, _status('VmHWM'))\n"
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True).stdout.split()
+    return float(out[0]), float(out[1])
+
+
 def peak_rss_w3(runs, steps):
-    code = f"""
-import resource, numpy as np, quadrs as qr
-p = qr.QuadParams.preset("f450")
-d = qr.model_6dof(p).discretize(2e-3)
+    setup = f"""
+import numpy as np, quadrs as qr
+d = qr.model_6dof(qr.QuadParams.preset("f450")).discretize(2e-3)
 X0 = np.random.default_rng(0).normal(size=({runs}, 12))
 Acl = qr.StateSpace(d.A * 0.999, np.zeros((12, 0)), dt=2e-3)
 Acl.propagate(None, X0[:10], steps=2)
-before = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss
-Acl.propagate(None, X0, steps={steps})
-after = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss
-print(before, after)
 """
-    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True).stdout.split()
-    return int(out[0]) / 1024, int(out[1]) / 1024
+    return _peak_rss(setup, f"Acl.propagate(None, X0, steps={steps})")
 
 
 def core(quick):
@@ -118,8 +131,9 @@ def core(quick):
             t_np = best(lambda: ref.propagate_batch_closed(Acl, X0, steps), 3)
         row(f"W3 closed loop N={N:,} T={steps} final, 2 threads", t2, t_np, "NumPy X @ Acl.T", N * steps)
         row(f"W3 closed loop N={N:,} T={steps} final, 1 thread", t1, t_np, "NumPy X @ Acl.T", N * steps)
-    before, after = peak_rss_w3(100_000, steps)
-    print(f"W3 N=100,000 T=1000 peak RSS: {after:.1f} MiB (before the call {before:.1f} MiB; inputs and output are 9.2 MiB each)")
+    before, peak = peak_rss_w3(100_000, steps)
+    print(f"W3 N=100,000 T=1000: RSS {before:.1f} MiB before the call, peak {peak:.1f} MiB during it "
+          f"(x0 and the result are 9.2 MiB each; O(N T n) would be {100_000 * 1001 * 12 * 8 / 2**30:.1f} GiB)")
 
 
 def _gain(p, dt):
@@ -191,17 +205,15 @@ def montecarlo(quick):
         t2 = best(lambda: mc.run(threads=2, keep=0), 2)
         print(f"MC nonlinear N=10,000 T={T2:,}: {t2 * 1e3:.1f} ms, {10_000 * T2 / t2:.3g} run-steps/s")
     N = 100_000 if not quick else 10_000
-    code = f"""
-import resource, numpy as np, quadrs as qr
-p = qr.QuadParams.preset("f450")
-mc = qr.MonteCarlo(p, runs={N}, steps=1000, seed=7, dispersion=qr.Dispersion(mass=0.1, inertia=0.1),
+    setup = f"""
+import numpy as np, quadrs as qr
+mc = qr.MonteCarlo(qr.QuadParams.preset("f450"), runs={N}, steps=1000, seed=7,
+                   dispersion=qr.Dispersion(mass=0.1, inertia=0.1),
                    initial=qr.InitialState(std=[0.5]*3+[0]*3+[0.2]*3+[0]*3))
-before = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss
-mc.run(keep=16)
-print(before, resource.getrusage(resource.RUSAGE_SELF).ru_maxrss)
 """
-    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True).stdout.split()
-    print(f"MC nonlinear N={N:,} T=1000 peak RSS: {int(out[1]) / 1024:.1f} MiB (process before the run: {int(out[0]) / 1024:.1f} MiB)")
+    before, peak = _peak_rss(setup, "mc.run(keep=16)")
+    print(f"MC nonlinear N={N:,} T=1000 keep=16: RSS {before:.1f} MiB before the run, peak {peak:.1f} MiB during it "
+          f"(O(N T 12) would be {N * 1001 * 12 * 8 / 2**30:.1f} GiB)")
 
 
 def main():

@@ -5,8 +5,9 @@
 //!   Ix, Iy, Iz, arm, yaw_coeff, max_rotor_force), then its initial state (12 values), then per
 //!   step its disturbance (3 world forces, 3 body torques). So run i is the same whatever N,
 //!   the thread count or the chunking.
-//! * Statistics are kept per block of [`STAT_BLOCK`] consecutive runs (Welford, runs in index
-//!   order) and blocks are folded left in block order (Chan et al.). A chunk of runs must start
+//! * Statistics are kept per block of [`STAT_BLOCK`] consecutive runs: groups of 8 runs are
+//!   added in index order within units of 40 runs, which fly in parallel and are folded in
+//!   order (Chan et al.); blocks are folded left in block order. A chunk of runs must start
 //!   on a block boundary; then any split into chunks gives the same bits.
 //! * Memory: O(N·12) for final states, O(blocks in flight · T·12) for statistics, plus the
 //!   kept trajectories; never O(N·T·12).
@@ -323,19 +324,42 @@ impl Stats {
         })
     }
 
+    /// Add the active lanes of a group of runs at step k: the group's own mean and squared
+    /// deviations (lanes in order), then one Chan update.
     #[inline(always)]
-    fn push(&mut self, k: usize, x: &[f64; 12]) {
-        self.count[k] += 1;
-        let inv = 1.0 / self.count[k] as f64;
-        let o = k * 12;
-        for j in 0..12 {
-            let v = x[j];
-            let d = v - self.mean[o + j];
-            self.mean[o + j] += d * inv;
-            self.m2[o + j] += d * (v - self.mean[o + j]);
-            self.min[o + j] = self.min[o + j].min(v);
-            self.max[o + j] = self.max[o + j].max(v);
+    fn push_group(&mut self, k: usize, x: &[V<LANES>; 12], active: &[bool; LANES], lanes: usize) {
+        let na = active[..lanes].iter().filter(|&&a| a).count();
+        if na == 0 {
+            return;
         }
+        let nb = na as f64;
+        let o = k * 12;
+        let prior = self.count[k];
+        for j in 0..12 {
+            let (mut sum, mut lo, mut hi) = (0.0, f64::INFINITY, f64::NEG_INFINITY);
+            for i in 0..lanes {
+                if active[i] {
+                    let v = x[j].0[i];
+                    sum += v;
+                    lo = lo.min(v);
+                    hi = hi.max(v);
+                }
+            }
+            let mean = sum / nb;
+            let mut m2 = 0.0;
+            for i in 0..lanes {
+                if active[i] {
+                    let d = x[j].0[i] - mean;
+                    m2 += d * d;
+                }
+            }
+            let (m, q) = chan(prior, self.mean[o + j], self.m2[o + j], na as u64, mean, m2);
+            self.mean[o + j] = m;
+            self.m2[o + j] = q;
+            self.min[o + j] = self.min[o + j].min(lo);
+            self.max[o + j] = self.max[o + j].max(hi);
+        }
+        self.count[k] = prior + na as u64;
     }
 
     /// Fold `b` (the statistics of later runs) into `self` (Chan et al.).
@@ -355,17 +379,17 @@ impl Stats {
                 continue;
             }
             let o = k * 12;
-            if na == 0 {
-                self.mean[o..o + 12].copy_from_slice(&b.mean[o..o + 12]);
-                self.m2[o..o + 12].copy_from_slice(&b.m2[o..o + 12]);
-            } else {
-                let n = (na + nb) as f64;
-                let (fa, fb) = (na as f64, nb as f64);
-                for j in 0..12 {
-                    let d = b.mean[o + j] - self.mean[o + j];
-                    self.mean[o + j] += d * (fb / n);
-                    self.m2[o + j] += b.m2[o + j] + d * d * (fa * fb / n);
-                }
+            for j in 0..12 {
+                let (m, q) = chan(
+                    na,
+                    self.mean[o + j],
+                    self.m2[o + j],
+                    nb,
+                    b.mean[o + j],
+                    b.m2[o + j],
+                );
+                self.mean[o + j] = m;
+                self.m2[o + j] = q;
             }
             for j in 0..12 {
                 self.min[o + j] = self.min[o + j].min(b.min[o + j]);
@@ -375,6 +399,18 @@ impl Stats {
         }
         Ok(())
     }
+}
+
+/// Chan et al.: mean and M2 of the union of a set (na, mean_a, m2_a) and a later one (nb, …).
+#[inline(always)]
+fn chan(na: u64, mean_a: f64, m2_a: f64, nb: u64, mean_b: f64, m2_b: f64) -> (f64, f64) {
+    if na == 0 {
+        return (mean_b, m2_b);
+    }
+    let n = (na + nb) as f64;
+    let (fa, fb) = (na as f64, nb as f64);
+    let d = mean_b - mean_a;
+    (mean_a + d * (fb / n), m2_a + m2_b + d * d * (fa * fb / n))
 }
 
 /// The result of one chunk of runs.
@@ -441,14 +477,10 @@ struct Gather<'a> {
 impl Observer<LANES> for Gather<'_> {
     #[inline(always)]
     fn state(&mut self, k: usize, x: &[V<LANES>; 12], active: &[bool; LANES]) {
+        self.stats.push_group(k, x, active, self.lanes);
         for i in 0..self.lanes {
-            if !active[i] {
-                continue;
-            }
-            let s: [f64; 12] = std::array::from_fn(|j| x[j].0[i]);
-            self.stats.push(k, &s);
-            let tilt = s[6].abs().max(s[7].abs());
-            if tilt > self.max_tilt[i] {
+            let tilt = x[6].0[i].abs().max(x[7].0[i].abs());
+            if active[i] && tilt > self.max_tilt[i] {
                 self.max_tilt[i] = tilt;
             }
         }
@@ -459,6 +491,81 @@ impl Observer<LANES> for Gather<'_> {
             }
         }
     }
+}
+
+/// Runs per parallel work unit inside a statistics block (a multiple of [`LANES`] dividing
+/// [`STAT_BLOCK`]).
+const SUB: usize = 40;
+
+/// The runs of one work unit and where their results go.
+struct Unit<'a> {
+    first: usize,
+    final_x: &'a mut [f64],
+    fate: &'a mut [Fate],
+    sat_steps: &'a mut [u64],
+    max_tilt: &'a mut [f64],
+    kept: &'a mut [f64],
+    rngs: Vec<ChaCha8Rng>,
+}
+
+/// Fly the runs of a unit, lane group by lane group, and return their statistics.
+fn fly_unit(
+    study: &Study,
+    flight: &Flight,
+    plants: &[Plant],
+    x0: &[f64],
+    len: usize,
+    noisy: bool,
+    unit: Unit,
+) -> Result<Stats> {
+    let mut stats = Stats::new(len)?;
+    let n = unit.fate.len();
+    let kept_lanes_total = unit.kept.len() / (len * 12);
+    let mut rg = unit.rngs.into_iter();
+    for g in 0..n.div_ceil(LANES) {
+        if CANCEL.load(Ordering::Relaxed) {
+            return Err(Error::Interrupted);
+        }
+        let first = unit.first + g * LANES;
+        let lanes = (n - g * LANES).min(LANES);
+        let (pl, xs) = block_lanes(Fleet::PerRun(plants), x0, true, first, lanes);
+        let kept_here = kept_lanes_total.saturating_sub(g * LANES).min(lanes);
+        let kslice = &mut unit.kept[(g * LANES).min(kept_lanes_total) * len * 12..];
+        let mut obs = Gather {
+            stats: &mut stats,
+            lanes,
+            max_tilt: [0.0; LANES],
+            kept: kslice,
+            kept_lanes: kept_here,
+            steps: len - 1,
+        };
+        let mut lane_rngs: Vec<ChaCha8Rng> = rg.by_ref().take(lanes).collect();
+        let out = if noisy {
+            while lane_rngs.len() < LANES {
+                lane_rngs.push(lane_rngs[0].clone());
+            }
+            let mut noise = Noise {
+                rngs: lane_rngs,
+                force: study.force_std,
+                torque: study.torque_std,
+            };
+            fly_dispatch(flight, &pl, xs, lanes, first, &mut noise, &mut obs)
+        } else {
+            fly_dispatch(flight, &pl, xs, lanes, first, &mut Calm, &mut obs)
+        };
+        let tilt = obs.max_tilt;
+        for i in 0..lanes {
+            let r = g * LANES + i;
+            for j in 0..12 {
+                unit.final_x[r * 12 + j] = out.x[j].0[i];
+            }
+            unit.fate[r] = out.fate[i];
+            unit.sat_steps[r] = out.sat_steps[i];
+            // include the state a run was frozen at (it may be the one that left the envelope)
+            unit.max_tilt[r] = tilt[i].max(out.x[6].0[i].abs()).max(out.x[7].0[i].abs());
+        }
+    }
+    Ok(stats)
 }
 
 /// Fly runs `start .. start + count` of `study`. `start` must be a multiple of [`STAT_BLOCK`]
@@ -565,91 +672,58 @@ pub fn run_chunk(
         steps,
     };
     let noisy = study.force_std > 0.0 || study.torque_std > 0.0;
-    // Kept trajectories are split along blocks like everything else.
-    let kept_per_block: Vec<usize> = (0..nblocks)
-        .map(|b| kept_runs.saturating_sub(b * STAT_BLOCK).min(STAT_BLOCK))
-        .collect();
-    let mut kept_slices: Vec<&mut [f64]> = Vec::with_capacity(nblocks);
-    {
-        let mut rest: &mut [f64] = &mut kept;
-        for &k in &kept_per_block {
-            let (a, b) = rest.split_at_mut(k * len * 12);
-            kept_slices.push(a);
-            rest = b;
+    // Work unit: a sub-block of SUB runs. The sub-blocks of one statistics block fly in
+    // parallel; their statistics are then folded in order into the block's (so the block's
+    // statistics do not depend on the thread count, and blocks do not depend on the chunking).
+    let mut rng_iter = rngs.into_iter();
+    let mut blocks = Vec::with_capacity(nblocks);
+    let kept_len = len * 12;
+    for b in 0..nblocks {
+        let base = b * STAT_BLOCK;
+        let n = (count - base).min(STAT_BLOCK);
+        let subs = n.div_ceil(SUB);
+        let mut units: Vec<Unit> = Vec::with_capacity(subs);
+        {
+            let mut fx = &mut final_x[base * 12..(base + n) * 12];
+            let mut fa = &mut fate[base..base + n];
+            let mut ss = &mut sat_steps[base..base + n];
+            let mut mt = &mut max_tilt[base..base + n];
+            let kb = kept_runs.saturating_sub(base).min(n);
+            let off = base.min(kept_runs) * kept_len;
+            let mut kp = &mut kept[off..off + kb * kept_len];
+            for u in 0..subs {
+                let m = (n - u * SUB).min(SUB);
+                let km = kb.saturating_sub(u * SUB).min(m);
+                let (a, r1) = std::mem::take(&mut fx).split_at_mut(m * 12);
+                let (c, r2) = std::mem::take(&mut fa).split_at_mut(m);
+                let (d, r3) = std::mem::take(&mut ss).split_at_mut(m);
+                let (e, r4) = std::mem::take(&mut mt).split_at_mut(m);
+                let (k, r5) = std::mem::take(&mut kp).split_at_mut(km * kept_len);
+                (fx, fa, ss, mt, kp) = (r1, r2, r3, r4, r5);
+                let rngs: Vec<ChaCha8Rng> = rng_iter.by_ref().take(m).collect();
+                units.push(Unit {
+                    first: base + u * SUB,
+                    final_x: a,
+                    fate: c,
+                    sat_steps: d,
+                    max_tilt: e,
+                    kept: k,
+                    rngs,
+                });
+            }
         }
+        let parts: Vec<Result<Stats>> = threads::install(threads, || {
+            units
+                .into_par_iter()
+                .map(|unit| fly_unit(study, &flight, &plants, &x0, len, noisy, unit))
+                .collect()
+        })?;
+        let mut stats = Stats::new(len)?;
+        for part in parts {
+            stats.merge(&part?)?;
+        }
+        blocks.push(stats);
     }
-    let rng_chunks: Vec<Vec<ChaCha8Rng>> = {
-        let mut v = Vec::with_capacity(nblocks);
-        let mut it = rngs.into_iter();
-        for b in 0..nblocks {
-            let n = (count - b * STAT_BLOCK).min(STAT_BLOCK);
-            v.push(it.by_ref().take(n).collect());
-        }
-        v
-    };
-    let blocks: Vec<Result<Stats>> = threads::install(threads, || {
-        final_x
-            .par_chunks_mut(STAT_BLOCK * 12)
-            .zip(fate.par_chunks_mut(STAT_BLOCK))
-            .zip(sat_steps.par_chunks_mut(STAT_BLOCK))
-            .zip(max_tilt.par_chunks_mut(STAT_BLOCK))
-            .zip(kept_slices.into_par_iter())
-            .zip(rng_chunks.into_par_iter())
-            .enumerate()
-            .map(|(b, (((((fx, fa), ss), mt), kp), rg))| {
-                let mut stats = Stats::new(len)?;
-                let base = b * STAT_BLOCK;
-                let n = fa.len();
-                let mut rg = rg.into_iter();
-                for g in 0..n.div_ceil(LANES) {
-                    if CANCEL.load(Ordering::Relaxed) {
-                        return Err(Error::Interrupted);
-                    }
-                    let first = base + g * LANES;
-                    let lanes = (n - g * LANES).min(LANES);
-                    let (pl, xs) = block_lanes(Fleet::PerRun(&plants), &x0, true, first, lanes);
-                    let kept_lanes = kp.len() / (len * 12);
-                    let kept_lanes_here = kept_lanes.saturating_sub(g * LANES).min(lanes);
-                    let kslice = &mut kp[(g * LANES).min(kept_lanes) * len * 12..];
-                    let mut obs = Gather {
-                        stats: &mut stats,
-                        lanes,
-                        max_tilt: [0.0; LANES],
-                        kept: kslice,
-                        kept_lanes: kept_lanes_here,
-                        steps,
-                    };
-                    let mut lane_rngs: Vec<ChaCha8Rng> = rg.by_ref().take(lanes).collect();
-                    let out = if noisy {
-                        while lane_rngs.len() < LANES {
-                            lane_rngs.push(lane_rngs[0].clone());
-                        }
-                        let mut noise = Noise {
-                            rngs: lane_rngs,
-                            force: study.force_std,
-                            torque: study.torque_std,
-                        };
-                        fly_dispatch(&flight, &pl, xs, lanes, first, &mut noise, &mut obs)
-                    } else {
-                        fly_dispatch(&flight, &pl, xs, lanes, first, &mut Calm, &mut obs)
-                    };
-                    let tilt = obs.max_tilt;
-                    for i in 0..lanes {
-                        let r = g * LANES + i;
-                        for j in 0..12 {
-                            fx[r * 12 + j] = out.x[j].0[i];
-                        }
-                        fa[r] = out.fate[i];
-                        ss[r] = out.sat_steps[i];
-                        // include the state a run was frozen at (it may be the one that left the envelope)
-                        mt[r] = tilt[i].max(out.x[6].0[i].abs()).max(out.x[7].0[i].abs());
-                    }
-                }
-                Ok(stats)
-            })
-            .collect()
-    })?;
-    let blocks = blocks.into_iter().collect::<Result<Vec<_>>>()?;
     Ok(Chunk {
         start,
         runs: count,

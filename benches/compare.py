@@ -158,8 +158,9 @@ def nonlinear(quick):
     for N in ([1_000, 10_000] if quick else [1_000, 10_000, 100_000]):
         X0 = rng.normal(scale=0.1, size=(N, 12))
         F = np.full((T, 4), p.hover_force) * (1 + 0.01 * rng.normal(size=(T, 4)))
-        t2 = best(lambda: nl.propagate(F, X0, dt=dt, threads=2), 3)
-        t1 = best(lambda: nl.propagate(F, X0, dt=dt, threads=1), 3)
+        reps = 3 if N <= 10_000 else 1
+        t2 = best(lambda: nl.propagate(F, X0, dt=dt, threads=2), reps)
+        t1 = best(lambda: nl.propagate(F, X0, dt=dt, threads=1), reps)
         t_np, note = _ref_time(lambda k: ref.nl_propagate(p, F[:k], X0, dt), T, 100 if N >= 10_000 else T)
         row(f"NL RK4 N={N:,} T={T} final, 2 threads", t2, t_np, "NumPy vectorized", N * T)
         row(f"NL RK4 N={N:,} T={T} final, 1 thread", t1, t_np, "NumPy vectorized", N * T)
@@ -174,8 +175,9 @@ def closedloop(quick):
         X0 = np.zeros((N, 12))
         X0[:, 0:3] = rng.normal(scale=0.3, size=(N, 3))
         X0[:, 6:9] = rng.normal(scale=0.2, size=(N, 3))
-        t2 = best(lambda: qr.closed_loop(p, K, x0=X0, dt=dt, steps=T, full=False, threads=2), 3)
-        t1 = best(lambda: qr.closed_loop(p, K, x0=X0, dt=dt, steps=T, full=False, threads=1), 3)
+        reps = 3 if N <= 10_000 else 1
+        t2 = best(lambda: qr.closed_loop(p, K, x0=X0, dt=dt, steps=T, full=False, threads=2), reps)
+        t1 = best(lambda: qr.closed_loop(p, K, x0=X0, dt=dt, steps=T, full=False, threads=1), reps)
         t_np, _ = _ref_time(lambda k: ref.closed_loop_final(p, K, X0, np.zeros(4), dt, k), T, 100 if N >= 10_000 else T)
         row(f"CL nonlinear+sat N={N:,} T={T} final, 2 thr", t2, t_np, "NumPy vectorized", N * T)
         row(f"CL nonlinear+sat N={N:,} T={T} final, 1 thr", t1, t_np, "NumPy vectorized", N * T)
@@ -190,7 +192,7 @@ def montecarlo(quick):
         for N in Ns:
             mc = qr.MonteCarlo(p, plant=plant, dt=dt, steps=T, runs=N, seed=7,
                                dispersion=qr.Dispersion(mass=0.1, inertia=0.1), initial=qr.InitialState(std=std))
-            t2 = best(lambda: mc.run(threads=2, keep=0), 2)
+            t2 = best(lambda: mc.run(threads=2, keep=0), 2 if N <= 10_000 else 1)
             t1 = best(lambda: mc.run(threads=1, keep=0), 1)
             res = mc.run(keep=0)
             samples = {k: v for k, v in res.samples.items() if k != "max_rotor_force"}

@@ -350,6 +350,15 @@ fn rk4_extra<const W: usize>(
     (xn, step_status(&[c1, c2, c3, c4, c5], &fin))
 }
 
+#[inline(always)]
+fn splat12<const W: usize>(r: &[f64]) -> [V<W>; 12] {
+    let mut out = [V::splat(0.0); 12];
+    for j in 0..12 {
+        out[j] = V::splat(r[j]);
+    }
+    out
+}
+
 /// Fly one block of up to `W` runs from `x` for `flight.steps` steps.
 ///
 /// `setpoint_of(lane)` gives the per-run setpoint row when the setpoint is per run.
@@ -392,8 +401,8 @@ pub(crate) fn fly<const W: usize, O: Observer<W>, D: Disturb<W>>(
         }
         if k % ctrl.every == 0 {
             let r: [V<W>; 12] = match flight.setpoint {
-                Setpoint::Fixed(r) => std::array::from_fn(|j| V::splat(r[j])),
-                Setpoint::Series(r) => std::array::from_fn(|j| V::splat(r[k * 12 + j])),
+                Setpoint::Fixed(r) => splat12(r),
+                Setpoint::Series(r) => splat12(&r[k * 12..k * 12 + 12]),
                 Setpoint::PerRun(_) => per_run_ref.unwrap_or([V::splat(0.0); 12]),
             };
             let ff: [f64; 4] = match flight.feedforward {
@@ -401,7 +410,10 @@ pub(crate) fn fly<const W: usize, O: Observer<W>, D: Disturb<W>>(
                 Feedforward::Fixed(v) => [v[0], v[1], v[2], v[3]],
                 Feedforward::Series(v) => [v[k * 4], v[k * 4 + 1], v[k * 4 + 2], v[k * 4 + 3]],
             };
-            let e: [V<W>; 12] = std::array::from_fn(|j| x[j] - r[j]);
+            let mut e = [V::splat(0.0); 12];
+            for j in 0..12 {
+                e[j] = x[j] - r[j];
+            }
             for (a, row) in ctrl.k.iter().enumerate() {
                 let mut s = V::splat(0.0);
                 for j in 0..12 {

@@ -5,10 +5,9 @@
 //!   Ix, Iy, Iz, arm, yaw_coeff, max_rotor_force), then its initial state (12 values), then per
 //!   step its disturbance (3 world forces, 3 body torques). So run i is the same whatever N,
 //!   the thread count or the chunking.
-//! * Statistics are kept per block of [`STAT_BLOCK`] consecutive runs. A block is flown in units
-//!   of 40 runs in parallel; inside a unit each of the 8 lane positions keeps its own Welford
-//!   statistics (runs in index order, vectorized across lanes), folded in lane order; units are
-//!   folded in order, blocks left in block order (Chan et al.). A chunk of runs must start
+//! * Statistics are kept per block of [`STAT_BLOCK`] consecutive runs: groups of 8 runs are
+//!   added in index order within units of 40 runs, which fly in parallel and are folded in
+//!   order (Chan et al.); blocks are folded left in block order. A chunk of runs must start
 //!   on a block boundary; then any split into chunks gives the same bits.
 //! * Memory: O(N·12) for final states, O(blocks in flight · T·12) for statistics, plus the
 //!   kept trajectories; never O(N·T·12).
@@ -325,6 +324,44 @@ impl Stats {
         })
     }
 
+    /// Add the active lanes of a group of runs at step k: the group's own mean and squared
+    /// deviations (lanes in order), then one Chan update.
+    #[inline(always)]
+    fn push_group(&mut self, k: usize, x: &[V<LANES>; 12], active: &[bool; LANES], lanes: usize) {
+        let na = active[..lanes].iter().filter(|&&a| a).count();
+        if na == 0 {
+            return;
+        }
+        let nb = na as f64;
+        let o = k * 12;
+        let prior = self.count[k];
+        for j in 0..12 {
+            let (mut sum, mut lo, mut hi) = (0.0, f64::INFINITY, f64::NEG_INFINITY);
+            for i in 0..lanes {
+                if active[i] {
+                    let v = x[j].0[i];
+                    sum += v;
+                    lo = lo.min(v);
+                    hi = hi.max(v);
+                }
+            }
+            let mean = sum / nb;
+            let mut m2 = 0.0;
+            for i in 0..lanes {
+                if active[i] {
+                    let d = x[j].0[i] - mean;
+                    m2 += d * d;
+                }
+            }
+            let (m, q) = chan(prior, self.mean[o + j], self.m2[o + j], na as u64, mean, m2);
+            self.mean[o + j] = m;
+            self.m2[o + j] = q;
+            self.min[o + j] = self.min[o + j].min(lo);
+            self.max[o + j] = self.max[o + j].max(hi);
+        }
+        self.count[k] = prior + na as u64;
+    }
+
     /// Fold `b` (the statistics of later runs) into `self` (Chan et al.).
     pub fn merge(&mut self, b: &Stats) -> Result<()> {
         if b.len != self.len {
@@ -428,100 +465,8 @@ impl<const W: usize> Disturb<W> for Noise {
     }
 }
 
-/// Running statistics of a work unit kept per lane position, vectorized across the lanes:
-/// lane l holds the runs first + l, first + 8 + l, … of the unit (Welford, in run order). At
-/// the end of the unit the lanes are folded in lane order into a [`Stats`].
-struct LaneStats {
-    count: Vec<V<LANES>>,
-    mean: Vec<V<LANES>>,
-    m2: Vec<V<LANES>>,
-    min: Vec<V<LANES>>,
-    max: Vec<V<LANES>>,
-}
-
-impl LaneStats {
-    fn new(len: usize) -> Result<Self> {
-        let n = checked_len("statistics", &[len, 12])?;
-        let filled = |count: usize, v: f64| -> Result<Vec<V<LANES>>> {
-            let mut out = Vec::new();
-            out.try_reserve_exact(count).map_err(|_| Error::Memory {
-                what: "statistics".into(),
-                bytes: Some(count as u128 * 8 * LANES as u128),
-            })?;
-            out.resize(count, V::splat(v));
-            Ok(out)
-        };
-        Ok(LaneStats {
-            count: filled(len, 0.0)?,
-            mean: filled(n, 0.0)?,
-            m2: filled(n, 0.0)?,
-            min: filled(n, f64::INFINITY)?,
-            max: filled(n, f64::NEG_INFINITY)?,
-        })
-    }
-
-    #[inline(always)]
-    fn push(&mut self, k: usize, x: &[V<LANES>; 12], active: &[bool; LANES]) {
-        // Plain loops, not array::from_fn: its closure is not always inlined in this hot path.
-        let mut act = V::splat(0.0);
-        for i in 0..LANES {
-            act.0[i] = if active[i] { 1.0 } else { 0.0 };
-        }
-        let c = self.count[k] + act;
-        self.count[k] = c;
-        // 1/count on active lanes, 0 elsewhere (an inactive lane is left exactly as it was)
-        let mut inv = V::splat(0.0);
-        for i in 0..LANES {
-            inv.0[i] = if active[i] { 1.0 / c.0[i] } else { 0.0 };
-        }
-        let o = k * 12;
-        for j in 0..12 {
-            let v = x[j];
-            let d = v - self.mean[o + j];
-            let m = self.mean[o + j] + d * inv;
-            self.mean[o + j] = m;
-            self.m2[o + j] = self.m2[o + j] + (d * (v - m)) * act;
-            let (lo, hi) = (&mut self.min[o + j], &mut self.max[o + j]);
-            for i in 0..LANES {
-                if active[i] {
-                    lo.0[i] = lo.0[i].min(v.0[i]);
-                    hi.0[i] = hi.0[i].max(v.0[i]);
-                }
-            }
-        }
-    }
-
-    /// Fold the lanes, in lane order, into `stats`.
-    fn fold_into(&self, stats: &mut Stats) {
-        for k in 0..stats.len {
-            let o = k * 12;
-            for l in 0..LANES {
-                let nb = self.count[k].0[l] as u64;
-                if nb == 0 {
-                    continue;
-                }
-                for j in 0..12 {
-                    let (m, q) = chan(
-                        stats.count[k],
-                        stats.mean[o + j],
-                        stats.m2[o + j],
-                        nb,
-                        self.mean[o + j].0[l],
-                        self.m2[o + j].0[l],
-                    );
-                    stats.mean[o + j] = m;
-                    stats.m2[o + j] = q;
-                    stats.min[o + j] = stats.min[o + j].min(self.min[o + j].0[l]);
-                    stats.max[o + j] = stats.max[o + j].max(self.max[o + j].0[l]);
-                }
-                stats.count[k] += nb;
-            }
-        }
-    }
-}
-
 struct Gather<'a> {
-    stats: &'a mut LaneStats,
+    stats: &'a mut Stats,
     lanes: usize,
     max_tilt: [f64; LANES],
     kept: &'a mut [f64],
@@ -532,7 +477,7 @@ struct Gather<'a> {
 impl Observer<LANES> for Gather<'_> {
     #[inline(always)]
     fn state(&mut self, k: usize, x: &[V<LANES>; 12], active: &[bool; LANES]) {
-        self.stats.push(k, x, active);
+        self.stats.push_group(k, x, active, self.lanes);
         for i in 0..self.lanes {
             let tilt = x[6].0[i].abs().max(x[7].0[i].abs());
             if active[i] && tilt > self.max_tilt[i] {
@@ -573,7 +518,7 @@ fn fly_unit(
     noisy: bool,
     unit: Unit,
 ) -> Result<Stats> {
-    let mut lane_stats = LaneStats::new(len)?;
+    let mut stats = Stats::new(len)?;
     let n = unit.fate.len();
     let kept_lanes_total = unit.kept.len() / (len * 12);
     let mut rg = unit.rngs.into_iter();
@@ -587,7 +532,7 @@ fn fly_unit(
         let kept_here = kept_lanes_total.saturating_sub(g * LANES).min(lanes);
         let kslice = &mut unit.kept[(g * LANES).min(kept_lanes_total) * len * 12..];
         let mut obs = Gather {
-            stats: &mut lane_stats,
+            stats: &mut stats,
             lanes,
             max_tilt: [0.0; LANES],
             kept: kslice,
@@ -620,8 +565,6 @@ fn fly_unit(
             unit.max_tilt[r] = tilt[i].max(out.x[6].0[i].abs()).max(out.x[7].0[i].abs());
         }
     }
-    let mut stats = Stats::new(len)?;
-    lane_stats.fold_into(&mut stats);
     Ok(stats)
 }
 

@@ -8,11 +8,12 @@ from typing import Any, Optional, Sequence
 import numpy as np
 
 
-def as_float_array(name: str, value: Any, ndims: Sequence[int]) -> np.ndarray:
+def as_float_array(name: str, value: Any, ndims: Sequence[int], finite: bool = True) -> np.ndarray:
     """Convert ``value`` to a C-contiguous float64 array with one of ``ndims`` dimensions.
 
     Raises ``TypeError`` when the values cannot be read as real numbers (complex, strings,
-    objects) and ``ValueError`` for a wrong number of dimensions or non-finite entries.
+    objects) and ``ValueError`` for a wrong number of dimensions or (unless ``finite=False``,
+    for arrays the Rust core checks itself) non-finite entries.
     """
     if value is None:
         raise TypeError(f"{name}: an array is required, got None")
@@ -29,7 +30,7 @@ def as_float_array(name: str, value: Any, ndims: Sequence[int]) -> np.ndarray:
         want = " or ".join(f"{d}-D" for d in ndims)
         raise ValueError(f"{name}: must be {want}, got shape {arr.shape}")
     # Fast path: a sum of finite numbers is finite unless it overflows; only then look closer.
-    if arr.size and not np.isfinite(np.add.reduce(arr, axis=None)) and not np.all(np.isfinite(arr)):
+    if finite and arr.size and not np.isfinite(np.add.reduce(arr, axis=None)) and not np.all(np.isfinite(arr)):
         bad = np.argwhere(~np.isfinite(arr))[0]
         raise ValueError(f"{name}: must be finite; entry {tuple(int(i) for i in bad)} is {arr[tuple(bad)]}")
     return arr

@@ -251,7 +251,7 @@ class StateSpace:
             ua = None
             u_shown = np.broadcast_to(np.zeros(m), (T, m))
         else:
-            ua = as_float_array("u", u, (1, 2, 3))
+            ua = as_float_array("u", u, (1, 2, 3), finite=False)  # the core checks u (and names it)
             if ua.shape[-1] != m:
                 raise ValueError(f"u: last axis must have m = {m} entries, got shape {ua.shape}")
             if ua.ndim == 1:

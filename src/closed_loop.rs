@@ -16,8 +16,8 @@
 
 use crate::error::{all_finite, alloc_f64, checked_len, positive, Error, Result};
 use crate::nonlinear::{
-    derivative_lanes, mix_lanes, rk4_lanes, sincos_lanes, step_status, Plant, PlantLanes,
-    StepStatus, LANES, V,
+    apply_step, derivative_lanes, mix_lanes, rk4_lanes, sincos_lanes, step_status, Plant,
+    PlantLanes, StepStatus, LANES, V,
 };
 use crate::params::QuadParams;
 use crate::simd::{simd_level, Simd};
@@ -457,19 +457,10 @@ pub(crate) fn fly<const W: usize, O: Observer<W>, D: Disturb<W>>(
                 }
             }
         };
-        let mut take = [false; W];
-        let mut failed = false;
         for i in 0..W {
-            take[i] = active[i] && code[i] == StepStatus::Ok;
-            failed |= active[i] && code[i] != StepStatus::Ok;
             sat_steps[i] += (active[i] && any_sat[i]) as u64;
         }
-        for j in 0..12 {
-            for i in 0..W {
-                x[j].0[i] = if take[i] { xn[j].0[i] } else { x[j].0[i] };
-            }
-        }
-        if failed {
+        if apply_step(&mut x, &xn, &code, &active) {
             for i in 0..W {
                 if active[i] && code[i] != StepStatus::Ok {
                     active[i] = false;

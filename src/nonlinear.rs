@@ -444,6 +444,29 @@ pub fn rk4_lanes<const W: usize>(
     (xn, step_status(&[c1, c2, c3, c4, c5], &fin))
 }
 
+/// Take the new state `xn` in the lanes that are active and whose step is `Ok`; the others keep
+/// `x`. Returns true when some active lane failed (the caller then records and stops it).
+#[inline(always)]
+pub(crate) fn apply_step<const W: usize>(
+    x: &mut [V<W>; 12],
+    xn: &[V<W>; 12],
+    code: &[StepStatus; W],
+    active: &[bool; W],
+) -> bool {
+    let mut take = [false; W];
+    let mut failed = false;
+    for i in 0..W {
+        take[i] = active[i] && code[i] == StepStatus::Ok;
+        failed |= active[i] && code[i] != StepStatus::Ok;
+    }
+    for j in 0..12 {
+        for i in 0..W {
+            x[j].0[i] = if take[i] { xn[j].0[i] } else { x[j].0[i] };
+        }
+    }
+    failed
+}
+
 /// Status of an RK4 step per lane from the cos θ of its four stages and of the new state, and
 /// `fin` (0 where the new state is finite, NaN elsewhere). Singular: some |cos θ| below
 /// [`SINGULAR_COS`] (or NaN), or a sign change of cos θ within the step (θ crossed ±π/2).
@@ -691,20 +714,10 @@ fn run_block(job: &Job, b: usize, out: &mut [f64], status: &mut [RunStatus], sat
             _ => inputs(k),
         };
         let (xn, code) = rk4_lanes(&job.plant, &x, &w, job.dt);
-        let mut ok = [false; LANES];
-        let mut failed = false;
         for i in 0..LANES {
-            let good = code[i] == StepStatus::Ok;
-            ok[i] = active[i] & good;
-            failed |= active[i] & !good;
-            count[i] += (ok[i] & satm[i]) as u64;
+            count[i] += (active[i] & (code[i] == StepStatus::Ok) & satm[i]) as u64;
         }
-        for j in 0..12 {
-            for i in 0..LANES {
-                x[j].0[i] = if ok[i] { xn[j].0[i] } else { x[j].0[i] };
-            }
-        }
-        if failed {
+        if apply_step(&mut x, &xn, &code, &active) {
             for i in 0..LANES {
                 if active[i] && code[i] != StepStatus::Ok {
                     active[i] = false;

@@ -150,7 +150,8 @@ def test_x_layout_torques(p, F):
     # the x layout is the plus layout turned 45 degrees right: rotor 1 at (a, a), 2 at (a, -a)...
     pos = np.array([[a, a], [a, -a], [-a, -a], [-a, a]])  # (x forward, y right)
     # thrust along -z at (x, y, 0): tau = r x f, f = (0, 0, -F) -> tau_x = -y F, tau_y = x F
-    close([-(pos[:, 1] * F).sum(), (pos[:, 0] * F).sum()], [tx, ty], rtol=1e-13)
+    # torques can cancel to ~0: compare on the scale of the forces' moments, not of the result
+    np.testing.assert_allclose([-(pos[:, 1] * F).sum(), (pos[:, 0] * F).sum()], [tx, ty], rtol=0, atol=1e-13 * scale)
 
 
 @pytest.mark.parametrize("name,layout", ALL)

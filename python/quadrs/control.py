@@ -56,12 +56,12 @@ def _are_args(A, B, Q, R):
 
 def care(A: Any, B: Any, Q: Any, R: Any) -> np.ndarray:
     """Stabilizing solution S of AᵀS + SA − SBR⁻¹BᵀS + Q = 0 (Q ⪰ 0, R ≻ 0), shape (n, n)."""
-    return _core.care(*_are_args(A, B, Q, R))
+    return _core.solve_are(*_are_args(A, B, Q, R), False)
 
 
 def dare(A: Any, B: Any, Q: Any, R: Any) -> np.ndarray:
     """Stabilizing solution S of AᵀSA − S − AᵀSB(R + BᵀSB)⁻¹BᵀSA + Q = 0, shape (n, n)."""
-    return _core.dare(*_are_args(A, B, Q, R))
+    return _core.solve_are(*_are_args(A, B, Q, R), True)
 
 
 def _split(args, name):

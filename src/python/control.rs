@@ -29,31 +29,19 @@ fn mats4(
     [matrix(a), matrix(b), matrix(q), matrix(r)]
 }
 
-/// Stabilizing solution S of the continuous algebraic Riccati equation.
+/// Stabilizing solution S of the continuous (`discrete = false`) or discrete algebraic Riccati
+/// equation.
 #[pyfunction]
-fn care<'py>(
+fn solve_are<'py>(
     py: Python<'py>,
     a: PyReadonlyArray2<'py, f64>,
     b: PyReadonlyArray2<'py, f64>,
     q: PyReadonlyArray2<'py, f64>,
     r: PyReadonlyArray2<'py, f64>,
+    discrete: bool,
 ) -> PyResult<Bound<'py, PyArray2<f64>>> {
     let [a, b, q, r] = mats4(&a, &b, &q, &r);
-    let s = py.detach(|| riccati::care(&a, &b, &q, &r))?;
-    Ok(to_numpy(py, &s))
-}
-
-/// Stabilizing solution S of the discrete algebraic Riccati equation.
-#[pyfunction]
-fn dare<'py>(
-    py: Python<'py>,
-    a: PyReadonlyArray2<'py, f64>,
-    b: PyReadonlyArray2<'py, f64>,
-    q: PyReadonlyArray2<'py, f64>,
-    r: PyReadonlyArray2<'py, f64>,
-) -> PyResult<Bound<'py, PyArray2<f64>>> {
-    let [a, b, q, r] = mats4(&a, &b, &q, &r);
-    let s = py.detach(|| riccati::dare(&a, &b, &q, &r))?;
+    let s = py.detach(|| if discrete { riccati::dare(&a, &b, &q, &r) } else { riccati::care(&a, &b, &q, &r) })?;
     Ok(to_numpy(py, &s))
 }
 
@@ -227,8 +215,7 @@ fn py_closed_loop<'py>(
 }
 
 pub fn register(m: &Bound<'_, PyModule>) -> PyResult<()> {
-    m.add_function(wrap_pyfunction!(care, m)?)?;
-    m.add_function(wrap_pyfunction!(dare, m)?)?;
+    m.add_function(wrap_pyfunction!(solve_are, m)?)?;
     m.add_function(wrap_pyfunction!(lqr_design, m)?)?;
     m.add_function(wrap_pyfunction!(py_closed_loop, m)?)?;
     Ok(())

@@ -41,7 +41,13 @@ fn solve_are<'py>(
     discrete: bool,
 ) -> PyResult<Bound<'py, PyArray2<f64>>> {
     let [a, b, q, r] = mats4(&a, &b, &q, &r);
-    let s = py.detach(|| if discrete { riccati::dare(&a, &b, &q, &r) } else { riccati::care(&a, &b, &q, &r) })?;
+    let s = py.detach(|| {
+        if discrete {
+            riccati::dare(&a, &b, &q, &r)
+        } else {
+            riccati::care(&a, &b, &q, &r)
+        }
+    })?;
     Ok(to_numpy(py, &s))
 }
 

@@ -16,7 +16,7 @@
 
 use crate::error::{all_finite, alloc_f64, checked_len, positive, Error, Result};
 use crate::nonlinear::{
-    apply_step, derivative_lanes, mix_lanes, rk4_lanes, sincos_lanes, step_status, Plant,
+    apply_step, axpy, derivative_lanes, mix_lanes, rk4_lanes, sincos_lanes, step_status, Plant,
     PlantLanes, StepStatus, LANES, V,
 };
 use crate::params::QuadParams;
@@ -270,15 +270,6 @@ fn linear_derivative<const W: usize>(
         w[2] * pl.inv_inertia[1],
         w[3] * pl.inv_inertia[2],
     ]
-}
-
-#[inline(always)]
-fn axpy<const W: usize>(x: &[V<W>; 12], h: V<W>, k: &[V<W>; 12]) -> [V<W>; 12] {
-    let mut y = *x;
-    for j in 0..12 {
-        y[j] = x[j] + h * k[j];
-    }
-    y
 }
 
 /// The plant's derivative plus an extra world-frame acceleration, and cos θ (1 for the linear plant).

@@ -398,8 +398,9 @@ pub enum StepStatus {
     NonFinite,
 }
 
+/// `x + h k`, lane by lane (an RK4 stage state).
 #[inline(always)]
-fn axpy<const W: usize>(x: &[V<W>; 12], h: V<W>, k: &[V<W>; 12]) -> [V<W>; 12] {
+pub(crate) fn axpy<const W: usize>(x: &[V<W>; 12], h: V<W>, k: &[V<W>; 12]) -> [V<W>; 12] {
     let mut y = *x;
     for j in 0..12 {
         y[j] = x[j] + h * k[j];

@@ -16,8 +16,8 @@
 
 use crate::error::{all_finite, alloc_f64, checked_len, positive, Error, Result};
 use crate::nonlinear::{
-    apply_step, axpy, derivative_lanes, mix_lanes, rk4_lanes, sincos_lanes, step_status, Plant,
-    PlantLanes, StepStatus, LANES, V,
+    apply_step, axpy, mix_lanes, rk4_accel, rk4_lanes, step_status, Plant, PlantLanes, StepStatus,
+    LANES, V,
 };
 use crate::params::QuadParams;
 use crate::simd::{simd_level, Simd};
@@ -272,23 +272,19 @@ fn linear_derivative<const W: usize>(
     ]
 }
 
-/// The plant's derivative plus an extra world-frame acceleration, and cos θ (1 for the linear plant).
+/// The linear plant's derivative plus an extra world-frame acceleration.
 #[inline(always)]
-fn derivative_extra<const W: usize>(
-    model: PlantModel,
+fn linear_derivative_extra<const W: usize>(
     pl: &PlantLanes<W>,
     s: &[V<W>; 12],
     w: &[V<W>; 4],
     acc: &[V<W>; 3],
-) -> ([V<W>; 12], V<W>) {
-    let (mut d, c) = match model {
-        PlantModel::Nonlinear => derivative_lanes(pl, s, w),
-        PlantModel::Linear => (linear_derivative(pl, s, w), V::splat(1.0)),
-    };
+) -> [V<W>; 12] {
+    let mut d = linear_derivative(pl, s, w);
     for j in 0..3 {
         d[3 + j] = d[3 + j] + acc[j];
     }
-    (d, c)
+    d
 }
 
 /// Mark lanes that are active and outside the envelope as diverged at state index `k`.
@@ -319,11 +315,14 @@ fn rk4_extra<const W: usize>(
     acc: &[V<W>; 3],
     dt: f64,
 ) -> ([V<W>; 12], [StepStatus; W]) {
+    if model == PlantModel::Nonlinear {
+        return rk4_accel(pl, x, w, Some(acc), dt);
+    }
     let h2 = V::splat(0.5 * dt);
-    let (k1, c1) = derivative_extra(model, pl, x, w, acc);
-    let (k2, c2) = derivative_extra(model, pl, &axpy(x, h2, &k1), w, acc);
-    let (k3, c3) = derivative_extra(model, pl, &axpy(x, h2, &k2), w, acc);
-    let (k4, c4) = derivative_extra(model, pl, &axpy(x, V::splat(dt), &k3), w, acc);
+    let k1 = linear_derivative_extra(pl, x, w, acc);
+    let k2 = linear_derivative_extra(pl, &axpy(x, h2, &k1), w, acc);
+    let k3 = linear_derivative_extra(pl, &axpy(x, h2, &k2), w, acc);
+    let k4 = linear_derivative_extra(pl, &axpy(x, V::splat(dt), &k3), w, acc);
     let two = V::splat(2.0);
     let dt6 = V::splat(dt / 6.0);
     let mut xn = *x;
@@ -334,11 +333,7 @@ fn rk4_extra<const W: usize>(
             fin[i] += xn[j].0[i] * 0.0; // 0 when finite, NaN otherwise
         }
     }
-    let c5 = match model {
-        PlantModel::Nonlinear => sincos_lanes(xn[7]).1,
-        PlantModel::Linear => V::splat(1.0),
-    };
-    (xn, step_status(&[c1, c2, c3, c4, c5], &fin))
+    (xn, step_status(&[V::splat(1.0); 5], &fin))
 }
 
 #[inline(always)]

@@ -115,6 +115,8 @@ impl<const W: usize> Neg for V<W> {
 // sin / cos
 // ---------------------------------------------------------------------------------------------
 
+/// Below this |x| (< π/4, and x · 2/π < 1/2) the reduction by π/2 is the identity.
+const SMALL_ANGLE: f64 = 0.785;
 const TOINT: f64 = 1.5 / f64::EPSILON; // 1.5 · 2^52: adding and subtracting rounds to an integer
 const INVPIO2: f64 = f64::from_bits(0x3FE4_5F30_6DC9_C883); // 2/π
 const PIO2_1: f64 = f64::from_bits(0x3FF9_21FB_5440_0000); // first 33 bits of π/2
@@ -133,6 +135,21 @@ const C4: f64 = f64::from_bits(0xBE92_7E4F_809C_52AD);
 const C5: f64 = f64::from_bits(0x3E21_EE9E_BDB4_B1C4);
 const C6: f64 = f64::from_bits(0xBDA8_FAE9_BE88_38D4);
 
+/// musl `__sin(y0, y1, 1)` and `__cos(y0, y1)`: sin and cos of `y0 + y1`, |y0 + y1| ≤ π/4.
+#[inline(always)]
+fn sincos_kernel(y0: f64, y1: f64) -> (f64, f64) {
+    let z = y0 * y0;
+    let zz = z * z;
+    let rs = S2 + z * (S3 + z * S4) + z * zz * (S5 + z * S6);
+    let v = z * y0;
+    let sn = y0 - ((z * (0.5 * y1 - v * rs) - y1) - v * S1);
+    let rc = z * (C1 + z * (C2 + z * C3)) + zz * zz * (C4 + z * (C5 + z * C6));
+    let hz = 0.5 * z;
+    let wc = 1.0 - hz;
+    let cs = wc + (((1.0 - wc) - hz) + (z * rc - y0 * y1));
+    (sn, cs)
+}
+
 /// Branch-free polynomial sin and cos, valid for |x| ≤ [`SINCOS_MAX`].
 #[inline(always)]
 fn sincos_poly(x: f64) -> (f64, f64) {
@@ -149,16 +166,7 @@ fn sincos_poly(x: f64) -> (f64, f64) {
     let lo = err - n * PIO2_2T;
     let y0 = s + lo;
     let y1 = lo - (y0 - s);
-    // musl __sin(y0, y1, 1) and __cos(y0, y1).
-    let z = y0 * y0;
-    let zz = z * z;
-    let rs = S2 + z * (S3 + z * S4) + z * zz * (S5 + z * S6);
-    let v = z * y0;
-    let sn = y0 - ((z * (0.5 * y1 - v * rs) - y1) - v * S1);
-    let rc = z * (C1 + z * (C2 + z * C3)) + zz * zz * (C4 + z * (C5 + z * C6));
-    let hz = 0.5 * z;
-    let wc = 1.0 - hz;
-    let cs = wc + (((1.0 - wc) - hz) + (z * rc - y0 * y1));
+    let (sn, cs) = sincos_kernel(y0, y1);
     // Quadrant: (sin, cos) = (s, c), (c, −s), (−s, −c), (−c, s).
     let swap = quad & 1 != 0;
     let a = if swap { cs } else { sn };
@@ -173,6 +181,20 @@ fn sincos_poly(x: f64) -> (f64, f64) {
 pub fn sincos_lanes<const W: usize>(x: V<W>) -> (V<W>, V<W>) {
     let mut s = [0.0; W];
     let mut c = [0.0; W];
+    let mut small = true;
+    for i in 0..W {
+        small &= x.0[i].abs() <= SMALL_ANGLE;
+    }
+    if small {
+        // For |x| ≤ SMALL_ANGLE the reduction gives n = 0, y0 = x + 0 and y1 = +0 exactly, so
+        // skipping it yields the same bits.
+        for i in 0..W {
+            let (si, ci) = sincos_kernel(x.0[i] + 0.0, 0.0);
+            s[i] = si;
+            c[i] = ci;
+        }
+        return (V(s), V(c));
+    }
     let mut big = false;
     for i in 0..W {
         let (si, ci) = sincos_poly(x.0[i]);
@@ -417,20 +439,50 @@ pub fn rk4_lanes<const W: usize>(
     w: &[V<W>; 4],
     dt: f64,
 ) -> ([V<W>; 12], [StepStatus; W]) {
+    rk4_accel(pl, x, w, None, dt)
+}
+
+/// [`rk4_lanes`] with an optional extra world-frame acceleration held over the step (added to
+/// v̇ in every stage; disturbances).
+#[inline(always)]
+pub(crate) fn rk4_accel<const W: usize>(
+    pl: &PlantLanes<W>,
+    x: &[V<W>; 12],
+    w: &[V<W>; 4],
+    extra: Option<&[V<W>; 3]>,
+    dt: f64,
+) -> ([V<W>; 12], [StepStatus; W]) {
+    // (A function, not a closure: a closure is compiled apart from the SIMD-featured kernel that
+    // inlines this function, and would run without its instruction set.)
+    #[inline(always)]
+    fn deriv<const W: usize>(
+        pl: &PlantLanes<W>,
+        s: &[V<W>; 12],
+        w: &[V<W>; 4],
+        extra: Option<&[V<W>; 3]>,
+    ) -> ([V<W>; 12], V<W>) {
+        let (mut d, c) = derivative_lanes(pl, s, w);
+        if let Some(acc) = extra {
+            for j in 0..3 {
+                d[3 + j] = d[3 + j] + acc[j];
+            }
+        }
+        (d, c)
+    }
     let h2 = V::splat(0.5 * dt);
     let two = V::splat(2.0);
     // The sum ((k1 + 2 k2) + 2 k3) + k4 is accumulated stage by stage (same operation order).
-    let (k, c1) = derivative_lanes(pl, x, w);
+    let (k, c1) = deriv(pl, x, w, extra);
     let mut acc = k;
-    let (k, c2) = derivative_lanes(pl, &axpy(x, h2, &k), w);
+    let (k, c2) = deriv(pl, &axpy(x, h2, &k), w, extra);
     for j in 0..12 {
         acc[j] = acc[j] + two * k[j];
     }
-    let (k, c3) = derivative_lanes(pl, &axpy(x, h2, &k), w);
+    let (k, c3) = deriv(pl, &axpy(x, h2, &k), w, extra);
     for j in 0..12 {
         acc[j] = acc[j] + two * k[j];
     }
-    let (k, c4) = derivative_lanes(pl, &axpy(x, V::splat(dt), &k), w);
+    let (k, c4) = deriv(pl, &axpy(x, V::splat(dt), &k), w, extra);
     let dt6 = V::splat(dt / 6.0);
     let mut xn = *x;
     let mut fin = [0.0; W];
@@ -460,9 +512,13 @@ pub(crate) fn apply_step<const W: usize>(
         take[i] = active[i] && code[i] == StepStatus::Ok;
         failed |= active[i] && code[i] != StepStatus::Ok;
     }
-    for j in 0..12 {
-        for i in 0..W {
-            x[j].0[i] = if take[i] { xn[j].0[i] } else { x[j].0[i] };
+    if take.iter().all(|&t| t) {
+        *x = *xn; // the common case: every lane steps
+    } else {
+        for j in 0..12 {
+            for i in 0..W {
+                x[j].0[i] = if take[i] { xn[j].0[i] } else { x[j].0[i] };
+            }
         }
     }
     failed
@@ -672,27 +728,23 @@ fn run_block(job: &Job, b: usize, out: &mut [f64], status: &mut [RunStatus], sat
             x[j].0[i] = job.x0[o + j];
         }
     }
-    let write = |out: &mut [f64], x: &[V<LANES>; 12], k: usize| {
+    // (Helpers are functions, not closures, so that they inline into the SIMD-featured callers.)
+    #[inline(always)]
+    fn write(out: &mut [f64], row: usize, x: &[V<LANES>; 12], k: usize) {
         for (i, chunk) in out.chunks_exact_mut(row).enumerate() {
             for j in 0..12 {
                 chunk[k * 12 + j] = x[j].0[i];
             }
         }
-    };
-    if job.keep_all {
-        write(out, &x, 0);
     }
-    let mut active = [true; LANES];
-    let mut count = [0u64; LANES];
-    let mut st = [RunStatus::Ok; LANES];
-    let mut k = 0;
-    let inputs = |k: usize| {
+    #[inline(always)]
+    fn inputs(job: &Job, b: usize, nv: usize, k: usize) -> ([V<LANES>; 4], [bool; LANES]) {
         let mut u = [V::<LANES>::splat(0.0); 4];
         for i in 0..LANES {
             let o = match job.fkind {
                 FKind::Constant => 0,
                 FKind::Shared => k * 4,
-                FKind::PerRun => (run(i) * steps + k) * 4,
+                FKind::PerRun => ((b * LANES + i.min(nv - 1)) * job.steps + k) * 4,
             };
             for j in 0..4 {
                 u[j].0[i] = job.f[o + j];
@@ -704,15 +756,22 @@ fn run_block(job: &Job, b: usize, out: &mut [f64], status: &mut [RunStatus], sat
         } else {
             (u, [false; LANES])
         }
-    };
+    }
+    if job.keep_all {
+        write(out, row, &x, 0);
+    }
+    let mut active = [true; LANES];
+    let mut count = [0u64; LANES];
+    let mut st = [RunStatus::Ok; LANES];
+    let mut k = 0;
     let fixed = match job.fkind {
-        FKind::Constant => inputs(0),
+        FKind::Constant => inputs(job, b, nv, 0),
         _ => ([V::splat(0.0); 4], [false; LANES]),
     };
     while k < steps {
         let (w, satm) = match job.fkind {
             FKind::Constant => fixed,
-            _ => inputs(k),
+            _ => inputs(job, b, nv, k),
         };
         let (xn, code) = rk4_lanes(&job.plant, &x, &w, job.dt);
         for i in 0..LANES {
@@ -732,7 +791,7 @@ fn run_block(job: &Job, b: usize, out: &mut [f64], status: &mut [RunStatus], sat
         }
         k += 1;
         if job.keep_all {
-            write(out, &x, k);
+            write(out, row, &x, k);
         }
         if !active[..nv].iter().any(|&a| a) {
             break;
@@ -741,10 +800,10 @@ fn run_block(job: &Job, b: usize, out: &mut [f64], status: &mut [RunStatus], sat
     if job.keep_all {
         while k < steps {
             k += 1;
-            write(out, &x, k);
+            write(out, row, &x, k);
         }
     } else {
-        write(out, &x, 0);
+        write(out, row, &x, 0);
     }
     status.copy_from_slice(&st[..nv]);
     sat.copy_from_slice(&count[..nv]);
@@ -1183,6 +1242,20 @@ mod tests {
         }
         assert!(worst <= 1, "worst error {worst} ulps");
         assert!(sincos(f64::NAN).0.is_nan() && sincos(f64::INFINITY).1.is_nan());
+    }
+
+    #[test]
+    fn small_angle_path_gives_the_reduced_bits() {
+        let mut rng = Rng(5);
+        for _ in 0..100_000 {
+            let x = rng.sym(0.785);
+            let fast = sincos_lanes(V([x, 0.0, -0.0, 0.785]));
+            let full = sincos_lanes(V([x, 0.0, -0.0, 3.0])); // 3.0 forces the reduced path
+            for i in 0..3 {
+                assert_eq!(fast.0 .0[i].to_bits(), full.0 .0[i].to_bits());
+                assert_eq!(fast.1 .0[i].to_bits(), full.1 .0[i].to_bits());
+            }
+        }
     }
 
     #[test]

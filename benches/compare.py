@@ -35,6 +35,50 @@ def best(fn, repeat):
     return min(times)
 
 
+def paired(fn_q, fn_b, reps, scale=1.0):
+    """Best-of-``reps`` times of quadrs (``fn_q``) and of the baseline (``fn_b``, its time
+    multiplied by ``scale``), measured alternately: the host is shared and its speed drifts, so
+    both sides are sampled in the same periods."""
+    tq, tb = [], []
+    for _ in range(reps):
+        t0 = time.perf_counter()
+        fn_b()
+        tb.append((time.perf_counter() - t0) * scale)
+        t0 = time.perf_counter()
+        fn_q()
+        tq.append(time.perf_counter() - t0)
+    return min(tq), min(tb)
+
+
+def _spin(seconds, out):
+    n, t_end = 0, time.perf_counter() + seconds
+    while time.perf_counter() < t_end:
+        for _ in range(10_000):
+            pass
+        n += 1
+    out.put(n)
+
+
+def parallel_ceiling(seconds):
+    """Throughput of 2 concurrent CPU-bound processes over 1, sustained for ``seconds``: the
+    most that 1 -> 2 threads can give on this machine (below 2 when the host steals time)."""
+    import multiprocessing as mp
+
+    ctx = mp.get_context("fork")
+    q = ctx.Queue()
+    p = ctx.Process(target=_spin, args=(seconds, q))
+    p.start()
+    one = q.get()
+    p.join()
+    ps = [ctx.Process(target=_spin, args=(seconds, q)) for _ in range(2)]
+    for p in ps:
+        p.start()
+    two = q.get() + q.get()
+    for p in ps:
+        p.join()
+    return two / one
+
+
 def machine():
     cpu = "unknown"
     try:
@@ -158,12 +202,13 @@ def nonlinear(quick):
     for N in ([1_000, 10_000] if quick else [1_000, 10_000, 100_000]):
         X0 = rng.normal(scale=0.1, size=(N, 12))
         F = np.full((T, 4), p.hover_force) * (1 + 0.01 * rng.normal(size=(T, 4)))
-        reps = 3 if N <= 10_000 else 1
-        t2 = best(lambda: nl.propagate(F, X0, dt=dt, threads=2), reps)
-        t1 = best(lambda: nl.propagate(F, X0, dt=dt, threads=1), reps)
-        t_np, note = _ref_time(lambda k: ref.nl_propagate(p, F[:k], X0, dt), T, 100 if N >= 10_000 else T)
+        reps = 3 if N <= 10_000 else 2
+        sub = 100 if N >= 10_000 else T
+        base = lambda: ref.nl_propagate(p, F[:sub], X0, dt)
+        t2, t_np = paired(lambda: nl.propagate(F, X0, dt=dt, threads=2), base, reps, T / sub)
+        t1, t_np1 = paired(lambda: nl.propagate(F, X0, dt=dt, threads=1), base, reps, T / sub)
         row(f"NL RK4 N={N:,} T={T} final, 2 threads", t2, t_np, "NumPy vectorized", N * T)
-        row(f"NL RK4 N={N:,} T={T} final, 1 thread", t1, t_np, "NumPy vectorized", N * T)
+        row(f"NL RK4 N={N:,} T={T} final, 1 thread", t1, t_np1, "NumPy vectorized", N * T)
 
 
 def closedloop(quick):
@@ -175,12 +220,14 @@ def closedloop(quick):
         X0 = np.zeros((N, 12))
         X0[:, 0:3] = rng.normal(scale=0.3, size=(N, 3))
         X0[:, 6:9] = rng.normal(scale=0.2, size=(N, 3))
-        reps = 3 if N <= 10_000 else 1
-        t2 = best(lambda: qr.closed_loop(p, K, x0=X0, dt=dt, steps=T, full=False, threads=2), reps)
-        t1 = best(lambda: qr.closed_loop(p, K, x0=X0, dt=dt, steps=T, full=False, threads=1), reps)
-        t_np, _ = _ref_time(lambda k: ref.closed_loop_final(p, K, X0, np.zeros(4), dt, k), T, 100 if N >= 10_000 else T)
+        reps = 3 if N <= 10_000 else 2
+        sub = 100 if N >= 10_000 else T
+        base = lambda: ref.closed_loop_final(p, K, X0, np.zeros(4), dt, sub)
+        fly = lambda th: (lambda: qr.closed_loop(p, K, x0=X0, dt=dt, steps=T, full=False, threads=th))
+        t2, t_np = paired(fly(2), base, reps, T / sub)
+        t1, t_np1 = paired(fly(1), base, reps, T / sub)
         row(f"CL nonlinear+sat N={N:,} T={T} final, 2 thr", t2, t_np, "NumPy vectorized", N * T)
-        row(f"CL nonlinear+sat N={N:,} T={T} final, 1 thr", t1, t_np, "NumPy vectorized", N * T)
+        row(f"CL nonlinear+sat N={N:,} T={T} final, 1 thr", t1, t_np1, "NumPy vectorized", N * T)
 
 
 def montecarlo(quick):
@@ -192,14 +239,17 @@ def montecarlo(quick):
         for N in Ns:
             mc = qr.MonteCarlo(p, plant=plant, dt=dt, steps=T, runs=N, seed=7,
                                dispersion=qr.Dispersion(mass=0.1, inertia=0.1), initial=qr.InitialState(std=std))
-            t2 = best(lambda: mc.run(threads=2, keep=0), 2 if N <= 10_000 else 1)
-            t1 = best(lambda: mc.run(threads=1, keep=0), 1)
             res = mc.run(keep=0)
             samples = {k: v for k, v in res.samples.items() if k != "max_rotor_force"}
-            t_np, _ = _ref_time(lambda k: ref.montecarlo(p, mc.K, samples, np.zeros(4), dt, k, plant=plant), T, 50)
+            base = lambda: ref.montecarlo(p, mc.K, samples, np.zeros(4), dt, 50, plant=plant)
+            reps = 3 if N <= 10_000 else 2
+            t2, t_np = paired(lambda: mc.run(threads=2, keep=0), base, reps, T / 50)
+            t1, t_np1 = paired(lambda: mc.run(threads=1, keep=0), base, reps, T / 50)
             row(f"MC {plant} N={N:,} T={T}, 2 threads", t2, t_np, "NumPy reference MC", N * T)
-            row(f"MC {plant} N={N:,} T={T}, 1 thread", t1, t_np, "NumPy reference MC", N * T)
-            print(f"   threads 1 -> 2 speed-up: {t1 / t2:.2f}x")
+            row(f"MC {plant} N={N:,} T={T}, 1 thread", t1, t_np1, "NumPy reference MC", N * T)
+            ceiling = parallel_ceiling(t2)
+            print(f"   threads 1 -> 2 speed-up: {t1 / t2:.2f}x; this machine's ceiling for {t2:.1f} s of "
+                  f"2-core load (two CPU-bound processes over one): {ceiling:.2f}x")
     # Scaling with the number of steps (N = 10,000, nonlinear, 2 threads).
     for T2 in ([250, 2000] if not quick else [250]):
         mc = qr.MonteCarlo(p, dt=dt, steps=T2, runs=10_000, seed=7,

@@ -324,6 +324,15 @@ impl Stats {
         })
     }
 
+    /// Back to empty (no allocation).
+    pub fn reset(&mut self) {
+        self.count.fill(0);
+        self.mean.fill(0.0);
+        self.m2.fill(0.0);
+        self.min.fill(f64::INFINITY);
+        self.max.fill(f64::NEG_INFINITY);
+    }
+
     /// Add the active lanes of a group of runs at step k: the group's own mean and squared
     /// deviations (lanes in order), then one Chan update.
     #[inline(always)]
@@ -333,31 +342,72 @@ impl Stats {
             return;
         }
         let nb = na as f64;
+        let mut sum = [0.0; 12];
+        let mut lo = [f64::INFINITY; 12];
+        let mut hi = [f64::NEG_INFINITY; 12];
+        let mut m2 = [0.0; 12];
+        if na == LANES {
+            // Every lane: the same sums in the same order (lane by lane), without the per-lane
+            // tests, on a lane-major copy so that the twelve states go together in vectors.
+            let mut t = [[0.0f64; 16]; LANES];
+            for j in 0..12 {
+                for i in 0..LANES {
+                    t[i][j] = x[j].0[i];
+                }
+            }
+            let mut s = [0.0f64; 16];
+            let mut l = [f64::INFINITY; 16];
+            let mut h = [f64::NEG_INFINITY; 16];
+            for row in &t {
+                for j in 0..16 {
+                    s[j] += row[j];
+                    l[j] = l[j].min(row[j]);
+                    h[j] = h[j].max(row[j]);
+                }
+            }
+            let mut mean = [0.0f64; 16];
+            for j in 0..16 {
+                mean[j] = s[j] / nb;
+            }
+            let mut q = [0.0f64; 16];
+            for row in &t {
+                for j in 0..16 {
+                    let d = row[j] - mean[j];
+                    q[j] += d * d;
+                }
+            }
+            sum.copy_from_slice(&s[..12]);
+            lo.copy_from_slice(&l[..12]);
+            hi.copy_from_slice(&h[..12]);
+            m2.copy_from_slice(&q[..12]);
+        } else {
+            for j in 0..12 {
+                for i in 0..lanes {
+                    if active[i] {
+                        let v = x[j].0[i];
+                        sum[j] += v;
+                        lo[j] = lo[j].min(v);
+                        hi[j] = hi[j].max(v);
+                    }
+                }
+                let mean = sum[j] / nb;
+                for i in 0..lanes {
+                    if active[i] {
+                        let d = x[j].0[i] - mean;
+                        m2[j] += d * d;
+                    }
+                }
+            }
+        }
         let o = k * 12;
         let prior = self.count[k];
+        let w = ChanWeights::new(prior, na as u64);
         for j in 0..12 {
-            let (mut sum, mut lo, mut hi) = (0.0, f64::INFINITY, f64::NEG_INFINITY);
-            for i in 0..lanes {
-                if active[i] {
-                    let v = x[j].0[i];
-                    sum += v;
-                    lo = lo.min(v);
-                    hi = hi.max(v);
-                }
-            }
-            let mean = sum / nb;
-            let mut m2 = 0.0;
-            for i in 0..lanes {
-                if active[i] {
-                    let d = x[j].0[i] - mean;
-                    m2 += d * d;
-                }
-            }
-            let (m, q) = chan(prior, self.mean[o + j], self.m2[o + j], na as u64, mean, m2);
+            let (m, q) = w.apply(self.mean[o + j], self.m2[o + j], sum[j] / nb, m2[j]);
             self.mean[o + j] = m;
             self.m2[o + j] = q;
-            self.min[o + j] = self.min[o + j].min(lo);
-            self.max[o + j] = self.max[o + j].max(hi);
+            self.min[o + j] = self.min[o + j].min(lo[j]);
+            self.max[o + j] = self.max[o + j].max(hi[j]);
         }
         self.count[k] = prior + na as u64;
     }
@@ -379,15 +429,9 @@ impl Stats {
                 continue;
             }
             let o = k * 12;
+            let w = ChanWeights::new(na, nb);
             for j in 0..12 {
-                let (m, q) = chan(
-                    na,
-                    self.mean[o + j],
-                    self.m2[o + j],
-                    nb,
-                    b.mean[o + j],
-                    b.m2[o + j],
-                );
+                let (m, q) = w.apply(self.mean[o + j], self.m2[o + j], b.mean[o + j], b.m2[o + j]);
                 self.mean[o + j] = m;
                 self.m2[o + j] = q;
             }
@@ -401,16 +445,38 @@ impl Stats {
     }
 }
 
-/// Chan et al.: mean and M2 of the union of a set (na, mean_a, m2_a) and a later one (nb, …).
-#[inline(always)]
-fn chan(na: u64, mean_a: f64, m2_a: f64, nb: u64, mean_b: f64, m2_b: f64) -> (f64, f64) {
-    if na == 0 {
-        return (mean_b, m2_b);
+/// Chan et al.: mean and M2 of the union of a set of `na` values and a later one of `nb`; the
+/// weights depend on the counts only, so they are computed once for all twelve states.
+#[derive(Clone, Copy)]
+struct ChanWeights {
+    /// None when the first set is empty (the union is the second set).
+    w: Option<(f64, f64)>,
+}
+
+impl ChanWeights {
+    #[inline(always)]
+    fn new(na: u64, nb: u64) -> Self {
+        if na == 0 {
+            return ChanWeights { w: None };
+        }
+        let n = (na + nb) as f64;
+        let (fa, fb) = (na as f64, nb as f64);
+        ChanWeights {
+            w: Some((fb / n, fa * fb / n)),
+        }
     }
-    let n = (na + nb) as f64;
-    let (fa, fb) = (na as f64, nb as f64);
-    let d = mean_b - mean_a;
-    (mean_a + d * (fb / n), m2_a + m2_b + d * d * (fa * fb / n))
+
+    /// (mean, M2) of the union from (mean_a, m2_a) and (mean_b, m2_b).
+    #[inline(always)]
+    fn apply(&self, mean_a: f64, m2_a: f64, mean_b: f64, m2_b: f64) -> (f64, f64) {
+        match self.w {
+            None => (mean_b, m2_b),
+            Some((wb, wab)) => {
+                let d = mean_b - mean_a;
+                (mean_a + d * wb, m2_a + m2_b + d * d * wab)
+            }
+        }
+    }
 }
 
 /// The result of one chunk of runs.
@@ -508,7 +574,8 @@ struct Unit<'a> {
     rngs: Vec<ChaCha8Rng>,
 }
 
-/// Fly the runs of a unit, lane group by lane group, and return their statistics.
+/// Fly the runs of a unit, lane group by lane group, into `stats` (empty on entry).
+#[allow(clippy::too_many_arguments)]
 fn fly_unit(
     study: &Study,
     flight: &Flight,
@@ -517,8 +584,8 @@ fn fly_unit(
     len: usize,
     noisy: bool,
     unit: Unit,
-) -> Result<Stats> {
-    let mut stats = Stats::new(len)?;
+    stats: &mut Stats,
+) -> Result<()> {
     let n = unit.fate.len();
     let kept_lanes_total = unit.kept.len() / (len * 12);
     let mut rg = unit.rngs.into_iter();
@@ -532,7 +599,7 @@ fn fly_unit(
         let kept_here = kept_lanes_total.saturating_sub(g * LANES).min(lanes);
         let kslice = &mut unit.kept[(g * LANES).min(kept_lanes_total) * len * 12..];
         let mut obs = Gather {
-            stats: &mut stats,
+            stats: &mut *stats,
             lanes,
             max_tilt: [0.0; LANES],
             kept: kslice,
@@ -565,7 +632,7 @@ fn fly_unit(
             unit.max_tilt[r] = tilt[i].max(out.x[6].0[i].abs()).max(out.x[7].0[i].abs());
         }
     }
-    Ok(stats)
+    Ok(())
 }
 
 /// Fly runs `start .. start + count` of `study`. `start` must be a multiple of [`STAT_BLOCK`]
@@ -672,25 +739,26 @@ pub fn run_chunk(
         steps,
     };
     let noisy = study.force_std > 0.0 || study.torque_std > 0.0;
-    // Work unit: a sub-block of SUB runs. The sub-blocks of one statistics block fly in
-    // parallel; their statistics are then folded in order into the block's (so the block's
-    // statistics do not depend on the thread count, and blocks do not depend on the chunking).
+    // Work unit: a sub-block of SUB runs. A block's statistics are its units' statistics folded
+    // in unit order, so they do not depend on the thread count or on which thread flew a unit
+    // (and blocks do not depend on the chunking). With enough blocks to keep every thread busy,
+    // each thread flies whole blocks (no barrier per block, one scratch buffer per block);
+    // otherwise the units of one block fly in parallel.
     let mut rng_iter = rngs.into_iter();
-    let mut blocks = Vec::with_capacity(nblocks);
+    let mut block_units: Vec<Vec<Unit>> = Vec::with_capacity(nblocks);
     let kept_len = len * 12;
-    for b in 0..nblocks {
-        let base = b * STAT_BLOCK;
-        let n = (count - base).min(STAT_BLOCK);
-        let subs = n.div_ceil(SUB);
-        let mut units: Vec<Unit> = Vec::with_capacity(subs);
-        {
-            let mut fx = &mut final_x[base * 12..(base + n) * 12];
-            let mut fa = &mut fate[base..base + n];
-            let mut ss = &mut sat_steps[base..base + n];
-            let mut mt = &mut max_tilt[base..base + n];
+    {
+        let mut fx = &mut final_x[..];
+        let mut fa = &mut fate[..];
+        let mut ss = &mut sat_steps[..];
+        let mut mt = &mut max_tilt[..];
+        let mut kp = &mut kept[..];
+        for b in 0..nblocks {
+            let base = b * STAT_BLOCK;
+            let n = (count - base).min(STAT_BLOCK);
             let kb = kept_runs.saturating_sub(base).min(n);
-            let off = base.min(kept_runs) * kept_len;
-            let mut kp = &mut kept[off..off + kb * kept_len];
+            let subs = n.div_ceil(SUB);
+            let mut units: Vec<Unit> = Vec::with_capacity(subs);
             for u in 0..subs {
                 let m = (n - u * SUB).min(SUB);
                 let km = kb.saturating_sub(u * SUB).min(m);
@@ -711,19 +779,47 @@ pub fn run_chunk(
                     rngs,
                 });
             }
+            block_units.push(units);
         }
-        let parts: Vec<Result<Stats>> = threads::install(threads, || {
-            units
-                .into_par_iter()
-                .map(|unit| fly_unit(study, &flight, &plants, &x0, len, noisy, unit))
-                .collect()
-        })?;
-        let mut stats = Stats::new(len)?;
-        for part in parts {
-            stats.merge(&part?)?;
-        }
-        blocks.push(stats);
     }
+    let fly = |unit: Unit, stats: &mut Stats| {
+        fly_unit(study, &flight, &plants, &x0, len, noisy, unit, stats)
+    };
+    let blocks: Vec<Stats> = threads::install(threads, || {
+        if nblocks >= 2 * rayon::current_num_threads() {
+            block_units
+                .into_par_iter()
+                .map(|units| {
+                    let mut block = Stats::new(len)?;
+                    let mut part = Stats::new(len)?;
+                    for unit in units {
+                        part.reset();
+                        fly(unit, &mut part)?;
+                        block.merge(&part)?;
+                    }
+                    Ok(block)
+                })
+                .collect::<Result<Vec<Stats>>>()
+        } else {
+            let mut blocks = Vec::with_capacity(nblocks);
+            for units in block_units {
+                let parts: Vec<Result<Stats>> = units
+                    .into_par_iter()
+                    .map(|unit| {
+                        let mut part = Stats::new(len)?;
+                        fly(unit, &mut part)?;
+                        Ok(part)
+                    })
+                    .collect();
+                let mut block = Stats::new(len)?;
+                for part in parts {
+                    block.merge(&part?)?;
+                }
+                blocks.push(block);
+            }
+            Ok(blocks)
+        }
+    })??;
     Ok(Chunk {
         start,
         runs: count,

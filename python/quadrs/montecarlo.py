@@ -336,7 +336,7 @@ class MonteCarlo:
         progress : show a tqdm progress bar.
         threads : worker threads (default: all cores); the result does not depend on it.
         keep : how many of the first runs to keep in full (trajectories).
-        chunk_runs : runs per chunk (default: about a quarter of a second of work); rounded up to
+        chunk_runs : runs per chunk (default: about half a second of work); rounded up to
             a multiple of :data:`STAT_BLOCK`; the result does not depend on it.
         keep_final : keep the per-run arrays (final states, samples, status); False keeps only
             the statistics and metrics (memory O(steps) instead of O(runs)).
@@ -364,13 +364,23 @@ class MonteCarlo:
                 part = _interruptible(lambda: self.chunk(start, n, threads, keep))
                 acc.add(part)
                 bar.update(n)
-                if chunk_runs is None:  # aim at ~0.25 s per chunk
-                    rate = n / max(time.perf_counter() - t0, 1e-6)
-                    size = int(min(max(rate * 0.25 // STAT_BLOCK, 1), 1000)) * STAT_BLOCK
+                if chunk_runs is None:
+                    size = _chunk_size(n / max(time.perf_counter() - t0, 1e-6), threads)
                 start += n
         finally:
             bar.close()
         return acc.result()
+
+
+def _chunk_size(rate: float, threads: Optional[int]) -> int:
+    """Runs per chunk for about half a second of work at ``rate`` runs/s: whole statistics blocks,
+    and a multiple of 2 blocks per thread when that many fit (each thread then flies whole blocks,
+    in equal shares)."""
+    blocks = int(min(max(rate * 0.5 // STAT_BLOCK, 1), 1000))
+    per = 2 * (threads or _core.get_num_threads())
+    if blocks >= per:
+        blocks -= blocks % per
+    return blocks * STAT_BLOCK
 
 
 def _interruptible(fn: Callable[[], Any]) -> Any:

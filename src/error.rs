@@ -172,6 +172,34 @@ fn advise_huge_pages(ptr: *mut u8, len: usize) {
 #[cfg(not(target_os = "linux"))]
 fn advise_huge_pages(_: *mut u8, _: usize) {}
 
+/// Ask the kernel to back the pages of `[addr, addr + bytes)` (an allocation of ours, possibly
+/// being written by another thread) with memory now, front to back, so that a thread filling it
+/// later finds them present. Pages already present are left as they are; nothing is read or
+/// written through the address here, and a failure (old kernel) is harmless.
+pub fn populate(addr: usize, bytes: usize) {
+    #[cfg(target_os = "linux")]
+    {
+        const CHUNK: usize = 4 << 20;
+        let start = (addr + 4095) & !4095;
+        let end = (addr + bytes) & !4095;
+        let mut at = start;
+        while at < end {
+            let len = CHUNK.min(end - at);
+            // SAFETY: the range lies inside a live allocation; MADV_POPULATE_WRITE only faults in
+            // missing pages (zero-filled, as the allocation already reads) and never changes the
+            // contents of present ones.
+            let rc =
+                unsafe { libc::madvise(at as *mut libc::c_void, len, libc::MADV_POPULATE_WRITE) };
+            if rc != 0 {
+                return;
+            }
+            at += len;
+        }
+    }
+    #[cfg(not(target_os = "linux"))]
+    let _ = (addr, bytes);
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;

@@ -181,6 +181,19 @@ pub fn simulate(prob: &Problem, threads: Option<usize>) -> Result<Vec<f64>> {
     let n = prob.sys.n;
     let per_run = checked_len("x", &[prob.steps + 1, n])?;
     let mut out = alloc_f64("x", &[prob.runs, prob.steps + 1, n])?;
+    if prob.runs == 1 && out.len() >= 1 << 20 {
+        // One long run is a chain of dependent steps on one core; meanwhile another core has
+        // the kernel fault in (and zero) the output pages ahead of it. With one thread the
+        // second task runs after the first and finds every page present.
+        let (addr, bytes) = (out.as_mut_ptr() as usize, out.len() * 8);
+        threads::install(threads, || {
+            rayon::join(
+                || single(prob, &mut out, true),
+                || crate::error::populate(addr, bytes),
+            )
+        })?;
+        return Ok(out);
+    }
     run_all(prob, threads, &mut out, per_run, true)?;
     Ok(out)
 }
@@ -546,6 +559,30 @@ mod tests {
                 assert_eq!(simulate(&one, None).unwrap(), want);
                 assert_eq!(propagate(&one, None).unwrap(), &want[steps * n..]);
             }
+        }
+    }
+
+    #[test]
+    fn long_single_run_with_page_prefault_is_exact() {
+        // Long enough (≥ 2^20 values) for the output to be faulted in by a second thread.
+        let (n, m, steps) = (12, 4, 100_000);
+        let sys = system(n, m);
+        let x0 = random(n, 3);
+        let u = random(steps * m, 4);
+        let want = naive(&sys, &x0, &u, steps);
+        for threads in [1, 2] {
+            let prob = Problem {
+                sys: &sys,
+                x0: Start::One(&x0),
+                u: Drive::Shared(&u),
+                runs: 1,
+                steps,
+            };
+            assert_eq!(
+                simulate(&prob, Some(threads)).unwrap(),
+                want,
+                "threads {threads}"
+            );
         }
     }
 

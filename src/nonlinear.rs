@@ -21,6 +21,8 @@
 //!   reduction by π/2 with a 119-bit π/2 and an exact two-sum (valid for |x| ≤ 2¹⁹), followed by
 //!   the musl `__sin`/`__cos` kernels with the reduction tail. Error ≤ 1 ulp (tested against the
 //!   platform libm); arguments beyond 2¹⁹ rad (or non-finite) fall back lane by lane to `f64::sin`/`cos`.
+//!   When every lane of a vector is below π/4 in magnitude (the common case in flight) the
+//!   reduction is skipped: there it is the identity (n = 0, tail 0), so the bits are the same.
 //! * No fused multiply-add is ever used and every operation is lane-local, so results are
 //!   bit-identical for any SIMD width, any thread count and any position of a run in a batch:
 //!   run i alone equals run i inside a batch of N, and [`rk4_step`] equals the batch kernel.
@@ -469,20 +471,25 @@ pub(crate) fn rk4_accel<const W: usize>(
         }
         (d, c)
     }
-    let h2 = V::splat(0.5 * dt);
     let two = V::splat(2.0);
     // The sum ((k1 + 2 k2) + 2 k3) + k4 is accumulated stage by stage (same operation order).
-    let (k, c1) = deriv(pl, x, w, extra);
+    let (mut k, c1) = deriv(pl, x, w, extra);
     let mut acc = k;
-    let (k, c2) = deriv(pl, &axpy(x, h2, &k), w, extra);
-    for j in 0..12 {
-        acc[j] = acc[j] + two * k[j];
+    let mut cos = [c1; 5];
+    // Stages 2..4 as a loop that is not unrolled (an opaque trip count): one copy of the stage
+    // code keeps the kernel small enough for the CPU's decoded-instruction cache.
+    let h = [0.5 * dt, 0.5 * dt, dt];
+    let stages = std::hint::black_box(3usize).min(3);
+    for s in 0..stages {
+        if s > 0 {
+            for j in 0..12 {
+                acc[j] = acc[j] + two * k[j];
+            }
+        }
+        let (kn, c) = deriv(pl, &axpy(x, V::splat(h[s]), &k), w, extra);
+        k = kn;
+        cos[s + 1] = c;
     }
-    let (k, c3) = deriv(pl, &axpy(x, h2, &k), w, extra);
-    for j in 0..12 {
-        acc[j] = acc[j] + two * k[j];
-    }
-    let (k, c4) = deriv(pl, &axpy(x, V::splat(dt), &k), w, extra);
     let dt6 = V::splat(dt / 6.0);
     let mut xn = *x;
     let mut fin = [0.0; W];
@@ -493,8 +500,8 @@ pub(crate) fn rk4_accel<const W: usize>(
             fin[i] += v * 0.0; // 0 when finite, NaN otherwise
         }
     }
-    let (_, c5) = sincos_lanes(xn[7]);
-    (xn, step_status(&[c1, c2, c3, c4, c5], &fin))
+    cos[4] = sincos_lanes(xn[7]).1;
+    (xn, step_status(&cos, &fin))
 }
 
 /// Take the new state `xn` in the lanes that are active and whose step is `Ok`; the others keep

@@ -202,7 +202,7 @@ def nonlinear(quick):
     for N in ([1_000, 10_000] if quick else [1_000, 10_000, 100_000]):
         X0 = rng.normal(scale=0.1, size=(N, 12))
         F = np.full((T, 4), p.hover_force) * (1 + 0.01 * rng.normal(size=(T, 4)))
-        reps = 3 if N <= 10_000 else 2
+        reps = 5 if N <= 10_000 else 2
         sub = 100 if N >= 10_000 else T
         base = lambda: ref.nl_propagate(p, F[:sub], X0, dt)
         t2, t_np = paired(lambda: nl.propagate(F, X0, dt=dt, threads=2), base, reps, T / sub)
@@ -220,7 +220,7 @@ def closedloop(quick):
         X0 = np.zeros((N, 12))
         X0[:, 0:3] = rng.normal(scale=0.3, size=(N, 3))
         X0[:, 6:9] = rng.normal(scale=0.2, size=(N, 3))
-        reps = 3 if N <= 10_000 else 2
+        reps = 5 if N <= 10_000 else 2
         sub = 100 if N >= 10_000 else T
         base = lambda: ref.closed_loop_final(p, K, X0, np.zeros(4), dt, sub)
         fly = lambda th: (lambda: qr.closed_loop(p, K, x0=X0, dt=dt, steps=T, full=False, threads=th))

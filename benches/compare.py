@@ -242,11 +242,16 @@ def montecarlo(quick):
             res = mc.run(keep=0)
             samples = {k: v for k, v in res.samples.items() if k != "max_rotor_force"}
             base = lambda: ref.montecarlo(p, mc.K, samples, np.zeros(4), dt, 50, plant=plant)
-            reps = 3 if N <= 10_000 else 2
-            t2, t_np = paired(lambda: mc.run(threads=2, keep=0), base, reps, T / 50)
-            t1, t_np1 = paired(lambda: mc.run(threads=1, keep=0), base, reps, T / 50)
+            # each repeat: the baseline, then 2 threads, then 1 thread (best of the repeats)
+            tb, t2s, t1s = [], [], []
+            for _ in range(3):
+                t_2, t_b = paired(lambda: mc.run(threads=2, keep=0), base, 1, T / 50)
+                t1s.append(best(lambda: mc.run(threads=1, keep=0), 1))
+                tb.append(t_b)
+                t2s.append(t_2)
+            t2, t1, t_np = min(t2s), min(t1s), min(tb)
             row(f"MC {plant} N={N:,} T={T}, 2 threads", t2, t_np, "NumPy reference MC", N * T)
-            row(f"MC {plant} N={N:,} T={T}, 1 thread", t1, t_np1, "NumPy reference MC", N * T)
+            row(f"MC {plant} N={N:,} T={T}, 1 thread", t1, t_np, "NumPy reference MC", N * T)
             ceiling = parallel_ceiling(t2)
             print(f"   threads 1 -> 2 speed-up: {t1 / t2:.2f}x; this machine's ceiling for {t2:.1f} s of "
                   f"2-core load (two CPU-bound processes over one): {ceiling:.2f}x")

@@ -172,6 +172,20 @@ def test_chunks_are_block_aligned():
     assert mc.chunks(10**9) == [(0, 5500)]
 
 
+def test_default_chunk_size_is_whole_blocks_shared_evenly():
+    from quadrs.montecarlo import STAT_BLOCK, _chunk_size
+
+    # about half a second of work, in whole blocks
+    assert _chunk_size(1_000.0, 2) == STAT_BLOCK  # 0.5 block: at least one
+    assert _chunk_size(6_000.0, 2) == 3 * STAT_BLOCK  # 3 blocks: fewer than 2 per thread, kept
+    # from 2 blocks per thread on: a multiple of 2 blocks per thread
+    assert _chunk_size(20_000.0, 2) == 8 * STAT_BLOCK  # 10 blocks -> 8
+    assert _chunk_size(20_000.0, 1) == 10 * STAT_BLOCK
+    assert _chunk_size(20_000.0, 3) == 6 * STAT_BLOCK
+    assert _chunk_size(1e12, 2) == 1000 * STAT_BLOCK  # capped
+    assert _chunk_size(20_000.0, None) % STAT_BLOCK == 0
+
+
 def test_chunks_folded_by_hand_equal_run(noisy_runs):
     """chunk() is a pure function of (start, count): chunks computed in any order (and any
     thread count) and folded in order give the run's bits."""

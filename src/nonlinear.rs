@@ -1890,47 +1890,4 @@ mod tests {
         let r = go(States::PerRun(&[]), Inputs::Constant(&f), 1e-3, 5).unwrap();
         assert_eq!(r.runs, 0);
     }
-
-    /// `cargo test --release --lib nonlinear::tests::bench -- --ignored --nocapture`
-    #[test]
-    #[ignore]
-    fn bench() {
-        let p = params("f450", Layout::Plus);
-        let plant = Plant::new(&p).unwrap();
-        let (n, steps) = (10_000, 1000);
-        let mut rng = Rng(1);
-        let x0: Vec<f64> = (0..n * 12).map(|_| rng.sym(0.1)).collect();
-        let h = p.hover_force();
-        let f = [h * 1.01, h * 0.99, h * 1.0, h * 1.0];
-        for threads in [1usize, 2] {
-            let _ = propagate(
-                &plant,
-                States::PerRun(&x0),
-                Inputs::Constant(&f),
-                InputKind::RotorForces,
-                2e-3,
-                10,
-                Some(threads),
-            )
-            .unwrap();
-            let t = std::time::Instant::now();
-            let r = propagate(
-                &plant,
-                States::PerRun(&x0),
-                Inputs::Constant(&f),
-                InputKind::RotorForces,
-                2e-3,
-                steps,
-                Some(threads),
-            )
-            .unwrap();
-            let el = t.elapsed().as_secs_f64();
-            assert!(r.status.iter().all(|s| *s == RunStatus::Ok));
-            println!(
-                "threads {threads}: {:.3} s, {:.3e} run-steps/s",
-                el,
-                (n * steps) as f64 / el
-            );
-        }
-    }
 }

@@ -342,60 +342,37 @@ impl Stats {
             return;
         }
         let nb = na as f64;
-        let mut sum = [0.0; 12];
-        let mut lo = [f64::INFINITY; 12];
-        let mut hi = [f64::NEG_INFINITY; 12];
-        let mut m2 = [0.0; 12];
-        if na == LANES {
-            // Every lane: the same sums in the same order (lane by lane), without the per-lane
-            // tests, on a lane-major copy so that the twelve states go together in vectors.
-            let mut t = [[0.0f64; 16]; LANES];
-            for j in 0..12 {
-                for i in 0..LANES {
-                    t[i][j] = x[j].0[i];
-                }
+        // Lane-major copy, so that the twelve states go together in vectors; the active lanes
+        // are added one after the other, in lane order.
+        let mut t = [[0.0f64; 16]; LANES];
+        for j in 0..12 {
+            for i in 0..LANES {
+                t[i][j] = x[j].0[i];
             }
-            let mut s = [0.0f64; 16];
-            let mut l = [f64::INFINITY; 16];
-            let mut h = [f64::NEG_INFINITY; 16];
-            for row in &t {
+        }
+        let on = |i: usize| i < lanes && active[i];
+        let mut sum = [0.0f64; 16];
+        let mut lo = [f64::INFINITY; 16];
+        let mut hi = [f64::NEG_INFINITY; 16];
+        for (i, row) in t.iter().enumerate() {
+            if on(i) {
                 for j in 0..16 {
-                    s[j] += row[j];
-                    l[j] = l[j].min(row[j]);
-                    h[j] = h[j].max(row[j]);
+                    sum[j] += row[j];
+                    lo[j] = lo[j].min(row[j]);
+                    hi[j] = hi[j].max(row[j]);
                 }
             }
-            let mut mean = [0.0f64; 16];
-            for j in 0..16 {
-                mean[j] = s[j] / nb;
-            }
-            let mut q = [0.0f64; 16];
-            for row in &t {
+        }
+        let mut mean = [0.0f64; 16];
+        for j in 0..16 {
+            mean[j] = sum[j] / nb;
+        }
+        let mut m2 = [0.0f64; 16];
+        for (i, row) in t.iter().enumerate() {
+            if on(i) {
                 for j in 0..16 {
                     let d = row[j] - mean[j];
-                    q[j] += d * d;
-                }
-            }
-            sum.copy_from_slice(&s[..12]);
-            lo.copy_from_slice(&l[..12]);
-            hi.copy_from_slice(&h[..12]);
-            m2.copy_from_slice(&q[..12]);
-        } else {
-            for j in 0..12 {
-                for i in 0..lanes {
-                    if active[i] {
-                        let v = x[j].0[i];
-                        sum[j] += v;
-                        lo[j] = lo[j].min(v);
-                        hi[j] = hi[j].max(v);
-                    }
-                }
-                let mean = sum[j] / nb;
-                for i in 0..lanes {
-                    if active[i] {
-                        let d = x[j].0[i] - mean;
-                        m2[j] += d * d;
-                    }
+                    m2[j] += d * d;
                 }
             }
         }
@@ -403,7 +380,7 @@ impl Stats {
         let prior = self.count[k];
         let w = ChanWeights::new(prior, na as u64);
         for j in 0..12 {
-            let (m, q) = w.apply(self.mean[o + j], self.m2[o + j], sum[j] / nb, m2[j]);
+            let (m, q) = w.apply(self.mean[o + j], self.m2[o + j], mean[j], m2[j]);
             self.mean[o + j] = m;
             self.m2[o + j] = q;
             self.min[o + j] = self.min[o + j].min(lo[j]);

@@ -1,0 +1,57 @@
+"""Every public result stays bit-identical to the fixture made from main before the kernel reshape.
+
+``tests/data/fixture.npz`` holds the outputs of a broad set of calls (linear, RK4, nonlinear,
+LQR, closed loop, Monte Carlo with dispersion, disturbances and envelope exits), written by
+``tests/data/make_fixture.py`` from a wheel of commit 596e598. This test recomputes them with the
+installed build and compares bit for bit (NaN equal to NaN, -0.0 different from 0.0).
+"""
+
+from __future__ import annotations
+
+import importlib.util
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+DATA = Path(__file__).with_name("data")
+
+
+def _generator():
+    spec = importlib.util.spec_from_file_location("make_fixture", DATA / "make_fixture.py")
+    assert spec is not None and spec.loader is not None
+    mod = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(mod)
+    return mod
+
+
+GEN = _generator()
+with np.load(DATA / "fixture.npz", allow_pickle=False) as _f:
+    EXPECTED = {k: _f[k] for k in _f.files}
+
+
+def _same_bits(a: np.ndarray, b: np.ndarray) -> bool:
+    if a.shape != b.shape or a.dtype != b.dtype:
+        return False
+    if a.dtype.kind == "f":
+        return a.tobytes() == b.tobytes()
+    return bool(np.array_equal(a, b))
+
+
+@pytest.mark.parametrize("section", sorted(GEN.SECTIONS))
+def test_bit_identical_to_fixture(section: str) -> None:
+    got: dict = {}
+    GEN.SECTIONS[section](got)
+    want = {k: v for k, v in EXPECTED.items() if k.split("/")[0] == section}
+    assert sorted(got) == sorted(want), "the fixture and its generator disagree on the entries"
+    bad = [k for k in sorted(want) if not _same_bits(np.asarray(got[k]), want[k])]
+    assert not bad, f"{len(bad)} of {len(want)} results changed bits, e.g. {bad[:5]}"
+
+
+def test_the_fixture_is_sensitive() -> None:
+    # One ulp in one entry is a difference: the comparison cannot pass by accident.
+    k = "nl/f450_plus/sim/x"
+    a = EXPECTED[k].copy()
+    a.flat[100] = np.nextafter(a.flat[100], np.inf)
+    assert not _same_bits(a, EXPECTED[k])
+    assert _same_bits(EXPECTED[k].copy(), EXPECTED[k])

@@ -3,13 +3,15 @@
 
 use criterion::{criterion_group, criterion_main, Criterion, Throughput};
 use nalgebra::DMatrix;
+use quadrs::arrays::{InitialStates, InputSeries};
 use quadrs::closed_loop::{
-    closed_loop, Controller, Envelope, Feedforward, Fleet, PlantModel, Problem, Setpoint,
+    closed_loop, Controller, Envelope, Feedforward, Fleet, PlantKind, Problem, Setpoint,
 };
 use quadrs::discretize::{discretize, Method};
+use quadrs::kernel::cancel::Cancel;
 use quadrs::model::{model_6dof, Inputs as ModelInputs};
 use quadrs::montecarlo::{run_chunk, Dispersion, Kind, Samples, Study};
-use quadrs::nonlinear::{propagate, InputKind, Inputs, Plant, States};
+use quadrs::nonlinear::{propagate, InputKind, Vehicle};
 use quadrs::riccati::dlqr;
 use quadrs::QuadParams;
 use std::hint::black_box;
@@ -40,7 +42,7 @@ fn gain(p: &QuadParams, dt: f64) -> DMatrix<f64> {
 
 fn nonlinear(c: &mut Criterion) {
     let p = QuadParams::preset("f450").unwrap();
-    let plant = Plant::new(&p).unwrap();
+    let plant = Vehicle::new(&p).unwrap();
     let (runs, steps) = (10_000, 1000);
     let x0 = starts(runs, 0.2);
     let f = [p.hover_force(); 4];
@@ -53,12 +55,13 @@ fn nonlinear(c: &mut Criterion) {
                 black_box(
                     propagate(
                         &plant,
-                        States::PerRun(&x0),
-                        Inputs::Constant(&f),
+                        InitialStates::PerRun(&x0),
+                        InputSeries::Constant(&f),
                         InputKind::RotorForces,
                         2e-3,
                         steps,
                         Some(threads),
+                        &Cancel::new(),
                     )
                     .unwrap(),
                 )
@@ -70,7 +73,7 @@ fn nonlinear(c: &mut Criterion) {
 
 fn closed(c: &mut Criterion) {
     let p = QuadParams::preset("crazyflie").unwrap();
-    let plant = Plant::new(&p).unwrap();
+    let plant = Vehicle::new(&p).unwrap();
     let ctrl = Controller::new(&gain(&p, 2e-3), &p, 1).unwrap();
     let (runs, steps) = (10_000, 1000);
     let x0 = starts(runs, 0.4);
@@ -82,7 +85,7 @@ fn closed(c: &mut Criterion) {
             b.iter(|| {
                 let prob = Problem {
                     ctrl: &ctrl,
-                    model: PlantModel::Nonlinear,
+                    model: PlantKind::Nonlinear,
                     fleet: Fleet::One(&plant),
                     x0: &x0,
                     runs,
@@ -92,7 +95,7 @@ fn closed(c: &mut Criterion) {
                     dt: 2e-3,
                     steps,
                 };
-                black_box(closed_loop(&prob, false, Some(threads)).unwrap())
+                black_box(closed_loop(&prob, false, Some(threads), &Cancel::new()).unwrap())
             })
         });
     }
@@ -111,7 +114,7 @@ fn montecarlo(c: &mut Criterion) {
     let mut g = c.benchmark_group("montecarlo_N20000_T1000");
     g.sample_size(10);
     g.throughput(Throughput::Elements((runs * steps) as u64));
-    for model in [PlantModel::Nonlinear, PlantModel::Linear] {
+    for model in [PlantKind::Nonlinear, PlantKind::Linear] {
         let study = Study {
             nominal: p,
             ctrl,
@@ -143,7 +146,15 @@ fn montecarlo(c: &mut Criterion) {
             g.bench_function(format!("{model:?}_threads{threads}"), |b| {
                 b.iter(|| {
                     black_box(
-                        run_chunk(&study, &Samples::default(), 0, runs, Some(threads)).unwrap(),
+                        run_chunk(
+                            &study,
+                            &Samples::default(),
+                            0,
+                            runs,
+                            Some(threads),
+                            &Cancel::new(),
+                        )
+                        .unwrap(),
                     )
                 })
             });

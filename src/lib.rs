@@ -1,8 +1,8 @@
 //! quadrs: fast, exact simulation of quadcopter state-space models.
 //!
 //! The crate is pure Rust; the Python bindings live in `src/python/` behind the `python`
-//! feature. Frame, orderings and matrices follow the project's CONVENTIONS (NED, "+" layout,
-//! the paper's corrected 6DOF matrices): see the README.
+//! feature. Frame, orderings and matrices follow the project's conventions (NED, "+" layout,
+//! the paper's corrected 6DOF matrices): see the README's "Conventions" section.
 //!
 //! ```
 //! use quadrs::{params::QuadParams, model};
@@ -16,10 +16,12 @@
 // as `!(a <= b)` on purpose.
 #![allow(clippy::needless_range_loop, clippy::neg_cmp_op_on_partial_ord)]
 
+pub mod arrays;
 pub mod closed_loop;
 pub mod discretize;
 pub mod error;
 pub mod integrate;
+pub mod kernel;
 pub mod model;
 pub mod montecarlo;
 pub mod nonlinear;

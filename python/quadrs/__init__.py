@@ -7,7 +7,7 @@ time on axis 0 with a batch of runs before it.
 from __future__ import annotations
 
 from . import _core, paper
-from ._core import get_num_threads
+from ._core import CancelToken, get_num_threads
 from .control import (
     ClosedLoopResult,
     Envelope,
@@ -41,6 +41,7 @@ def set_num_threads(n: int) -> None:
 
 __all__ = [
     "LQR",
+    "CancelToken",
     "PRESETS",
     "ClosedLoopResult",
     "Dispersion",

@@ -12,13 +12,13 @@ from __future__ import annotations
 import dataclasses
 import json
 import math
-import threading
 import time
-from typing import Any, Callable, Dict, Iterator, List, Mapping, Optional, Tuple, Union
+from typing import Any, Dict, Iterator, List, Mapping, Optional, Tuple, Union
 
 import numpy as np
 
 from . import _core
+from ._core import CancelToken
 from ._validate import as_float_array, as_matrix, choice, count, positive_float, real
 from ._validate import threads as _threads
 from .control import STATUS, Envelope, default_weights, dlqr, lqr
@@ -301,12 +301,14 @@ class MonteCarlo:
 
     # -- running ------------------------------------------------------------------------------
 
-    def chunk(self, start: int, count_: int, threads: Optional[int] = None, keep: int = 0) -> Dict[str, np.ndarray]:
+    def chunk(self, start: int, count_: int, threads: Optional[int] = None, keep: int = 0,
+              cancel: Optional[CancelToken] = None) -> Dict[str, np.ndarray]:
         """Fly runs ``start … start + count_ − 1`` (``start`` a multiple of :data:`STAT_BLOCK`)
         and return the chunk's partial results (block statistics, per-run arrays, kept runs).
 
         A pure function of the study and (start, count_): this is the unit of work that the
-        local and the distributed runners schedule.
+        local and the distributed runners schedule. Ctrl-C, or ``cancel.cancel()`` from another
+        thread, stops it with KeyboardInterrupt within a fraction of a second.
         """
         sl = slice(start, start + count_)
         samples = {k: np.ascontiguousarray(v[sl].reshape(-1)) for k, v in self.samples.items()}
@@ -314,7 +316,7 @@ class MonteCarlo:
             self.params, self.K, self.plant, self.reference, self.dt, self.steps, self.runs, self.seed,
             self.dispersion.widths(), self.dispersion.kind, list(self.initial.mean), list(self.initial.std),
             self.disturbance.force_std, self.disturbance.torque_std, self.envelope.max_tilt,
-            self.envelope.max_position, keep, self.control_every, samples, start, count_, threads,
+            self.envelope.max_position, keep, self.control_every, samples, start, count_, threads, cancel,
         )
 
     def chunks(self, chunk_runs: int) -> List[Tuple[int, int]]:
@@ -330,6 +332,7 @@ class MonteCarlo:
         chunk_runs: Optional[int] = None,
         keep_final: bool = True,
         client: Any = None,
+        cancel: Optional[CancelToken] = None,
     ) -> "MonteCarloResult":
         """Fly every run and return the result.
 
@@ -342,9 +345,13 @@ class MonteCarlo:
             the statistics and metrics (memory O(steps) instead of O(runs)).
         client : a ``dask.distributed.Client``: run the chunks on its cluster (see
             :mod:`quadrs.distributed`); the result is bit-identical to a local run.
+        cancel : a :class:`quadrs.CancelToken`; ``cancel.cancel()`` from any thread stops this
+            run (and only this one) with KeyboardInterrupt.
 
         Ctrl-C stops the run within a fraction of a second with KeyboardInterrupt.
         """
+        if cancel is not None and not isinstance(cancel, CancelToken):
+            raise TypeError(f"cancel: must be a quadrs.CancelToken, got {type(cancel).__name__}")
         keep = count("keep", keep, 0)
         threads = _threads(threads)
         if client is not None:
@@ -355,13 +362,13 @@ class MonteCarlo:
         acc = _Accumulator(self, keep, keep_final)
         bar = _progress(progress, self.runs)
         try:
-            _core.mc_reset()
+            token = CancelToken() if cancel is None else cancel
             start = 0
             size = None if chunk_runs is None else self.chunks(chunk_runs)[0][1]
             while start < self.runs:
                 n = min(size or STAT_BLOCK, self.runs - start)
                 t0 = time.perf_counter()
-                part = _interruptible(lambda: self.chunk(start, n, threads, keep))
+                part = self.chunk(start, n, threads, keep, token)
                 acc.add(part)
                 bar.update(n)
                 if chunk_runs is None:
@@ -381,37 +388,6 @@ def _chunk_size(rate: float, threads: Optional[int]) -> int:
     if blocks >= per:
         blocks -= blocks % per
     return blocks * STAT_BLOCK
-
-
-def _interruptible(fn: Callable[[], Any]) -> Any:
-    """Run ``fn`` (which releases the GIL) in a worker thread; Ctrl-C in the main thread cancels it."""
-    box: Dict[str, Any] = {}
-    done = threading.Event()
-
-    def target() -> None:
-        try:
-            box["value"] = fn()
-        except BaseException as exc:  # re-raised in the caller's thread
-            box["error"] = exc
-        finally:
-            done.set()
-
-    t = threading.Thread(target=target, name="quadrs-mc", daemon=True)
-    t.start()
-    # Wait on an Event, not on t.join(timeout): a join interrupted by KeyboardInterrupt marks the
-    # thread stopped while it still runs (CPython 3.11 bpo-45274), so a later join() would not wait.
-    try:
-        while not done.wait(0.05):
-            pass
-    except KeyboardInterrupt:
-        _core.mc_cancel()
-        done.wait()
-        t.join()
-        raise
-    t.join()
-    if "error" in box:
-        raise box["error"]
-    return box["value"]
 
 
 class _NoBar:

@@ -3,8 +3,10 @@
 //! Each wrapper extracts and checks its arguments with the GIL held, runs the work inside
 //! `py.detach` (GIL released), and moves the result into a NumPy array without copying.
 
+mod closed_loop;
 mod control;
 mod convert;
+mod interrupt;
 mod linear;
 mod montecarlo;
 mod nonlinear;
@@ -16,6 +18,7 @@ fn _core(m: &Bound<'_, PyModule>) -> PyResult<()> {
     m.add("__version__", env!("CARGO_PKG_VERSION"))?;
     linear::register(m)?;
     control::register(m)?;
+    closed_loop::register(m)?;
     montecarlo::register(m)?;
     nonlinear::register(m)?;
     Ok(())

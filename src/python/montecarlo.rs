@@ -1,7 +1,8 @@
 //! Bindings of the Monte Carlo engine: one chunk of runs, and the left fold of block statistics.
 
 use super::convert::{matrix, shaped, PyParams};
-use crate::closed_loop::{Controller, Envelope, PlantModel, Setpoint};
+use super::interrupt::{detach_interruptible, CancelToken};
+use crate::closed_loop::{Controller, Envelope, PlantKind, Setpoint};
 use crate::error::Error;
 use crate::montecarlo::{self, Dispersion, Kind, Samples, Stats, Study};
 use numpy::ndarray::{Array1, Array2};
@@ -28,7 +29,7 @@ fn opt_slice<'a>(
 #[pyfunction]
 #[pyo3(signature = (nominal, k, plant, reference, dt, steps, runs, seed, dispersion, kind, x0_mean, x0_std,
                     force_std, torque_std, max_tilt, max_position, keep, control_every, samples, start, count,
-                    threads=None))]
+                    threads=None, cancel=None))]
 #[allow(clippy::too_many_arguments)]
 fn mc_chunk<'py>(
     py: Python<'py>,
@@ -54,6 +55,7 @@ fn mc_chunk<'py>(
     start: usize,
     count: usize,
     threads: Option<usize>,
+    cancel: Option<PyRef<'py, CancelToken>>,
 ) -> PyResult<Bound<'py, PyDict>> {
     let nominal = nominal.to_params()?;
     let ctrl = Controller::new(&matrix(&k), &nominal, control_every)?;
@@ -90,7 +92,7 @@ fn mc_chunk<'py>(
     let study = Study {
         nominal,
         ctrl,
-        model: PlantModel::parse(plant)?,
+        model: PlantKind::parse(plant)?,
         setpoint,
         dt,
         steps,
@@ -114,7 +116,11 @@ fn mc_chunk<'py>(
         },
         keep,
     };
-    let ch = py.detach(|| montecarlo::run_chunk(&study, &smp, start, count, threads))?;
+    let token = cancel.map(|c| c.inner.clone()).unwrap_or_default();
+    let size = count as u128 * steps as u128;
+    let ch = detach_interruptible(py, size, &token, || {
+        montecarlo::run_chunk(&study, &smp, start, count, threads, &token)
+    })?;
     let nb = ch.blocks.len();
     let len = steps + 1;
     let d = PyDict::new(py);
@@ -143,11 +149,11 @@ fn mc_chunk<'py>(
     d.set_item("params", shaped(py, ch.params, &[count, 7])?)?;
     d.set_item(
         "status",
-        Array1::from_iter(ch.fate.iter().map(|f| f.code())).into_pyarray(py),
+        Array1::from_iter(ch.status.iter().map(|f| f.code() as i32)).into_pyarray(py),
     )?;
     d.set_item(
         "status_step",
-        Array1::from_iter(ch.fate.iter().map(|f| f.step())).into_pyarray(py),
+        Array1::from_iter(ch.status.iter().map(|f| f.step())).into_pyarray(py),
     )?;
     d.set_item("sat_steps", Array1::from(ch.sat_steps).into_pyarray(py))?;
     d.set_item("max_tilt", Array1::from(ch.max_tilt).into_pyarray(py))?;
@@ -252,18 +258,6 @@ fn mc_fold<'py>(
     Ok(d)
 }
 
-/// Ask running chunks to stop (they raise KeyboardInterrupt).
-#[pyfunction]
-fn mc_cancel() {
-    montecarlo::cancel();
-}
-
-/// Clear a cancellation request.
-#[pyfunction]
-fn mc_reset() {
-    montecarlo::reset_cancel();
-}
-
 /// Runs per statistics block (chunks must start on multiples of it).
 #[pyfunction]
 fn mc_block() -> usize {
@@ -274,7 +268,6 @@ pub fn register(m: &Bound<'_, PyModule>) -> PyResult<()> {
     m.add_function(wrap_pyfunction!(mc_chunk, m)?)?;
     m.add_function(wrap_pyfunction!(mc_fold, m)?)?;
     m.add_function(wrap_pyfunction!(mc_block, m)?)?;
-    m.add_function(wrap_pyfunction!(mc_cancel, m)?)?;
-    m.add_function(wrap_pyfunction!(mc_reset, m)?)?;
+    m.add_class::<CancelToken>()?;
     Ok(())
 }

@@ -1,8 +1,11 @@
 //! Bindings of the nonlinear Newton–Euler model.
 
 use super::convert::{shape, shaped, slice, to_numpy, Pair, PyParams};
+use super::interrupt::detach_interruptible;
+use crate::arrays::{InitialStates, InputSeries};
 use crate::error::Error;
-use crate::nonlinear::{self, InputKind, Inputs, Plant, RunStatus, States};
+use crate::kernel::cancel::Cancel;
+use crate::nonlinear::{self, InputKind, Vehicle};
 use numpy::ndarray::Array1;
 use numpy::{IntoPyArray, PyArrayDyn, PyReadonlyArrayDyn};
 use pyo3::prelude::*;
@@ -25,7 +28,7 @@ fn nl_derivative<'py>(
     u: PyReadonlyArrayDyn<'py, f64>,
     wrench: bool,
 ) -> PyResult<Bound<'py, PyArrayDyn<f64>>> {
-    let plant = Plant::new(&p.to_params()?)?;
+    let plant = Vehicle::new(&p.to_params()?)?;
     let (xs, us) = (slice("x", &x)?, slice("F", &u)?);
     if xs.len() % 12 != 0 || us.len() % 4 != 0 || xs.len() / 12 != us.len() / 4 {
         return Err(Error::value(
@@ -73,11 +76,11 @@ fn nl_propagate<'py>(
     full: bool,
     threads: Option<usize>,
 ) -> PyResult<Bound<'py, PyDict>> {
-    let plant = Plant::new(&p.to_params()?)?;
+    let plant = Vehicle::new(&p.to_params()?)?;
     let (xs, us) = (slice("x0", &x0)?, slice("F", &u)?);
     let states = match shape(&x0).len() {
-        1 => States::One(xs),
-        2 => States::PerRun(xs),
+        1 => InitialStates::One(xs),
+        2 => InitialStates::PerRun(xs),
         k => {
             return Err(Error::value(
                 "x0",
@@ -87,9 +90,9 @@ fn nl_propagate<'py>(
         }
     };
     let inputs = match shape(&u).len() {
-        1 => Inputs::Constant(us),
-        2 => Inputs::Shared(us),
-        3 => Inputs::PerRun(us),
+        1 => InputSeries::Constant(us),
+        2 => InputSeries::Shared(us),
+        3 => InputSeries::PerRun(us),
         k => {
             return Err(Error::value(
                 "F",
@@ -98,12 +101,29 @@ fn nl_propagate<'py>(
             .into())
         }
     };
-    let res = py.detach(|| {
-        if full {
-            nonlinear::simulate(&plant, states, inputs, kind(wrench), dt, steps, threads)
+    let cancel = Cancel::new();
+    let runs = match (states, inputs) {
+        (InitialStates::PerRun(x), _) => x.len() / 12,
+        (_, InputSeries::PerRun(f)) => f.len() / (4 * steps.max(1)),
+        _ => 1,
+    };
+    let size = runs as u128 * steps as u128;
+    let res = detach_interruptible(py, size, &cancel, || {
+        let run = if full {
+            nonlinear::simulate
         } else {
-            nonlinear::propagate(&plant, states, inputs, kind(wrench), dt, steps, threads)
-        }
+            nonlinear::propagate
+        };
+        run(
+            &plant,
+            states,
+            inputs,
+            kind(wrench),
+            dt,
+            steps,
+            threads,
+            &cancel,
+        )
     })?;
     let n = res.runs;
     let d = PyDict::new(py);
@@ -116,18 +136,13 @@ fn nl_propagate<'py>(
         "sat_steps",
         Array1::from(res.saturated_steps).into_pyarray(py),
     )?;
-    let code = |s: &RunStatus| match s {
-        RunStatus::Ok => (0i32, -1i64),
-        RunStatus::Singular { step } => (2, *step as i64),
-        RunStatus::NonFinite { step } => (3, *step as i64),
-    };
     d.set_item(
         "status",
-        Array1::from_iter(res.status.iter().map(|s| code(s).0)).into_pyarray(py),
+        Array1::from_iter(res.status.iter().map(|s| s.code() as i32)).into_pyarray(py),
     )?;
     d.set_item(
         "status_step",
-        Array1::from_iter(res.status.iter().map(|s| code(s).1)).into_pyarray(py),
+        Array1::from_iter(res.status.iter().map(|s| s.step())).into_pyarray(py),
     )?;
     Ok(d)
 }

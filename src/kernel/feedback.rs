@@ -1,0 +1,162 @@
+//! The closed-loop input policy: state feedback through the nominal mixer, with saturation.
+
+use super::fly::{Command, Drive};
+use super::lanes::Lanes;
+use super::plant::State;
+use super::vehicle::{mix_lanes, VehicleLanes};
+use crate::error::{all_finite, Error, Result};
+use crate::params::QuadParams;
+use nalgebra::DMatrix;
+
+/// The controller: gain, nominal inverse mixer, nominal hover thrust, control period.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Controller {
+    /// K (4 × 12), row-major.
+    pub k: [[f64; 12]; 4],
+    /// M_nom⁻¹, row-major.
+    pub minv: [[f64; 4]; 4],
+    /// m_nom g_nom.
+    pub thrust0: f64,
+    /// Control period in plant steps (≥ 1).
+    pub every: usize,
+}
+
+impl Controller {
+    /// From a 4 × 12 gain (`u = −K (x − x_ref)`), the nominal vehicle and the control period.
+    pub fn new(k: &DMatrix<f64>, nominal: &QuadParams, every: usize) -> Result<Self> {
+        if k.nrows() != 4 || k.ncols() != 12 {
+            return Err(Error::value(
+                "K",
+                format!("must be 4 x 12, got {} x {}", k.nrows(), k.ncols()),
+            ));
+        }
+        all_finite("K", k.as_slice())?;
+        nominal.validate()?;
+        if every == 0 {
+            return Err(Error::value("control_every", "must be >= 1"));
+        }
+        let mi = nominal.mixer_inverse();
+        Ok(Controller {
+            k: std::array::from_fn(|i| std::array::from_fn(|j| k[(i, j)])),
+            minv: std::array::from_fn(|i| std::array::from_fn(|j| mi[(i, j)])),
+            thrust0: nominal.mass * nominal.g,
+            every,
+        })
+    }
+}
+
+/// Setpoints.
+#[derive(Debug, Clone, Copy)]
+pub enum Setpoint<'a> {
+    /// One full state (12) for every run and step.
+    Fixed(&'a [f64]),
+    /// A full-state series (T × 12) shared by every run.
+    Series(&'a [f64]),
+    /// One full state per run (N × 12).
+    PerRun(&'a [f64]),
+}
+
+/// Feed-forward added to U.
+#[derive(Debug, Clone, Copy)]
+pub enum Feedforward<'a> {
+    /// None.
+    Zero,
+    /// One (4) for every step.
+    Fixed(&'a [f64]),
+    /// A series (T × 4).
+    Series(&'a [f64]),
+}
+
+/// State feedback for one block: U = −K (x − x_ref[k]) + ff[k], F = M_nom⁻¹ (U + [m g, 0, 0, 0])
+/// clipped to `[0, fmax]` of the flown vehicle, recomputed every `every` steps and held between.
+#[derive(Debug, Clone, Copy)]
+pub struct Feedback<'a, const W: usize> {
+    ctrl: &'a Controller,
+    setpoint: Setpoint<'a>,
+    feedforward: Feedforward<'a>,
+    per_run: Option<State<W>>,
+}
+
+impl<'a, const W: usize> Feedback<'a, W> {
+    /// The feedback of the block whose lane 0 is run `first` (`lanes` of them fly).
+    pub fn new(
+        ctrl: &'a Controller,
+        setpoint: Setpoint<'a>,
+        feedforward: Feedforward<'a>,
+        first: usize,
+        lanes: usize,
+    ) -> Self {
+        let per_run = match setpoint {
+            Setpoint::PerRun(r) => Some(std::array::from_fn(|j| {
+                Lanes(std::array::from_fn(|i| {
+                    r[(first + i.min(lanes - 1)) * 12 + j]
+                }))
+            })),
+            _ => None,
+        };
+        Feedback {
+            ctrl,
+            setpoint,
+            feedforward,
+            per_run,
+        }
+    }
+}
+
+#[inline(always)]
+fn splat12<const W: usize>(r: &[f64]) -> State<W> {
+    let mut out = [Lanes::splat(0.0); 12];
+    for j in 0..12 {
+        out[j] = Lanes::splat(r[j]);
+    }
+    out
+}
+
+impl<const W: usize> Drive<W> for Feedback<'_, W> {
+    const COUNT_FAILED_STEPS: bool = true;
+
+    #[inline(always)]
+    fn command(&mut self, k: usize, x: &State<W>, pl: &VehicleLanes<W>, cmd: &mut Command<W>) {
+        let ctrl = self.ctrl;
+        if k.is_multiple_of(ctrl.every) {
+            let r: State<W> = match self.setpoint {
+                Setpoint::Fixed(r) => splat12(r),
+                Setpoint::Series(r) => splat12(&r[k * 12..k * 12 + 12]),
+                Setpoint::PerRun(_) => self.per_run.unwrap_or([Lanes::splat(0.0); 12]),
+            };
+            let ff: [f64; 4] = match self.feedforward {
+                Feedforward::Zero => [0.0; 4],
+                Feedforward::Fixed(v) => [v[0], v[1], v[2], v[3]],
+                Feedforward::Series(v) => [v[k * 4], v[k * 4 + 1], v[k * 4 + 2], v[k * 4 + 3]],
+            };
+            let mut e = [Lanes::splat(0.0); 12];
+            for j in 0..12 {
+                e[j] = x[j] - r[j];
+            }
+            let u = &mut cmd.u;
+            for (a, row) in ctrl.k.iter().enumerate() {
+                let mut s = Lanes::splat(0.0);
+                for j in 0..12 {
+                    s = s + Lanes::splat(row[j]) * e[j];
+                }
+                u[a] = Lanes::splat(ff[a]) - s;
+            }
+            let shifted = [u[0] + Lanes::splat(ctrl.thrust0), u[1], u[2], u[3]];
+            for (rr, row) in ctrl.minv.iter().enumerate() {
+                let raw = ((Lanes::splat(row[0]) * shifted[0] + Lanes::splat(row[1]) * shifted[1])
+                    + Lanes::splat(row[2]) * shifted[2])
+                    + Lanes::splat(row[3]) * shifted[3];
+                for i in 0..W {
+                    let v = raw.0[i];
+                    let c = v.max(0.0).min(pl.fmax.0[i]);
+                    cmd.sat[rr][i] = c != v;
+                    cmd.f[rr].0[i] = c;
+                }
+            }
+            for i in 0..W {
+                cmd.any_sat[i] = cmd.sat[0][i] || cmd.sat[1][i] || cmd.sat[2][i] || cmd.sat[3][i];
+            }
+        }
+        cmd.wrench = mix_lanes(pl, &cmd.f);
+    }
+}

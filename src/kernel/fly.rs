@@ -1,0 +1,202 @@
+//! The one flight loop: a block of up to `W` runs flown for a number of steps, whatever the
+//! plant, the source of its inputs and what is recorded.
+//!
+//! Per step k, for the lanes still flying:
+//! 1. the [`Drive`] gives the command held over the step (inputs read from arrays for an open
+//!    loop, state feedback for a closed loop) and the wrench it makes;
+//! 2. the [`Disturb`] adds a world force and a body torque per lane (if it is active);
+//! 3. one RK4 step of the [`Plant`]; a lane whose step fails (singular, non-finite) is stopped
+//!    and frozen at its last state;
+//! 4. with an envelope, a lane whose new state is outside is stopped (it was checked at k = 0 too);
+//! 5. the [`Observer`] sees the command and the new state.
+//!
+//! Stopped lanes keep their state; the observer still sees every step, so a recorder writes
+//! frozen states to the end. The [`Cancel`] token is polled every [`CANCEL_EVERY`] steps.
+
+use super::cancel::Cancel;
+use super::envelope::Envelope;
+use super::lanes::Lanes;
+use super::plant::{Plant, State};
+use super::status::RunStatus;
+use super::step::{apply_step, rk4, StepStatus};
+use super::vehicle::VehicleLanes;
+
+/// Steps between two polls of the cancellation token inside one block.
+pub const CANCEL_EVERY: usize = 256;
+
+/// The command held over one step.
+#[derive(Debug, Clone, Copy)]
+pub struct Command<const W: usize> {
+    /// What was commanded: the controller's U (closed loop) or the input read (open loop).
+    pub u: [Lanes<W>; 4],
+    /// The rotor forces applied after clipping (open loop with a wrench input: the wrench).
+    pub f: [Lanes<W>; 4],
+    /// Per rotor and lane: was the force clipped.
+    pub sat: [[bool; W]; 4],
+    /// Per lane: was any rotor clipped.
+    pub any_sat: [bool; W],
+    /// The wrench `[T, τx, τy, τz]` the plant receives.
+    pub wrench: [Lanes<W>; 4],
+}
+
+impl<const W: usize> Default for Command<W> {
+    fn default() -> Self {
+        Command {
+            u: [Lanes::splat(0.0); 4],
+            f: [Lanes::splat(0.0); 4],
+            sat: [[false; W]; 4],
+            any_sat: [false; W],
+            wrench: [Lanes::splat(0.0); 4],
+        }
+    }
+}
+
+/// Where the inputs come from.
+pub trait Drive<const W: usize> {
+    /// Whether a step that fails still counts as a saturated step (closed loop: yes, the
+    /// command was applied; open loop: no, only taken steps count).
+    const COUNT_FAILED_STEPS: bool;
+    /// Update `cmd` to the command held over step `k` from state `x`.
+    fn command(&mut self, k: usize, x: &State<W>, v: &VehicleLanes<W>, cmd: &mut Command<W>);
+}
+
+/// Disturbances drawn per lane per step.
+pub trait Disturb<const W: usize> {
+    /// True when it adds anything (else the loop skips it at compile time).
+    const ACTIVE: bool;
+    /// World-frame force (N) and body torque (N m) of lane `i` at step `k`.
+    fn draw(&mut self, k: usize, i: usize) -> ([f64; 3], [f64; 3]);
+}
+
+/// No disturbance.
+pub struct Calm;
+
+impl<const W: usize> Disturb<W> for Calm {
+    const ACTIVE: bool = false;
+    #[inline(always)]
+    fn draw(&mut self, _: usize, _: usize) -> ([f64; 3], [f64; 3]) {
+        ([0.0; 3], [0.0; 3])
+    }
+}
+
+/// What the loop reports as it flies.
+pub trait Observer<const W: usize> {
+    /// The state x[k] of every lane (after the envelope check), with the active mask.
+    fn state(&mut self, k: usize, x: &State<W>, active: &[bool; W]);
+    /// The command held over step k.
+    #[inline(always)]
+    fn input(&mut self, _k: usize, _cmd: &Command<W>) {}
+}
+
+/// Records nothing.
+pub struct Nothing;
+
+impl<const W: usize> Observer<W> for Nothing {
+    #[inline(always)]
+    fn state(&mut self, _: usize, _: &State<W>, _: &[bool; W]) {}
+}
+
+/// Per-lane outcome of a block.
+#[derive(Debug, Clone, Copy)]
+pub struct Outcome<const W: usize> {
+    /// Final states (a stopped lane: its frozen state).
+    pub x: State<W>,
+    /// Per lane: how it ended.
+    pub status: [RunStatus; W],
+    /// Per lane: steps with any rotor clipped.
+    pub sat_steps: [u64; W],
+    /// True when the token was cancelled before the last step (the outcome is incomplete).
+    pub cancelled: bool,
+}
+
+/// The fixed part of a flight: step, number of steps, envelope, token.
+#[derive(Debug, Clone, Copy)]
+pub struct Flight<'a> {
+    /// Plant step, s.
+    pub dt: f64,
+    /// Number of steps T.
+    pub steps: usize,
+    /// The envelope, if runs are stopped when they leave it.
+    pub envelope: Option<Envelope>,
+    /// Polled every [`CANCEL_EVERY`] steps.
+    pub cancel: &'a Cancel,
+}
+
+/// Fly one block: lanes `0 .. lanes` from `x0` (the others are padding and do not fly).
+#[allow(clippy::too_many_arguments)]
+#[inline(always)]
+pub fn fly<const W: usize, P: Plant<W>, D: Drive<W>, X: Disturb<W>, O: Observer<W>>(
+    flight: &Flight,
+    plant: &P,
+    v: &VehicleLanes<W>,
+    x0: State<W>,
+    lanes: usize,
+    drive: &mut D,
+    disturb: &mut X,
+    obs: &mut O,
+) -> Outcome<W> {
+    let mut x = x0;
+    let mut status = [RunStatus::Ok; W];
+    let mut active = [false; W];
+    active[..lanes].iter_mut().for_each(|a| *a = true);
+    let mut sat_steps = [0u64; W];
+    if let Some(env) = &flight.envelope {
+        env.check(&x, 0, &mut active, &mut status);
+    }
+    obs.state(0, &x, &active);
+    let mut cmd = Command::default();
+    let mut cancelled = false;
+    for k in 0..flight.steps {
+        if k > 0 && k.is_multiple_of(CANCEL_EVERY) && flight.cancel.is_cancelled() {
+            cancelled = true;
+            break;
+        }
+        if !active.iter().any(|&a| a) {
+            obs.input(k, &cmd);
+            obs.state(k + 1, &x, &active);
+            continue;
+        }
+        drive.command(k, &x, v, &mut cmd);
+        obs.input(k, &cmd);
+        let (xn, code) = if X::ACTIVE {
+            let mut w = cmd.wrench;
+            let mut acc = [Lanes::splat(0.0); 3];
+            for i in 0..W {
+                let (force, torque) = disturb.draw(k, i);
+                for j in 0..3 {
+                    acc[j].0[i] = force[j] * v.inv_mass.0[i];
+                    w[1 + j].0[i] += torque[j];
+                }
+            }
+            rk4(plant, v, &x, &w, Some(&acc), flight.dt)
+        } else {
+            rk4(plant, v, &x, &cmd.wrench, None, flight.dt)
+        };
+        for i in 0..W {
+            let counted = if D::COUNT_FAILED_STEPS {
+                active[i]
+            } else {
+                active[i] & (code[i] == StepStatus::Ok)
+            };
+            sat_steps[i] += (counted & cmd.any_sat[i]) as u64;
+        }
+        if apply_step(&mut x, &xn, &code, &active) {
+            for i in 0..W {
+                if active[i] && code[i] != StepStatus::Ok {
+                    active[i] = false;
+                    status[i] = RunStatus::failed(code[i], k);
+                }
+            }
+        }
+        if let Some(env) = &flight.envelope {
+            env.check(&x, k + 1, &mut active, &mut status);
+        }
+        obs.state(k + 1, &x, &active);
+    }
+    Outcome {
+        x,
+        status,
+        sat_steps,
+        cancelled,
+    }
+}

@@ -1,0 +1,55 @@
+//! Lanes: `W` runs side by side, one `f64` each, with element-wise IEEE arithmetic.
+//!
+//! Every kernel of the crate works on structure-of-arrays blocks of [`LANES`] runs: each state
+//! component is a `Lanes<LANES>`. All operations are lane-local and no fused multiply-add is
+//! used, so run i gives the same bits alone, inside any batch, at any SIMD width.
+
+use std::ops::{Add, Div, Mul, Neg, Sub};
+
+/// Runs processed together in one SIMD block (8 doubles = one AVX-512 register).
+pub const LANES: usize = 8;
+
+/// A vector of `W` doubles, one per run of a block; all arithmetic is element-wise IEEE.
+#[derive(Debug, Clone, Copy, PartialEq)]
+#[repr(transparent)]
+pub struct Lanes<const W: usize>(pub [f64; W]);
+
+impl<const W: usize> Lanes<W> {
+    /// All lanes equal to `a`.
+    #[inline(always)]
+    pub fn splat(a: f64) -> Self {
+        Lanes([a; W])
+    }
+}
+
+macro_rules! lane_op {
+    ($tr:ident, $f:ident, $op:tt) => {
+        impl<const W: usize> $tr for Lanes<W> {
+            type Output = Lanes<W>;
+            #[inline(always)]
+            fn $f(self, o: Lanes<W>) -> Lanes<W> {
+                let mut r = self.0;
+                for i in 0..W {
+                    r[i] = self.0[i] $op o.0[i];
+                }
+                Lanes(r)
+            }
+        }
+    };
+}
+lane_op!(Add, add, +);
+lane_op!(Sub, sub, -);
+lane_op!(Mul, mul, *);
+lane_op!(Div, div, /);
+
+impl<const W: usize> Neg for Lanes<W> {
+    type Output = Lanes<W>;
+    #[inline(always)]
+    fn neg(self) -> Lanes<W> {
+        let mut r = self.0;
+        for v in r.iter_mut() {
+            *v = -*v;
+        }
+        Lanes(r)
+    }
+}

@@ -1,0 +1,104 @@
+//! The flight kernel: one loop that flies blocks of runs, whatever the plant, the inputs and
+//! what is recorded.
+//!
+//! * [`lanes`]: `Lanes<W>`, `W` runs side by side; [`LANES`] runs per block.
+//! * [`sincos`]: the kernels' sin and cos (≤ 1 ulp, the same bits at any width).
+//! * [`vehicle`]: per-vehicle constants, the mixer and rotor clipping.
+//! * [`plant`]: the plant pieces ([`plant::RigidBody`], [`plant::Linear6`]) behind one trait.
+//! * [`step`]: the one RK4 step, its per-lane status, and the rule that applies it.
+//! * [`fly`]: the loop, with its input policy ([`fly::Drive`]: [`open_loop::FromArrays`],
+//!   [`feedback::Feedback`]), disturbances and observer.
+//! * [`status`], [`envelope`], [`cancel`], [`fleet`]: how a run ends, the envelope that ends it,
+//!   the token that stops the work, and the runs of a block.
+//!
+//! No fused multiply-add is used and every operation is lane-local, so results are bit-identical
+//! for any SIMD level (one run-time dispatch: [`crate::simd::dispatch`]), any thread count and
+//! any position of a run in a batch.
+
+pub mod cancel;
+pub mod envelope;
+pub mod feedback;
+pub mod fleet;
+pub mod fly;
+pub mod lanes;
+pub mod open_loop;
+pub mod plant;
+pub mod sincos;
+pub mod status;
+pub mod step;
+pub mod vehicle;
+
+pub use lanes::{Lanes, LANES};
+
+use fleet::PlantKind;
+use fly::{fly, Disturb, Drive, Flight, Observer, Outcome};
+use plant::{Linear6, Plant, RigidBody, State};
+use vehicle::VehicleLanes;
+
+struct Block<'f, 'c, P, D, X, O> {
+    flight: &'f Flight<'c>,
+    plant: P,
+    v: &'f VehicleLanes<LANES>,
+    x0: State<LANES>,
+    lanes: usize,
+    drive: &'f mut D,
+    disturb: &'f mut X,
+    obs: &'f mut O,
+}
+
+impl<P: Plant<LANES>, D: Drive<LANES>, X: Disturb<LANES>, O: Observer<LANES>> crate::simd::Kernel
+    for Block<'_, '_, P, D, X, O>
+{
+    type Output = Outcome<LANES>;
+    #[inline(always)]
+    fn run(self) -> Outcome<LANES> {
+        fly(
+            self.flight,
+            &self.plant,
+            self.v,
+            self.x0,
+            self.lanes,
+            self.drive,
+            self.disturb,
+            self.obs,
+        )
+    }
+}
+
+/// Fly one block of [`LANES`] runs (`lanes` of them real) with the plant `kind`, compiled for the
+/// CPU's best vector level.
+#[allow(clippy::too_many_arguments)]
+pub fn fly_block<D: Drive<LANES>, X: Disturb<LANES>, O: Observer<LANES>>(
+    kind: PlantKind,
+    flight: &Flight,
+    v: &VehicleLanes<LANES>,
+    x0: State<LANES>,
+    lanes: usize,
+    drive: &mut D,
+    disturb: &mut X,
+    obs: &mut O,
+) -> Outcome<LANES> {
+    use crate::simd::dispatch;
+    match kind {
+        PlantKind::Nonlinear => dispatch(Block {
+            flight,
+            plant: RigidBody,
+            v,
+            x0,
+            lanes,
+            drive,
+            disturb,
+            obs,
+        }),
+        PlantKind::Linear => dispatch(Block {
+            flight,
+            plant: Linear6,
+            v,
+            x0,
+            lanes,
+            drive,
+            disturb,
+            obs,
+        }),
+    }
+}

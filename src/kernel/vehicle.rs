@@ -1,0 +1,155 @@
+//! The vehicle: per-vehicle constants precomputed from [`QuadParams`], their lane form, the
+//! mixer and rotor-force clipping.
+
+use super::lanes::Lanes;
+use crate::error::Result;
+use crate::params::QuadParams;
+
+/// Per-vehicle constants of the model, precomputed from [`QuadParams`] (cheap to build: a few
+/// divisions). The closed loop and Monte Carlo build one per dispersed vehicle.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Vehicle {
+    /// Mass m, kg.
+    pub mass: f64,
+    /// 1/m, nudged by at most a few ulps so that `(mass · g) · inv_mass == g` exactly.
+    pub inv_mass: f64,
+    /// (Ix, Iy, Iz), kg m².
+    pub inertia: [f64; 3],
+    /// (1/Ix, 1/Iy, 1/Iz).
+    pub inv_inertia: [f64; 3],
+    /// Gyroscopic coefficients (Iz − Iy, Ix − Iz, Iy − Ix): `ω × I ω = gyro ∘ (q r, r p, p q)`.
+    pub gyro: [f64; 3],
+    /// Mixer M, row-major: `[T, τx, τy, τz] = M F`.
+    pub mixer: [[f64; 4]; 4],
+    /// Gravitational acceleration, m/s².
+    pub g: f64,
+    /// Upper rotor-force limit, N (`f64::INFINITY` when the parameters set none).
+    pub fmax: f64,
+}
+
+impl Vehicle {
+    /// Validate `p` and precompute the constants.
+    pub fn new(p: &QuadParams) -> Result<Self> {
+        p.validate()?;
+        let mg = p.mass * p.g;
+        let mut inv_mass = 1.0 / p.mass;
+        if mg * inv_mass != p.g {
+            let (mut up, mut down) = (inv_mass, inv_mass);
+            for _ in 0..8 {
+                up = up.next_up();
+                down = down.next_down();
+                if mg * up == p.g {
+                    inv_mass = up;
+                    break;
+                }
+                if mg * down == p.g {
+                    inv_mass = down;
+                    break;
+                }
+            }
+        }
+        let [ix, iy, iz] = p.inertia;
+        let m = p.mixer();
+        let mut mixer = [[0.0; 4]; 4];
+        for (i, row) in mixer.iter_mut().enumerate() {
+            for (j, v) in row.iter_mut().enumerate() {
+                *v = m[(i, j)];
+            }
+        }
+        Ok(Vehicle {
+            mass: p.mass,
+            inv_mass,
+            inertia: p.inertia,
+            inv_inertia: [1.0 / ix, 1.0 / iy, 1.0 / iz],
+            gyro: [iz - iy, ix - iz, iy - ix],
+            mixer,
+            g: p.g,
+            fmax: p.max_rotor_force.unwrap_or(f64::INFINITY),
+        })
+    }
+}
+
+/// The constants of `W`-wide blocks: one [`Vehicle`] per lane.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct VehicleLanes<const W: usize> {
+    /// 1/m (nudged, see [`Vehicle::inv_mass`]).
+    pub inv_mass: Lanes<W>,
+    /// g.
+    pub g: Lanes<W>,
+    /// (1/Ix, 1/Iy, 1/Iz).
+    pub inv_inertia: [Lanes<W>; 3],
+    /// (Iz − Iy, Ix − Iz, Iy − Ix).
+    pub gyro: [Lanes<W>; 3],
+    /// Mixer M, row-major.
+    pub mixer: [[Lanes<W>; 4]; 4],
+    /// Upper rotor-force limit (`inf`: none).
+    pub fmax: Lanes<W>,
+}
+
+impl<const W: usize> VehicleLanes<W> {
+    /// The same plant in every lane.
+    pub fn splat(p: &Vehicle) -> Self {
+        let s = Lanes::splat;
+        VehicleLanes {
+            inv_mass: s(p.inv_mass),
+            g: s(p.g),
+            inv_inertia: p.inv_inertia.map(s),
+            gyro: p.gyro.map(s),
+            mixer: p.mixer.map(|r| r.map(s)),
+            fmax: s(p.fmax),
+        }
+    }
+
+    /// Put vehicle `p` in lane `i` (for per-run vehicles).
+    pub fn set_lane(&mut self, i: usize, p: &Vehicle) {
+        self.inv_mass.0[i] = p.inv_mass;
+        self.g.0[i] = p.g;
+        for k in 0..3 {
+            self.inv_inertia[k].0[i] = p.inv_inertia[k];
+            self.gyro[k].0[i] = p.gyro[k];
+        }
+        for r in 0..4 {
+            for c in 0..4 {
+                self.mixer[r][c].0[i] = p.mixer[r][c];
+            }
+        }
+        self.fmax.0[i] = p.fmax;
+    }
+}
+
+/// Mixer: wrench `[T, τx, τy, τz] = M F`, each row summed pairwise `(a0 + a1) + (a2 + a3)`.
+#[inline(always)]
+pub fn mix_lanes<const W: usize>(pl: &VehicleLanes<W>, f: &[Lanes<W>; 4]) -> [Lanes<W>; 4] {
+    let m = &pl.mixer;
+    let mut w = [Lanes::splat(0.0); 4];
+    for r in 0..4 {
+        w[r] = (m[r][0] * f[0] + m[r][1] * f[1]) + (m[r][2] * f[2] + m[r][3] * f[3]);
+    }
+    w
+}
+
+/// Clip every rotor force to `[0, fmax]`; the mask says which lanes had any force clipped.
+#[inline(always)]
+pub fn clip_lanes<const W: usize>(
+    pl: &VehicleLanes<W>,
+    f: &[Lanes<W>; 4],
+) -> ([Lanes<W>; 4], [bool; W]) {
+    let mut out = *f;
+    let mut sat = [false; W];
+    for v in out.iter_mut() {
+        for i in 0..W {
+            let x = v.0[i];
+            let hi = pl.fmax.0[i];
+            let y = if x < 0.0 {
+                0.0
+            } else if x > hi {
+                hi
+            } else {
+                x
+            };
+            sat[i] |= y != x;
+            v.0[i] = y;
+        }
+    }
+    (out, sat)
+}

@@ -1,0 +1,491 @@
+//! Monte Carlo studies: dispersed vehicles and starts, per-run random streams, streaming
+//! per-step statistics that are bit-identical for any thread count and any chunking.
+//!
+//! * Run i draws from its own ChaCha8 stream (seed, stream = i): first its vehicle (mass,
+//!   Ix, Iy, Iz, arm, yaw_coeff, max_rotor_force), then its initial state (12 values), then per
+//!   step its disturbance (3 world forces, 3 body torques). So run i is the same whatever N,
+//!   the thread count or the chunking.
+//! * Statistics are kept per block of [`STAT_BLOCK`] consecutive runs: groups of 8 runs are
+//!   added in index order within units of 40 runs, which fly in parallel and are folded in
+//!   order (Chan et al.); blocks are folded left in block order. A chunk of runs must start
+//!   on a block boundary; then any split into chunks gives the same bits.
+//! * Memory: O(N·12) for final states, O(blocks in flight · T·12) for statistics, plus the
+//!   kept trajectories; never O(N·T·12).
+
+mod draws;
+mod stats;
+
+pub use draws::{draw_run, stream, Dispersion, Kind, Samples};
+pub use stats::Stats;
+
+use crate::error::{all_finite, alloc_f64, checked_len, positive, Error, Result};
+use crate::kernel::cancel::Cancel;
+use crate::kernel::envelope::Envelope;
+use crate::kernel::feedback::{Controller, Feedback, Feedforward, Setpoint};
+use crate::kernel::fleet::{block_lanes, Fleet, PlantKind};
+use crate::kernel::fly::{Calm, Disturb, Flight, Observer};
+use crate::kernel::plant::State;
+use crate::kernel::status::RunStatus;
+use crate::kernel::vehicle::Vehicle;
+use crate::kernel::{fly_block, LANES};
+use crate::params::QuadParams;
+use crate::threads;
+use rand::Rng;
+use rand_chacha::ChaCha8Rng;
+use rand_distr::StandardNormal;
+use rayon::prelude::*;
+
+/// Runs per statistics block.
+pub const STAT_BLOCK: usize = 1000;
+
+/// A study (everything but the runs to fly).
+#[derive(Debug, Clone)]
+pub struct Study<'a> {
+    /// Nominal vehicle.
+    pub nominal: QuadParams,
+    /// Controller (designed on the nominal vehicle).
+    pub ctrl: Controller,
+    /// Plant.
+    pub model: PlantKind,
+    /// Setpoint: fixed (12) or series (T × 12).
+    pub setpoint: Setpoint<'a>,
+    /// Plant step.
+    pub dt: f64,
+    /// Steps T.
+    pub steps: usize,
+    /// Total runs N.
+    pub runs: usize,
+    /// Seed.
+    pub seed: u64,
+    /// Parameter dispersion.
+    pub dispersion: Dispersion,
+    /// Initial-state mean (12).
+    pub x0_mean: [f64; 12],
+    /// Initial-state standard deviation (12).
+    pub x0_std: [f64; 12],
+    /// Std of the world-frame force disturbance per axis, N (white, held per step).
+    pub force_std: f64,
+    /// Std of the body torque disturbance per axis, N m.
+    pub torque_std: f64,
+    /// Envelope.
+    pub envelope: Envelope,
+    /// Runs whose trajectories are kept in full (the first `keep`).
+    pub keep: usize,
+}
+
+impl Study<'_> {
+    /// Check everything that does not depend on the runs of a chunk.
+    pub fn validate(&self) -> Result<()> {
+        self.nominal.validate()?;
+        positive("dt", self.dt)?;
+        self.envelope.validate()?;
+        self.dispersion.validate(&self.nominal)?;
+        if self.runs == 0 {
+            return Err(Error::value("runs", "must be >= 1"));
+        }
+        all_finite("initial.mean", &self.x0_mean)?;
+        all_finite("initial.std", &self.x0_std)?;
+        if self.x0_std.iter().any(|s| *s < 0.0) {
+            return Err(Error::value("initial.std", "must be >= 0"));
+        }
+        for (name, v) in [
+            ("disturbance.force_std", self.force_std),
+            ("disturbance.torque_std", self.torque_std),
+        ] {
+            if !(v >= 0.0 && v.is_finite()) {
+                return Err(Error::value(
+                    name,
+                    format!("must be finite and >= 0, got {v}"),
+                ));
+            }
+        }
+        match self.setpoint {
+            Setpoint::Fixed(r) if r.len() == 12 => all_finite("reference", r)?,
+            Setpoint::Series(r) if r.len() == checked_len("reference", &[self.steps, 12])? => {
+                all_finite("reference", r)?
+            }
+            _ => {
+                return Err(Error::value(
+                    "reference",
+                    "must be 12 values or a T x 12 series",
+                ))
+            }
+        }
+        Ok(())
+    }
+}
+
+/// The result of one chunk of runs.
+#[derive(Debug, Clone)]
+pub struct Chunk {
+    /// First run (global index).
+    pub start: usize,
+    /// Runs in the chunk.
+    pub runs: usize,
+    /// Statistics of each block of the chunk, in block order.
+    pub blocks: Vec<Stats>,
+    /// Final states, runs × 12.
+    pub final_x: Vec<f64>,
+    /// Per run: how it ended.
+    pub status: Vec<RunStatus>,
+    /// Per run: steps with a rotor saturated.
+    pub sat_steps: Vec<u64>,
+    /// Per run: largest max(|φ|, |θ|) seen (including the state it was frozen at).
+    pub max_tilt: Vec<f64>,
+    /// Per run: vehicle parameters used [mass, Ix, Iy, Iz, arm, yaw_coeff, max_rotor_force (inf: none)].
+    pub params: Vec<f64>,
+    /// Per run: initial state, runs × 12.
+    pub x0: Vec<f64>,
+    /// Kept trajectories of the chunk's runs with index < keep: kept × (T+1) × 12.
+    pub kept: Vec<f64>,
+    /// Number of kept runs in this chunk.
+    pub kept_runs: usize,
+}
+
+struct Noise {
+    rngs: Vec<ChaCha8Rng>,
+    force: f64,
+    torque: f64,
+}
+
+impl<const W: usize> Disturb<W> for Noise {
+    const ACTIVE: bool = true;
+    #[inline(always)]
+    fn draw(&mut self, _k: usize, i: usize) -> ([f64; 3], [f64; 3]) {
+        let r = &mut self.rngs[i];
+        let mut f = [0.0; 3];
+        let mut t = [0.0; 3];
+        for v in f.iter_mut() {
+            let z: f64 = r.sample(StandardNormal);
+            *v = self.force * z;
+        }
+        for v in t.iter_mut() {
+            let z: f64 = r.sample(StandardNormal);
+            *v = self.torque * z;
+        }
+        (f, t)
+    }
+}
+
+struct Gather<'a> {
+    stats: &'a mut Stats,
+    lanes: usize,
+    max_tilt: [f64; LANES],
+    kept: &'a mut [f64],
+    kept_lanes: usize,
+    steps: usize,
+}
+
+impl Observer<LANES> for Gather<'_> {
+    #[inline(always)]
+    fn state(&mut self, k: usize, x: &State<LANES>, active: &[bool; LANES]) {
+        self.stats.push_group(k, x, active, self.lanes);
+        for i in 0..self.lanes {
+            let tilt = x[6].0[i].abs().max(x[7].0[i].abs());
+            if active[i] && tilt > self.max_tilt[i] {
+                self.max_tilt[i] = tilt;
+            }
+        }
+        for i in 0..self.kept_lanes {
+            let at = (i * (self.steps + 1) + k) * 12;
+            for j in 0..12 {
+                self.kept[at + j] = x[j].0[i];
+            }
+        }
+    }
+}
+
+/// Runs per parallel work unit inside a statistics block (a multiple of [`LANES`] dividing
+/// [`STAT_BLOCK`]).
+const SUB: usize = 40;
+
+/// The runs of one work unit and where their results go.
+struct Unit<'a> {
+    first: usize,
+    final_x: &'a mut [f64],
+    status: &'a mut [RunStatus],
+    sat_steps: &'a mut [u64],
+    max_tilt: &'a mut [f64],
+    kept: &'a mut [f64],
+    rngs: Vec<ChaCha8Rng>,
+}
+
+/// Fly the runs of a unit, lane group by lane group, into `stats` (empty on entry).
+#[allow(clippy::too_many_arguments)]
+fn fly_unit(
+    study: &Study,
+    flight: &Flight,
+    plants: &[Vehicle],
+    x0: &[f64],
+    len: usize,
+    noisy: bool,
+    unit: Unit,
+    stats: &mut Stats,
+) -> Result<()> {
+    let n = unit.status.len();
+    let kept_lanes_total = unit.kept.len() / (len * 12);
+    let mut rg = unit.rngs.into_iter();
+    for g in 0..n.div_ceil(LANES) {
+        flight.cancel.check()?;
+        let first = unit.first + g * LANES;
+        let lanes = (n - g * LANES).min(LANES);
+        let mut drive = Feedback::new(&study.ctrl, study.setpoint, Feedforward::Zero, first, lanes);
+        let (pl, xs) = block_lanes(Fleet::PerRun(plants), x0, true, first, lanes);
+        let kept_here = kept_lanes_total.saturating_sub(g * LANES).min(lanes);
+        let kslice = &mut unit.kept[(g * LANES).min(kept_lanes_total) * len * 12..];
+        let mut obs = Gather {
+            stats: &mut *stats,
+            lanes,
+            max_tilt: [0.0; LANES],
+            kept: kslice,
+            kept_lanes: kept_here,
+            steps: len - 1,
+        };
+        let mut lane_rngs: Vec<ChaCha8Rng> = rg.by_ref().take(lanes).collect();
+        let out = if noisy {
+            while lane_rngs.len() < LANES {
+                lane_rngs.push(lane_rngs[0].clone());
+            }
+            let mut noise = Noise {
+                rngs: lane_rngs,
+                force: study.force_std,
+                torque: study.torque_std,
+            };
+            fly_block(
+                study.model,
+                flight,
+                &pl,
+                xs,
+                lanes,
+                &mut drive,
+                &mut noise,
+                &mut obs,
+            )
+        } else {
+            fly_block(
+                study.model,
+                flight,
+                &pl,
+                xs,
+                lanes,
+                &mut drive,
+                &mut Calm,
+                &mut obs,
+            )
+        };
+        if out.cancelled {
+            return Err(Error::Interrupted);
+        }
+        let tilt = obs.max_tilt;
+        for i in 0..lanes {
+            let r = g * LANES + i;
+            for j in 0..12 {
+                unit.final_x[r * 12 + j] = out.x[j].0[i];
+            }
+            unit.status[r] = out.status[i];
+            unit.sat_steps[r] = out.sat_steps[i];
+            // include the state a run was frozen at (it may be the one that left the envelope)
+            unit.max_tilt[r] = tilt[i].max(out.x[6].0[i].abs()).max(out.x[7].0[i].abs());
+        }
+    }
+    Ok(())
+}
+
+/// Fly runs `start .. start + count` of `study`. `start` must be a multiple of [`STAT_BLOCK`]
+/// (so that block boundaries are global) unless it is 0. `samples` hold the chunk's rows.
+pub fn run_chunk(
+    study: &Study,
+    samples: &Samples,
+    start: usize,
+    count: usize,
+    threads: Option<usize>,
+    cancel: &Cancel,
+) -> Result<Chunk> {
+    study.validate()?;
+    if !start.is_multiple_of(STAT_BLOCK) {
+        return Err(Error::value(
+            "start",
+            format!("a chunk must start at a multiple of {STAT_BLOCK} runs, got {start}"),
+        ));
+    }
+    if count == 0 || start.checked_add(count).is_none_or(|e| e > study.runs) {
+        return Err(Error::value(
+            "count",
+            format!(
+                "runs {start}..{} are outside the study of {} runs",
+                start.saturating_add(count),
+                study.runs
+            ),
+        ));
+    }
+    for (name, v, w) in [
+        ("samples.mass", samples.mass, 1),
+        ("samples.inertia", samples.inertia, 3),
+        ("samples.arm", samples.arm, 1),
+        ("samples.yaw_coeff", samples.yaw_coeff, 1),
+        ("samples.max_rotor_force", samples.max_rotor_force, 1),
+        ("samples.x0", samples.x0, 12),
+    ] {
+        if let Some(v) = v {
+            if v.len() != count * w {
+                return Err(Error::value(
+                    name,
+                    format!(
+                        "expected {} values for {count} runs, got {}",
+                        count * w,
+                        v.len()
+                    ),
+                ));
+            }
+            if name != "samples.max_rotor_force" {
+                all_finite(name, v)?;
+            } else if v.iter().any(|x| x.is_nan()) {
+                return Err(Error::value(name, "must not be NaN"));
+            }
+        }
+    }
+    let steps = study.steps;
+    let len = steps + 1;
+    checked_len("statistics", &[len, 12, 5])?;
+    // Draw every run's vehicle and start (cheap, sequential per run, parallel over runs).
+    let drawn: Vec<Result<(QuadParams, [f64; 12], ChaCha8Rng)>> =
+        threads::install(threads, || {
+            (0..count)
+                .into_par_iter()
+                .map(|l| {
+                    cancel.check()?;
+                    draw_run(study, samples, start + l, l)
+                })
+                .collect()
+        })?;
+    let mut plants = Vec::with_capacity(count);
+    let mut x0 = alloc_f64("x0", &[count, 12])?;
+    let mut params = alloc_f64("params", &[count, 7])?;
+    let mut rngs = Vec::with_capacity(count);
+    for (l, d) in drawn.into_iter().enumerate() {
+        let (p, x, r) = d?;
+        plants.push(Vehicle::new(&p)?);
+        x0[l * 12..l * 12 + 12].copy_from_slice(&x);
+        params[l * 7..l * 7 + 7].copy_from_slice(&[
+            p.mass,
+            p.inertia[0],
+            p.inertia[1],
+            p.inertia[2],
+            p.arm,
+            p.yaw_coeff,
+            p.max_rotor_force.unwrap_or(f64::INFINITY),
+        ]);
+        rngs.push(r);
+    }
+    let kept_runs = study.keep.saturating_sub(start).min(count);
+    let mut kept = alloc_f64("trajectories", &[kept_runs, len, 12])?;
+    let mut final_x = alloc_f64("final", &[count, 12])?;
+    let mut status = vec![RunStatus::Ok; count];
+    let mut sat_steps = vec![0u64; count];
+    let mut max_tilt = vec![0.0f64; count];
+    let nblocks = count.div_ceil(STAT_BLOCK);
+    let flight = Flight {
+        dt: study.dt,
+        steps,
+        envelope: Some(study.envelope),
+        cancel,
+    };
+    let noisy = study.force_std > 0.0 || study.torque_std > 0.0;
+    // Work unit: a sub-block of SUB runs. A block's statistics are its units' statistics folded
+    // in unit order, so they do not depend on the thread count or on which thread flew a unit
+    // (and blocks do not depend on the chunking). With enough blocks to keep every thread busy,
+    // each thread flies whole blocks (no barrier per block, one scratch buffer per block);
+    // otherwise the units of one block fly in parallel.
+    let mut rng_iter = rngs.into_iter();
+    let mut block_units: Vec<Vec<Unit>> = Vec::with_capacity(nblocks);
+    let kept_len = len * 12;
+    {
+        let mut fx = &mut final_x[..];
+        let mut fa = &mut status[..];
+        let mut ss = &mut sat_steps[..];
+        let mut mt = &mut max_tilt[..];
+        let mut kp = &mut kept[..];
+        for b in 0..nblocks {
+            let base = b * STAT_BLOCK;
+            let n = (count - base).min(STAT_BLOCK);
+            let kb = kept_runs.saturating_sub(base).min(n);
+            let subs = n.div_ceil(SUB);
+            let mut units: Vec<Unit> = Vec::with_capacity(subs);
+            for u in 0..subs {
+                let m = (n - u * SUB).min(SUB);
+                let km = kb.saturating_sub(u * SUB).min(m);
+                let (a, r1) = std::mem::take(&mut fx).split_at_mut(m * 12);
+                let (c, r2) = std::mem::take(&mut fa).split_at_mut(m);
+                let (d, r3) = std::mem::take(&mut ss).split_at_mut(m);
+                let (e, r4) = std::mem::take(&mut mt).split_at_mut(m);
+                let (k, r5) = std::mem::take(&mut kp).split_at_mut(km * kept_len);
+                (fx, fa, ss, mt, kp) = (r1, r2, r3, r4, r5);
+                let rngs: Vec<ChaCha8Rng> = rng_iter.by_ref().take(m).collect();
+                units.push(Unit {
+                    first: base + u * SUB,
+                    final_x: a,
+                    status: c,
+                    sat_steps: d,
+                    max_tilt: e,
+                    kept: k,
+                    rngs,
+                });
+            }
+            block_units.push(units);
+        }
+    }
+    let fly = |unit: Unit, stats: &mut Stats| {
+        fly_unit(study, &flight, &plants, &x0, len, noisy, unit, stats)
+    };
+    let blocks: Vec<Stats> = threads::install(threads, || {
+        if nblocks >= 2 * rayon::current_num_threads() {
+            block_units
+                .into_par_iter()
+                .map(|units| {
+                    let mut block = Stats::new(len)?;
+                    let mut part = Stats::new(len)?;
+                    for unit in units {
+                        part.reset();
+                        fly(unit, &mut part)?;
+                        block.merge(&part)?;
+                    }
+                    Ok(block)
+                })
+                .collect::<Result<Vec<Stats>>>()
+        } else {
+            let mut blocks = Vec::with_capacity(nblocks);
+            for units in block_units {
+                let parts: Vec<Result<Stats>> = units
+                    .into_par_iter()
+                    .map(|unit| {
+                        let mut part = Stats::new(len)?;
+                        fly(unit, &mut part)?;
+                        Ok(part)
+                    })
+                    .collect();
+                let mut block = Stats::new(len)?;
+                for part in parts {
+                    block.merge(&part?)?;
+                }
+                blocks.push(block);
+            }
+            Ok(blocks)
+        }
+    })??;
+    Ok(Chunk {
+        start,
+        runs: count,
+        blocks,
+        final_x,
+        status,
+        sat_steps,
+        max_tilt,
+        params,
+        x0,
+        kept,
+        kept_runs,
+    })
+}
+
+#[cfg(test)]
+mod tests;

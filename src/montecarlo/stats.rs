@@ -1,0 +1,174 @@
+//! Per-step statistics of a set of runs (count, mean, M2, min, max), merged by Chan et al.'s
+//! pairwise update in a fixed order, so that they are bit-identical for any thread count and
+//! any chunking.
+
+use crate::error::{alloc_f64, checked_len, Error, Result};
+use crate::kernel::plant::State;
+use crate::kernel::LANES;
+
+/// Per-step statistics of a set of runs: count, mean, M2 (sum of squared deviations), min, max.
+#[derive(Debug, Clone, PartialEq)]
+pub struct Stats {
+    /// Steps + 1.
+    pub len: usize,
+    /// Active runs per step, (T+1).
+    pub count: Vec<u64>,
+    /// Mean, (T+1) × 12.
+    pub mean: Vec<f64>,
+    /// Sum of squared deviations, (T+1) × 12.
+    pub m2: Vec<f64>,
+    /// Minimum, (T+1) × 12 (+inf where count = 0).
+    pub min: Vec<f64>,
+    /// Maximum, (T+1) × 12 (−inf where count = 0).
+    pub max: Vec<f64>,
+}
+
+impl Stats {
+    /// Empty statistics for `len` = T+1 steps.
+    pub fn new(len: usize) -> Result<Self> {
+        let n = checked_len("statistics", &[len, 12])?;
+        let mut min = alloc_f64("statistics", &[n])?;
+        let mut max = alloc_f64("statistics", &[n])?;
+        min.fill(f64::INFINITY);
+        max.fill(f64::NEG_INFINITY);
+        Ok(Stats {
+            len,
+            count: vec![0; len],
+            mean: alloc_f64("statistics", &[n])?,
+            m2: alloc_f64("statistics", &[n])?,
+            min,
+            max,
+        })
+    }
+
+    /// Back to empty (no allocation).
+    pub fn reset(&mut self) {
+        self.count.fill(0);
+        self.mean.fill(0.0);
+        self.m2.fill(0.0);
+        self.min.fill(f64::INFINITY);
+        self.max.fill(f64::NEG_INFINITY);
+    }
+
+    /// Add the active lanes of a group of runs at step k: the group's own mean and squared
+    /// deviations (lanes in order), then one Chan update.
+    #[inline(always)]
+    pub fn push_group(&mut self, k: usize, x: &State<LANES>, active: &[bool; LANES], lanes: usize) {
+        let na = active[..lanes].iter().filter(|&&a| a).count();
+        if na == 0 {
+            return;
+        }
+        let nb = na as f64;
+        // Lane-major copy, so that the twelve states go together in vectors; the active lanes
+        // are added one after the other, in lane order.
+        let mut t = [[0.0f64; 16]; LANES];
+        for j in 0..12 {
+            for i in 0..LANES {
+                t[i][j] = x[j].0[i];
+            }
+        }
+        let on = |i: usize| i < lanes && active[i];
+        let mut sum = [0.0f64; 16];
+        let mut lo = [f64::INFINITY; 16];
+        let mut hi = [f64::NEG_INFINITY; 16];
+        for (i, row) in t.iter().enumerate() {
+            if on(i) {
+                for j in 0..16 {
+                    sum[j] += row[j];
+                    lo[j] = lo[j].min(row[j]);
+                    hi[j] = hi[j].max(row[j]);
+                }
+            }
+        }
+        let mut mean = [0.0f64; 16];
+        for j in 0..16 {
+            mean[j] = sum[j] / nb;
+        }
+        let mut m2 = [0.0f64; 16];
+        for (i, row) in t.iter().enumerate() {
+            if on(i) {
+                for j in 0..16 {
+                    let d = row[j] - mean[j];
+                    m2[j] += d * d;
+                }
+            }
+        }
+        let o = k * 12;
+        let prior = self.count[k];
+        let w = ChanWeights::new(prior, na as u64);
+        for j in 0..12 {
+            let (m, q) = w.apply(self.mean[o + j], self.m2[o + j], mean[j], m2[j]);
+            self.mean[o + j] = m;
+            self.m2[o + j] = q;
+            self.min[o + j] = self.min[o + j].min(lo[j]);
+            self.max[o + j] = self.max[o + j].max(hi[j]);
+        }
+        self.count[k] = prior + na as u64;
+    }
+
+    /// Fold `b` (the statistics of later runs) into `self` (Chan et al.).
+    pub fn merge(&mut self, b: &Stats) -> Result<()> {
+        if b.len != self.len {
+            return Err(Error::value(
+                "stats",
+                format!(
+                    "cannot merge statistics of {} and {} steps",
+                    self.len, b.len
+                ),
+            ));
+        }
+        for k in 0..self.len {
+            let (na, nb) = (self.count[k], b.count[k]);
+            if nb == 0 {
+                continue;
+            }
+            let o = k * 12;
+            let w = ChanWeights::new(na, nb);
+            for j in 0..12 {
+                let (m, q) = w.apply(self.mean[o + j], self.m2[o + j], b.mean[o + j], b.m2[o + j]);
+                self.mean[o + j] = m;
+                self.m2[o + j] = q;
+            }
+            for j in 0..12 {
+                self.min[o + j] = self.min[o + j].min(b.min[o + j]);
+                self.max[o + j] = self.max[o + j].max(b.max[o + j]);
+            }
+            self.count[k] = na + nb;
+        }
+        Ok(())
+    }
+}
+
+/// Chan et al.: mean and M2 of the union of a set of `na` values and a later one of `nb`; the
+/// weights depend on the counts only, so they are computed once for all twelve states.
+#[derive(Clone, Copy)]
+struct ChanWeights {
+    /// None when the first set is empty (the union is the second set).
+    w: Option<(f64, f64)>,
+}
+
+impl ChanWeights {
+    #[inline(always)]
+    fn new(na: u64, nb: u64) -> Self {
+        if na == 0 {
+            return ChanWeights { w: None };
+        }
+        let n = (na + nb) as f64;
+        let (fa, fb) = (na as f64, nb as f64);
+        ChanWeights {
+            w: Some((fb / n, fa * fb / n)),
+        }
+    }
+
+    /// (mean, M2) of the union from (mean_a, m2_a) and (mean_b, m2_b).
+    #[inline(always)]
+    fn apply(&self, mean_a: f64, m2_a: f64, mean_b: f64, m2_b: f64) -> (f64, f64) {
+        match self.w {
+            None => (mean_b, m2_b),
+            Some((wb, wab)) => {
+                let d = mean_b - mean_a;
+                (mean_a + d * wb, m2_a + m2_b + d * d * wab)
+            }
+        }
+    }
+}

@@ -150,6 +150,7 @@ struct Recorder<'a> {
 }
 
 impl<const W: usize> Observer<W> for Recorder<'_> {
+    const INPUTS: bool = true;
     #[inline(always)]
     fn state(&mut self, k: usize, x: &State<W>, _: &[bool; W]) {
         for i in 0..self.lanes {

@@ -340,14 +340,7 @@ fn run_batch(
                 x0s[o + j]
             }))
         });
-        let mut drive = FromArrays {
-            data,
-            layout,
-            kind: input,
-            steps,
-            first,
-            lanes,
-        };
+        let mut drive = FromArrays::new(data, layout, input, steps, first, lanes, &vl);
         let o = if keep_all {
             let mut rows = Rows { out, row };
             fly_block(

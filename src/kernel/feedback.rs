@@ -75,6 +75,8 @@ pub struct Feedback<'a, const W: usize> {
     setpoint: Setpoint<'a>,
     feedforward: Feedforward<'a>,
     per_run: Option<State<W>>,
+    cmd: Command<W>,
+    any_sat: [bool; W],
 }
 
 impl<'a, const W: usize> Feedback<'a, W> {
@@ -99,6 +101,8 @@ impl<'a, const W: usize> Feedback<'a, W> {
             setpoint,
             feedforward,
             per_run,
+            cmd: Command::default(),
+            any_sat: [false; W],
         }
     }
 }
@@ -116,8 +120,14 @@ impl<const W: usize> Drive<W> for Feedback<'_, W> {
     const COUNT_FAILED_STEPS: bool = true;
 
     #[inline(always)]
-    fn command(&mut self, k: usize, x: &State<W>, pl: &VehicleLanes<W>, cmd: &mut Command<W>) {
+    fn command(
+        &mut self,
+        k: usize,
+        x: &State<W>,
+        pl: &VehicleLanes<W>,
+    ) -> ([Lanes<W>; 4], [bool; W]) {
         let ctrl = self.ctrl;
+        let cmd = &mut self.cmd;
         if k.is_multiple_of(ctrl.every) {
             let r: State<W> = match self.setpoint {
                 Setpoint::Fixed(r) => splat12(r),
@@ -154,9 +164,13 @@ impl<const W: usize> Drive<W> for Feedback<'_, W> {
                 }
             }
             for i in 0..W {
-                cmd.any_sat[i] = cmd.sat[0][i] || cmd.sat[1][i] || cmd.sat[2][i] || cmd.sat[3][i];
+                self.any_sat[i] = cmd.sat[0][i] || cmd.sat[1][i] || cmd.sat[2][i] || cmd.sat[3][i];
             }
         }
-        cmd.wrench = mix_lanes(pl, &cmd.f);
+        (mix_lanes(pl, &self.cmd.f), self.any_sat)
+    }
+
+    fn last(&self, _: &VehicleLanes<W>) -> Command<W> {
+        self.cmd
     }
 }

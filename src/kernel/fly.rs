@@ -24,7 +24,7 @@ use super::vehicle::VehicleLanes;
 /// Steps between two polls of the cancellation token inside one block.
 pub const CANCEL_EVERY: usize = 256;
 
-/// The command held over one step.
+/// The command held over one step, in full (what a recorder of inputs sees).
 #[derive(Debug, Clone, Copy)]
 pub struct Command<const W: usize> {
     /// What was commanded: the controller's U (closed loop) or the input read (open loop).
@@ -33,10 +33,6 @@ pub struct Command<const W: usize> {
     pub f: [Lanes<W>; 4],
     /// Per rotor and lane: was the force clipped.
     pub sat: [[bool; W]; 4],
-    /// Per lane: was any rotor clipped.
-    pub any_sat: [bool; W],
-    /// The wrench `[T, τx, τy, τz]` the plant receives.
-    pub wrench: [Lanes<W>; 4],
 }
 
 impl<const W: usize> Default for Command<W> {
@@ -45,8 +41,6 @@ impl<const W: usize> Default for Command<W> {
             u: [Lanes::splat(0.0); 4],
             f: [Lanes::splat(0.0); 4],
             sat: [[false; W]; 4],
-            any_sat: [false; W],
-            wrench: [Lanes::splat(0.0); 4],
         }
     }
 }
@@ -56,8 +50,16 @@ pub trait Drive<const W: usize> {
     /// Whether a step that fails still counts as a saturated step (closed loop: yes, the
     /// command was applied; open loop: no, only taken steps count).
     const COUNT_FAILED_STEPS: bool;
-    /// Update `cmd` to the command held over step `k` from state `x`.
-    fn command(&mut self, k: usize, x: &State<W>, v: &VehicleLanes<W>, cmd: &mut Command<W>);
+    /// The wrench `[T, τx, τy, τz]` held over step `k` from state `x`, and per lane whether any
+    /// rotor force was clipped.
+    fn command(
+        &mut self,
+        k: usize,
+        x: &State<W>,
+        v: &VehicleLanes<W>,
+    ) -> ([Lanes<W>; 4], [bool; W]);
+    /// The last command in full (asked only by observers that record inputs).
+    fn last(&self, v: &VehicleLanes<W>) -> Command<W>;
 }
 
 /// Disturbances drawn per lane per step.
@@ -81,6 +83,8 @@ impl<const W: usize> Disturb<W> for Calm {
 
 /// What the loop reports as it flies.
 pub trait Observer<const W: usize> {
+    /// True when [`Observer::input`] records anything (else the loop never builds a command).
+    const INPUTS: bool = false;
     /// The state x[k] of every lane (after the envelope check), with the active mask.
     fn state(&mut self, k: usize, x: &State<W>, active: &[bool; W]);
     /// The command held over step k.
@@ -144,22 +148,25 @@ pub fn fly<const W: usize, P: Plant<W>, D: Drive<W>, X: Disturb<W>, O: Observer<
         env.check(&x, 0, &mut active, &mut status);
     }
     obs.state(0, &x, &active);
-    let mut cmd = Command::default();
     let mut cancelled = false;
     for k in 0..flight.steps {
-        if k > 0 && k.is_multiple_of(CANCEL_EVERY) && flight.cancel.is_cancelled() {
+        if k.is_multiple_of(CANCEL_EVERY) && flight.cancel.is_cancelled() {
             cancelled = true;
             break;
         }
         if !active.iter().any(|&a| a) {
-            obs.input(k, &cmd);
+            if O::INPUTS {
+                obs.input(k, &drive.last(v));
+            }
             obs.state(k + 1, &x, &active);
             continue;
         }
-        drive.command(k, &x, v, &mut cmd);
-        obs.input(k, &cmd);
+        let (wrench, any_sat) = drive.command(k, &x, v);
+        if O::INPUTS {
+            obs.input(k, &drive.last(v));
+        }
         let (xn, code) = if X::ACTIVE {
-            let mut w = cmd.wrench;
+            let mut w = wrench;
             let mut acc = [Lanes::splat(0.0); 3];
             for i in 0..W {
                 let (force, torque) = disturb.draw(k, i);
@@ -170,7 +177,7 @@ pub fn fly<const W: usize, P: Plant<W>, D: Drive<W>, X: Disturb<W>, O: Observer<
             }
             rk4(plant, v, &x, &w, Some(&acc), flight.dt)
         } else {
-            rk4(plant, v, &x, &cmd.wrench, None, flight.dt)
+            rk4(plant, v, &x, &wrench, None, flight.dt)
         };
         for i in 0..W {
             let counted = if D::COUNT_FAILED_STEPS {
@@ -178,7 +185,7 @@ pub fn fly<const W: usize, P: Plant<W>, D: Drive<W>, X: Disturb<W>, O: Observer<
             } else {
                 active[i] & (code[i] == StepStatus::Ok)
             };
-            sat_steps[i] += (counted & cmd.any_sat[i]) as u64;
+            sat_steps[i] += (counted & any_sat[i]) as u64;
         }
         if apply_step(&mut x, &xn, &code, &active) {
             for i in 0..W {

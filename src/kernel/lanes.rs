@@ -10,8 +10,11 @@ use std::ops::{Add, Div, Mul, Neg, Sub};
 pub const LANES: usize = 8;
 
 /// A vector of `W` doubles, one per run of a block; all arithmetic is element-wise IEEE.
+///
+/// Aligned to 64 bytes (one cache line, one AVX-512 register for `W = 8`): the kernels keep
+/// their stage states on the stack, and aligned slots never split a cache line.
 #[derive(Debug, Clone, Copy, PartialEq)]
-#[repr(transparent)]
+#[repr(C, align(64))]
 pub struct Lanes<const W: usize>(pub [f64; W]);
 
 impl<const W: usize> Lanes<W> {

@@ -28,56 +28,119 @@ pub enum InputKind {
 
 /// Inputs of one block read from a flat row-major array.
 #[derive(Debug, Clone, Copy)]
-pub struct FromArrays<'a> {
-    /// The input values.
-    pub data: &'a [f64],
-    /// Their layout.
-    pub layout: InputLayout,
-    /// What they are.
-    pub kind: InputKind,
-    /// Number of steps T (the per-run stride).
-    pub steps: usize,
-    /// The run of lane 0 (per-run inputs).
-    pub first: usize,
-    /// Lanes that fly (padding lanes read the last one's inputs).
-    pub lanes: usize,
+pub struct FromArrays<'a, const W: usize> {
+    data: &'a [f64],
+    layout: InputLayout,
+    kind: InputKind,
+    steps: usize,
+    first: usize,
+    lanes: usize,
+    /// The step last read (its command is what [`Drive::last`] rebuilds).
+    last: usize,
+    /// A constant input, clipped and mixed once: the wrench and the saturation mask.
+    fixed: ([Lanes<W>; 4], [bool; W]),
 }
 
-impl FromArrays<'_> {
+impl<'a, const W: usize> FromArrays<'a, W> {
+    /// The inputs of the block whose lane 0 is run `first` (`lanes` of them fly) for a run of
+    /// `steps` steps, flown by the vehicles `v`.
+    pub fn new(
+        data: &'a [f64],
+        layout: InputLayout,
+        kind: InputKind,
+        steps: usize,
+        first: usize,
+        lanes: usize,
+        v: &VehicleLanes<W>,
+    ) -> Self {
+        let mut me = FromArrays {
+            data,
+            layout,
+            kind,
+            steps,
+            first,
+            lanes,
+            last: 0,
+            fixed: ([Lanes::splat(0.0); 4], [false; W]),
+        };
+        if layout == InputLayout::Constant {
+            me.fixed = me.wrench(&me.read(0), v);
+        }
+        me
+    }
+
+    /// The inputs of step `k`, per lane.
     #[inline(always)]
-    fn read<const W: usize>(&self, k: usize, v: &VehicleLanes<W>, cmd: &mut Command<W>) {
+    fn read(&self, k: usize) -> [Lanes<W>; 4] {
         let mut u = [Lanes::<W>::splat(0.0); 4];
-        for i in 0..W {
-            let o = match self.layout {
-                InputLayout::Constant => 0,
-                InputLayout::Shared => k * 4,
-                InputLayout::PerRun => ((self.first + i.min(self.lanes - 1)) * self.steps + k) * 4,
-            };
-            for j in 0..4 {
-                u[j].0[i] = self.data[o + j];
+        match self.layout {
+            InputLayout::Constant | InputLayout::Shared => {
+                let o = if self.layout == InputLayout::Shared {
+                    k * 4
+                } else {
+                    0
+                };
+                for j in 0..4 {
+                    u[j] = Lanes::splat(self.data[o + j]);
+                }
+            }
+            InputLayout::PerRun => {
+                for i in 0..W {
+                    let o = ((self.first + i.min(self.lanes - 1)) * self.steps + k) * 4;
+                    for j in 0..4 {
+                        u[j].0[i] = self.data[o + j];
+                    }
+                }
             }
         }
-        cmd.u = u;
+        u
+    }
+
+    /// The wrench of inputs `u` and the lanes where a rotor force was clipped.
+    #[inline(always)]
+    fn wrench(&self, u: &[Lanes<W>; 4], v: &VehicleLanes<W>) -> ([Lanes<W>; 4], [bool; W]) {
         if self.kind == InputKind::RotorForces {
-            let (fc, s) = clip_lanes(v, &u);
-            cmd.f = fc;
-            cmd.any_sat = s;
-            cmd.wrench = mix_lanes(v, &fc);
+            let (fc, s) = clip_lanes(v, u);
+            (mix_lanes(v, &fc), s)
         } else {
-            cmd.f = u;
-            cmd.wrench = u;
+            (*u, [false; W])
         }
     }
 }
 
-impl<const W: usize> Drive<W> for FromArrays<'_> {
+impl<const W: usize> Drive<W> for FromArrays<'_, W> {
     const COUNT_FAILED_STEPS: bool = false;
 
     #[inline(always)]
-    fn command(&mut self, k: usize, _: &State<W>, v: &VehicleLanes<W>, cmd: &mut Command<W>) {
-        // A constant input is read (clipped and mixed) once.
-        if self.layout != InputLayout::Constant || k == 0 {
-            self.read(k, v, cmd);
+    fn command(
+        &mut self,
+        k: usize,
+        _: &State<W>,
+        v: &VehicleLanes<W>,
+    ) -> ([Lanes<W>; 4], [bool; W]) {
+        self.last = k;
+        if self.layout == InputLayout::Constant {
+            return self.fixed;
         }
+        let u = self.read(k);
+        self.wrench(&u, v)
+    }
+
+    fn last(&self, v: &VehicleLanes<W>) -> Command<W> {
+        let u = self.read(self.last);
+        let mut cmd = Command {
+            u,
+            f: u,
+            sat: [[false; W]; 4],
+        };
+        if self.kind == InputKind::RotorForces {
+            cmd.f = clip_lanes(v, &u).0;
+            for j in 0..4 {
+                for i in 0..W {
+                    cmd.sat[j][i] = cmd.f[j].0[i] != u[j].0[i];
+                }
+            }
+        }
+        cmd
     }
 }

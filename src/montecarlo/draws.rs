@@ -88,6 +88,18 @@ impl Dispersion {
     }
 }
 
+/// The explicit per-run values a study accepts (`samples=`), with their widths, in the order of
+/// a run's parameter row (`x0` apart): mass, inertia (Ix, Iy, Iz), arm, yaw_coeff,
+/// max_rotor_force (inf: none), then x0.
+pub const SAMPLE_COLUMNS: [(&str, usize); 6] = [
+    ("mass", 1),
+    ("inertia", 3),
+    ("arm", 1),
+    ("yaw_coeff", 1),
+    ("max_rotor_force", 1),
+    ("x0", 12),
+];
+
 /// Optional explicit per-run values (replacing the random draws of those quantities).
 #[derive(Debug, Clone, Copy, Default)]
 pub struct Samples<'a> {

@@ -13,9 +13,13 @@
 //!   kept trajectories; never O(N·T·12).
 
 mod draws;
+mod fold;
+mod metrics;
 mod stats;
 
-pub use draws::{draw_run, stream, Dispersion, Kind, Samples};
+pub use draws::{draw_run, stream, Dispersion, Kind, Samples, SAMPLE_COLUMNS};
+pub use fold::{Fold, Partial};
+pub use metrics::{final_error, Metrics, SETTLE_POSITION, SETTLE_SPEED, SETTLE_TILT};
 pub use stats::Stats;
 
 use crate::error::{all_finite, alloc_f64, checked_len, positive, Error, Result};
@@ -118,12 +122,8 @@ impl Study<'_> {
 /// The result of one chunk of runs.
 #[derive(Debug, Clone)]
 pub struct Chunk {
-    /// First run (global index).
-    pub start: usize,
-    /// Runs in the chunk.
-    pub runs: usize,
-    /// Statistics of each block of the chunk, in block order.
-    pub blocks: Vec<Stats>,
+    /// What the chunk contributes to the fold: first run, runs, block statistics, metrics.
+    pub partial: Partial,
     /// Final states, runs × 12.
     pub final_x: Vec<f64>,
     /// Per run: how it ended.
@@ -472,10 +472,18 @@ pub fn run_chunk(
             Ok(blocks)
         }
     })??;
+    let last = match study.setpoint {
+        Setpoint::Fixed(r) => r,
+        Setpoint::Series(r) | Setpoint::PerRun(r) => &r[r.len() - 12..],
+    };
+    let metrics = Metrics::of_runs(&final_x, &status, &sat_steps, &max_tilt, last);
     Ok(Chunk {
-        start,
-        runs: count,
-        blocks,
+        partial: Partial {
+            start,
+            runs: count,
+            blocks,
+            metrics,
+        },
         final_x,
         status,
         sat_steps,

@@ -50,9 +50,9 @@ fn study(runs: usize, keep: usize) -> Study<'static> {
 }
 
 fn fold(chunks: &[Chunk]) -> Stats {
-    let mut total = Stats::new(chunks[0].blocks[0].len).unwrap();
+    let mut total = Stats::new(chunks[0].partial.blocks[0].len).unwrap();
     for c in chunks {
-        for b in &c.blocks {
+        for b in &c.partial.blocks {
             total.merge(b).unwrap();
         }
     }

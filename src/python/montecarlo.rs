@@ -121,12 +121,12 @@ fn mc_chunk<'py>(
     let ch = detach_interruptible(py, size, &token, || {
         montecarlo::run_chunk(&study, &smp, start, count, threads, &token)
     })?;
-    let nb = ch.blocks.len();
+    let nb = ch.partial.blocks.len();
     let len = steps + 1;
     let d = PyDict::new(py);
     let mut counts = Vec::with_capacity(nb * len);
     let (mut mean, mut m2, mut mn, mut mx) = (Vec::new(), Vec::new(), Vec::new(), Vec::new());
-    for b in &ch.blocks {
+    for b in &ch.partial.blocks {
         counts.extend_from_slice(&b.count);
         mean.extend_from_slice(&b.mean);
         m2.extend_from_slice(&b.m2);

@@ -4,8 +4,9 @@ use nalgebra::DMatrix;
 
 use super::checks::all_finite;
 use super::linalg::{inverse_logdet, rel, symmetrize};
+use super::sign::{sign_graph, Names, Subspace};
 use super::EPS;
-use crate::error::{Error, Result};
+use crate::error::Result;
 
 /// CARE residual in whitened form: `Res = A'S + SA - (SF)(SF)' + Q`, the denominator of the
 /// relative residual, and the closed-loop matrix `A - F (SF)'`.
@@ -73,83 +74,21 @@ pub(super) fn care_sign(
     q: &DMatrix<f64>,
 ) -> Result<DMatrix<f64>> {
     let n = a.nrows();
-    let nn = 2 * n;
-    let mut z = DMatrix::zeros(nn, nn);
+    let mut z = DMatrix::zeros(2 * n, 2 * n);
     z.view_mut((0, 0), (n, n)).copy_from(a);
     z.view_mut((0, n), (n, n)).copy_from(&(-g));
     z.view_mut((n, 0), (n, n)).copy_from(&(-q));
     z.view_mut((n, n), (n, n)).copy_from(&(-a.transpose()));
-    let fail = || {
-        Error::Numerical(
-            "CARE: the sign-function iteration of the Hamiltonian failed (eigenvalues on or \
-             too close to the imaginary axis)"
-                .into(),
-        )
-    };
-    let mut scale = true;
-    let mut converged = false;
-    let mut finishing = 0;
-    for _ in 0..200 {
-        let (inv, ld) = inverse_logdet(&z).ok_or_else(fail)?;
-        let c = if scale { (-ld / nn as f64).exp() } else { 1.0 };
-        if !(c.is_finite() && c > 0.0) {
-            return Err(fail());
-        }
-        let znew = (&z * c + inv * (1.0 / c)) * 0.5;
-        let diff = (&znew - &z).norm() / znew.norm().max(f64::MIN_POSITIVE);
-        z = znew;
-        if !all_finite(&z) {
-            return Err(fail());
-        }
-        if diff < 1e-2 {
-            scale = false;
-        }
-        if diff < 1e-10 {
-            finishing += 1;
-            if finishing >= 2 {
-                converged = true;
-                break;
-            }
-        }
-    }
-    if !converged {
-        return Err(fail());
-    }
-    // [Z12; Z22 + I] S = -[Z11 + I; Z21]
-    let mut lhs = DMatrix::zeros(nn, n);
-    lhs.view_mut((0, 0), (n, n))
-        .copy_from(&z.view((0, n), (n, n)));
-    let mut z22 = z.view((n, n), (n, n)).into_owned();
-    let mut z11 = z.view((0, 0), (n, n)).into_owned();
-    for i in 0..n {
-        z22[(i, i)] += 1.0;
-        z11[(i, i)] += 1.0;
-    }
-    lhs.view_mut((n, 0), (n, n)).copy_from(&z22);
-    let mut rhs = DMatrix::zeros(nn, n);
-    rhs.view_mut((0, 0), (n, n)).copy_from(&(-z11));
-    rhs.view_mut((n, 0), (n, n))
-        .copy_from(&(-z.view((n, 0), (n, n)).into_owned()));
-    let qr = lhs.qr();
-    qr.q_tr_mul(&mut rhs);
-    let rr = qr.r();
-    let dmax = (0..n).map(|i| rr[(i, i)].abs()).fold(0.0, f64::max);
-    let dmin = (0..n)
-        .map(|i| rr[(i, i)].abs())
-        .fold(f64::INFINITY, f64::min);
-    if dmin.is_nan() || dmin <= 1e3 * EPS * dmax {
-        return Err(Error::Numerical(
-            "CARE: the stable invariant subspace of the Hamiltonian is not a graph [I; S] (no stabilizing solution)".into(),
-        ));
-    }
-    let mut s = rr
-        .solve_upper_triangular(&rhs.rows(0, n).into_owned())
-        .ok_or_else(fail)?;
-    symmetrize(&mut s);
-    if !all_finite(&s) {
-        return Err(fail());
-    }
-    Ok(s)
+    sign_graph(
+        z,
+        n,
+        Subspace::Stable,
+        &Names {
+            equation: "CARE",
+            matrix: "Hamiltonian",
+            boundary: "imaginary axis",
+        },
+    )
 }
 
 /// Newton–Kleinman refinement (correction form) while it lowers the residual.

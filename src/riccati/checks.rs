@@ -69,6 +69,18 @@ pub(super) fn check_args(
     q: &DMatrix<f64>,
     r: &DMatrix<f64>,
 ) -> Result<Problem> {
+    check_args_with(a, b, q, r, true)
+}
+
+/// [`check_args`], with the positive semi-definiteness test on `Q` optional
+/// (`require_psd = false`: any symmetric `Q`).
+pub(super) fn check_args_with(
+    a: &DMatrix<f64>,
+    b: &DMatrix<f64>,
+    q: &DMatrix<f64>,
+    r: &DMatrix<f64>,
+    require_psd: bool,
+) -> Result<Problem> {
     let n = a.nrows();
     if n == 0 || a.ncols() == 0 {
         return Err(Error::value(
@@ -112,12 +124,15 @@ pub(super) fn check_args(
     }
     check_finite("R", r)?;
 
-    let qs = symmetric_part("Q", q, "symmetric positive semi-definite")?;
-    let qe = sym_eigenvalues(&qs)
-        .ok_or_else(|| Error::Numerical("eigenvalues of Q did not converge".into()))?;
-    let qmin = qe.iter().copied().fold(f64::INFINITY, f64::min);
-    let qmax = qe.iter().fold(0.0f64, |acc, v| acc.max(v.abs()));
-    if qmin < -PSD_TOL * qmax {
+    let qs = if require_psd {
+        symmetric_part("Q", q, "symmetric positive semi-definite")?
+    } else {
+        symmetric_part("Q", q, "symmetric")?
+    };
+    if require_psd && !is_psd(&qs)? {
+        let qe = sym_eigenvalues(&qs)
+            .ok_or_else(|| Error::Numerical("eigenvalues of Q did not converge".into()))?;
+        let qmin = qe.iter().copied().fold(f64::INFINITY, f64::min);
         return Err(Error::value(
             "Q",
             format!(
@@ -168,4 +183,14 @@ pub(super) fn check_s(s: &DMatrix<f64>, n: usize) -> Result<()> {
         ));
     }
     check_finite("S", s)
+}
+
+/// Whether the symmetric `qs` is positive semi-definite: eigenvalues ≥ `-PSD_TOL` · the largest
+/// modulus.
+pub(super) fn is_psd(qs: &DMatrix<f64>) -> Result<bool> {
+    let qe = sym_eigenvalues(qs)
+        .ok_or_else(|| Error::Numerical("eigenvalues of Q did not converge".into()))?;
+    let qmin = qe.iter().copied().fold(f64::INFINITY, f64::min);
+    let qmax = qe.iter().fold(0.0f64, |acc, v| acc.max(v.abs()));
+    Ok(!(qmin < -PSD_TOL * qmax))
 }

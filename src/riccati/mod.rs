@@ -76,8 +76,10 @@ use crate::error::{Error, Result};
 mod care;
 mod checks;
 mod dare;
+mod general;
 mod linalg;
 mod scaling;
+mod sign;
 mod staircase;
 
 use care::{care_newton, care_res, care_sign};
@@ -172,6 +174,73 @@ pub fn dlqr(a: &DMatrix<f64>, b: &DMatrix<f64>, q: &DMatrix<f64>, r: &DMatrix<f6
         poles_re: sol.poles_re,
         poles_im: sol.poles_im,
     })
+}
+
+/// Solve the generalized continuous-time algebraic Riccati equation
+///
+/// `A'XE + E'XA - (E'XB + S) R⁻¹ (B'XE + S') + Q = 0`
+///
+/// for its stabilizing solution (`stabilizing = true`: every generalized eigenvalue of
+/// `(A - BK, E)` has `Re λ < 0`) or its anti-stabilizing one (`Re λ > 0`), with the gain
+/// `K = R⁻¹ (B'XE + S')`. `S` (`n × m`) defaults to zero, `E` (`n × n`, nonsingular) to the
+/// identity. `Q` may be any symmetric matrix; `R` must be symmetric positive definite.
+///
+/// With `S` and `E` absent (or zero and the identity), `Q` positive semi-definite and
+/// `stabilizing`, this is [`lqr`], bit for bit. Returns the gain (`k`), the solution (`s`) and
+/// the closed-loop poles sorted by (real, imaginary) part. A problem without the requested
+/// solution is refused with [`Error::Value`] (naming `B` when `(A, B)` is not stabilizable,
+/// `Q` when the Hamiltonian has eigenvalues on the imaginary axis or its stable subspace is
+/// not a graph).
+///
+/// ```
+/// use nalgebra::DMatrix;
+/// let one = DMatrix::from_element(1, 1, 1.0);
+/// // Indefinite weight q = -0.5: x = 1 + √(1 - 0.5) solves 2x - x² - 0.5 = 0 and a - x < 0.
+/// let d = quadrs::riccati::care_general(&one, &one, &(-&one * 0.5), &one, None, None, true)
+///     .unwrap();
+/// assert!((d.s[(0, 0)] - (1.0 + 0.5f64.sqrt())).abs() < 1e-14);
+/// ```
+pub fn care_general(
+    a: &DMatrix<f64>,
+    b: &DMatrix<f64>,
+    q: &DMatrix<f64>,
+    r: &DMatrix<f64>,
+    s: Option<&DMatrix<f64>>,
+    e: Option<&DMatrix<f64>>,
+    stabilizing: bool,
+) -> Result<Lqr> {
+    general::solve_general(a, b, q, r, s, e, false, stabilizing)
+}
+
+/// Solve the generalized discrete-time algebraic Riccati equation
+///
+/// `A'XA - E'XE - (A'XB + S) (R + B'XB)⁻¹ (B'XA + S') + Q = 0`
+///
+/// for its stabilizing solution (every generalized eigenvalue of `(A - BK, E)` inside the unit
+/// circle) or, with `stabilizing = false`, its anti-stabilizing one (all outside), with the gain
+/// `K = (R + B'XB)⁻¹ (B'XA + S')`. Arguments and the standard-case identity with [`dlqr`] as
+/// for [`care_general`].
+///
+/// ```
+/// use nalgebra::DMatrix;
+/// // python-control's indefinite-Q example (solved by SciPy as well).
+/// let a = DMatrix::from_row_slice(2, 2, &[-0.6, 0.0, -0.1, -0.4]);
+/// let b = DMatrix::from_row_slice(2, 2, &[2.0, 1.0, 0.0, 1.0]);
+/// let q = DMatrix::from_row_slice(2, 2, &[2.0, 1.0, 1.0, 0.0]);
+/// let d = quadrs::riccati::dare_general(&a, &b, &q, &DMatrix::identity(2, 2), None, None, true)
+///     .unwrap();
+/// assert!(d.poles_re.iter().zip(&d.poles_im).all(|(x, y)| x.hypot(*y) < 1.0));
+/// ```
+pub fn dare_general(
+    a: &DMatrix<f64>,
+    b: &DMatrix<f64>,
+    q: &DMatrix<f64>,
+    r: &DMatrix<f64>,
+    s: Option<&DMatrix<f64>>,
+    e: Option<&DMatrix<f64>>,
+    stabilizing: bool,
+) -> Result<Lqr> {
+    general::solve_general(a, b, q, r, s, e, true, stabilizing)
 }
 
 /// Whether `(A, B)` is stabilizable: every mode of `A` that the inputs cannot reach is stable,

@@ -54,14 +54,9 @@ impl Modes {
     }
 }
 
-/// Stabilizability and the no-unobservable-mode-on-the-boundary condition. Returns whether
-/// `(A, Q)` is detectable in the usual sense.
-pub(super) fn check_structure(
-    a: &DMatrix<f64>,
-    b: &DMatrix<f64>,
-    q: &DMatrix<f64>,
-    discrete: bool,
-) -> Result<bool> {
+/// `(A, B)` must be stabilizable: no mode with `Re λ ≥ 0` (resp. `|λ| ≥ 1`) that no input
+/// reaches. The error names `B`.
+pub(super) fn check_stabilizable(a: &DMatrix<f64>, b: &DMatrix<f64>, discrete: bool) -> Result<()> {
     let na = a.norm();
     let unc = uncontrollable_modes(a, b).ok_or_else(|| {
         Error::Numerical("the controllability staircase of (A, B) did not converge".into())
@@ -81,6 +76,19 @@ pub(super) fn check_structure(
             ),
         ));
     }
+    Ok(())
+}
+
+/// Stabilizability and the no-unobservable-mode-on-the-boundary condition. Returns whether
+/// `(A, Q)` is detectable in the usual sense.
+pub(super) fn check_structure(
+    a: &DMatrix<f64>,
+    b: &DMatrix<f64>,
+    q: &DMatrix<f64>,
+    discrete: bool,
+) -> Result<bool> {
+    let na = a.norm();
+    check_stabilizable(a, b, discrete)?;
     let unobs = uncontrollable_modes(&a.transpose(), q).ok_or_else(|| {
         Error::Numerical("the observability staircase of (A, Q) did not converge".into())
     })?;

@@ -2,6 +2,7 @@
 //! sibling files.
 
 use super::*;
+use nalgebra::linalg::SymmetricEigen;
 use nalgebra::DMatrix;
 
 // ---- test systems ------------------------------------------------------------------------
@@ -172,4 +173,5 @@ pub(super) fn value_err(r: Result<DMatrix<f64>>, arg: &str, needle: &str) {
     }
 }
 
+mod general;
 mod standard;

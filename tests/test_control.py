@@ -50,7 +50,7 @@ WEIGHTS = ["identity", "default"]
 def test_care_paper_model_vs_scipy(preset, kind):
     s6 = qr.model_6dof(preset)
     Q, R = weights(preset, kind)
-    S = qr.care(s6.A, s6.B, Q, R)
+    S = qr.care(s6.A, s6.B, Q, R)[0]
     want = sla.solve_continuous_are(s6.A, s6.B, Q, R)
     assert S.shape == (12, 12)
     rel_close(S, want, 1e-8)
@@ -59,7 +59,7 @@ def test_care_paper_model_vs_scipy(preset, kind):
     assert np.min(np.linalg.eigvalsh((S + S.T) / 2)) > 0  # positive definite here
     # rotor-force inputs too
     s6r = qr.model_6dof(preset, inputs="rotor")
-    Sr = qr.care(s6r.A, s6r.B, Q, R)
+    Sr = qr.care(s6r.A, s6r.B, Q, R)[0]
     rel_close(Sr, sla.solve_continuous_are(s6r.A, s6r.B, Q, R), 1e-8)
     assert care_residual(s6r.A, s6r.B, Q, R, Sr) <= 1e-10
 
@@ -69,7 +69,7 @@ def test_care_paper_model_vs_scipy(preset, kind):
 def test_dare_paper_model_zoh_vs_scipy(preset, kind, dt):
     d6 = qr.model_6dof(preset).discretize(dt)
     Q, R = weights(preset, kind)
-    S = qr.dare(d6.A, d6.B, Q, R)
+    S = qr.dare(d6.A, d6.B, Q, R)[0]
     want = sla.solve_discrete_are(d6.A, d6.B, Q, R)
     rel_close(S, want, 1e-8)
     assert dare_residual(d6.A, d6.B, Q, R, S) <= 1e-10
@@ -137,16 +137,16 @@ def test_closed_loop_poles_continuous_and_open_loop(preset):
 def test_scalar_and_1x1_weights():
     # a 1-state system in closed form: S = a + sqrt(a^2 + b^2 q / r) r / b^2
     a, b, q, r = 0.5, 2.0, 3.0, 0.7
-    S = qr.care([[a]], [[b]], [[q]], [[r]])
+    S = qr.care([[a]], [[b]], [[q]], [[r]])[0]
     want = (a + np.sqrt(a * a + b * b * q / r)) * r / (b * b)
     assert S[0, 0] == pytest.approx(want, rel=1e-13)
     K, S2, E = qr.lqr(np.array([[a]]), np.array([[b]]), np.array([[q]]), r)  # scalar R accepted
     assert K[0, 0] == pytest.approx(b * want / r, rel=1e-13)
     assert E[0].real == pytest.approx(a - b * K[0, 0], rel=1e-13)
     # DARE, scalar: a = 2, b = 1, q = 0, r = 1 gives S^2 - 3S = 0; the stabilizing root is S = 3
-    np.testing.assert_allclose(qr.dare([[2.0]], [[1.0]], [[0.0]], [[1.0]]), [[3.0]], rtol=1e-13)
+    np.testing.assert_allclose(qr.dare([[2.0]], [[1.0]], [[0.0]], [[1.0]])[0], [[3.0]], rtol=1e-13)
     # Q = 0 with unstable, controllable A: the stabilizing solution still exists (2 I here)
-    np.testing.assert_allclose(qr.care(np.eye(2), np.eye(2), np.zeros((2, 2)), np.eye(2)), 2 * np.eye(2),
+    np.testing.assert_allclose(qr.care(np.eye(2), np.eye(2), np.zeros((2, 2)), np.eye(2))[0], 2 * np.eye(2),
                                rtol=1e-13, atol=1e-13)
 
 
@@ -182,7 +182,7 @@ def test_care_random_vs_scipy(args):
     seed, n, m = args
     A, B, Q, R = random_system(seed, n, m, False)
     assume(distance_to_uncontrollability(A, B) >= 0.05)
-    S = qr.care(A, B, Q, R)
+    S = qr.care(A, B, Q, R)[0]
     rel_close(S, sla.solve_continuous_are(A, B, Q, R), 1e-8)
     assert care_residual(A, B, Q, R, S) <= 1e-10
     K, S2, E = qr.lqr(A, B, Q, R)
@@ -199,7 +199,7 @@ def test_dare_random_vs_scipy(args):
     seed, n, m = args
     A, B, Q, R = random_system(seed, n, m, True)
     assume(distance_to_uncontrollability(A, B) >= 0.05)
-    S = qr.dare(A, B, Q, R)
+    S = qr.dare(A, B, Q, R)[0]
     rel_close(S, sla.solve_discrete_are(A, B, Q, R), 1e-8)
     assert dare_residual(A, B, Q, R, S) <= 1e-10
     K, _, E = qr.dlqr(A, B, Q, R)
@@ -214,7 +214,7 @@ def test_ill_conditioned_no_worse_than_scipy():
     # and quadrs' residual is the smaller one
     A, B, Q, R = random_system(110, 8, 1, False)
     assert distance_to_uncontrollability(A, B) < 0.05
-    S, Ss = qr.care(A, B, Q, R), sla.solve_continuous_are(A, B, Q, R)
+    S, Ss = qr.care(A, B, Q, R)[0], sla.solve_continuous_are(A, B, Q, R)
     assert care_residual(A, B, Q, R, S) <= care_residual(A, B, Q, R, Ss)
     rel_close(S, Ss, 1e-5)
 
@@ -224,9 +224,9 @@ def test_stabilizable_but_not_controllable():
     A = np.diag([-1.0, 0.5])
     B = np.array([[0.0], [1.0]])
     Q, R = np.eye(2), np.eye(1)
-    rel_close(qr.care(A, B, Q, R), sla.solve_continuous_are(A, B, Q, R), 1e-10)
+    rel_close(qr.care(A, B, Q, R)[0], sla.solve_continuous_are(A, B, Q, R), 1e-10)
     Ad = np.diag([0.5, 1.2])
-    rel_close(qr.dare(Ad, B, Q, R), sla.solve_discrete_are(Ad, B, Q, R), 1e-10)
+    rel_close(qr.dare(Ad, B, Q, R)[0], sla.solve_discrete_are(Ad, B, Q, R), 1e-10)
 
 
 # ---- Riccati / LQR errors ------------------------------------------------------------------
@@ -241,10 +241,10 @@ ARE_BAD = [
     ("dare B zero", lambda: qr.dare(1.5 * I2, np.zeros((2, 1)), I2, I1), ValueError, "stabilizable"),
     ("dlqr B zero", lambda: qr.dlqr(1.5 * I2, np.zeros((2, 1)), I2, I1), ValueError, "B"),
     ("6dof no thrust input", lambda: qr.lqr(S6.A, S6.B[:, 1:], np.eye(12), np.eye(3)), ValueError, "B"),
-    ("Q not PSD", lambda: qr.care(I2, B2, -I2, I1), ValueError, "Q"),
-    ("Q indefinite", lambda: qr.lqr(I2, B2, np.diag([1.0, -0.1]), I1), ValueError, "Q"),
+    ("Q indefinite, no stabilizing solution", lambda: qr.care([[1.0]], [[1.0]], [[-2.0]], [[1.0]]), ValueError, "Q:"),
+    ("lqr Q negative, no stabilizing solution", lambda: qr.lqr(I2, I2, -2 * I2, I2), ValueError, "Q:"),
     ("Q not symmetric", lambda: qr.care(I2, B2, np.array([[1.0, 2.0], [0.0, 1.0]]), I1), ValueError, "Q"),
-    ("dare Q not PSD", lambda: qr.dare(I2, B2, -I2, I1), ValueError, "Q"),
+    ("dare Q indefinite, no stabilizing solution", lambda: qr.dare([[1.0]], [[1.0]], [[-0.25]], [[1.0]]), ValueError, "Q:"),
     ("R singular", lambda: qr.care(I2, B2, I2, np.zeros((1, 1))), ValueError, "R"),
     ("R negative", lambda: qr.lqr(I2, B2, I2, -I1), ValueError, "R"),
     ("dlqr R negative", lambda: qr.dlqr(I2, B2, I2, -I1), ValueError, "R"),
@@ -256,7 +256,6 @@ ARE_BAD = [
     ("R shape", lambda: qr.dare(I2, B2, I2, np.eye(2)), ValueError, "R"),
     ("A nan", lambda: qr.care(np.full((2, 2), np.nan), B2, I2, I1), ValueError, "A"),
     ("Q complex", lambda: qr.care(I2, B2, I2 * 1j, I1), TypeError, "Q"),
-    ("lqr on discrete system", lambda: qr.lqr(D6, np.eye(12), np.eye(4)), ValueError, "sys"),
     ("dlqr on continuous system", lambda: qr.dlqr(S6, np.eye(12), np.eye(4)), ValueError, "sys"),
     ("lqr wrong arity", lambda: qr.lqr(I2, B2, I2), TypeError, "lqr"),
     ("dlqr wrong arity", lambda: qr.dlqr(D6), TypeError, "dlqr"),

@@ -9,6 +9,7 @@ from __future__ import annotations
 from . import _core, paper
 from ._core import get_num_threads
 from .control import (
+    ArgumentError,
     ClosedLoopResult,
     Envelope,
     bryson,
@@ -17,9 +18,12 @@ from .control import (
     closed_loop_poles,
     dare,
     default_weights,
+    dlqe,
     dlqr,
+    lqe,
     lqr,
 )
+from .control import SlycotError
 from .montecarlo import LQR, Dispersion, Disturbance, InitialState, MonteCarlo, MonteCarloResult
 from .nonlinear import NonlinearQuad, NonlinearTrajectory, QuadrsWarning, linearize
 from .params import PRESETS, QuadParams, presets
@@ -40,6 +44,7 @@ def set_num_threads(n: int) -> None:
 
 
 __all__ = [
+    "ArgumentError",
     "LQR",
     "PRESETS",
     "ClosedLoopResult",
@@ -53,6 +58,7 @@ __all__ = [
     "NonlinearTrajectory",
     "QuadParams",
     "QuadrsWarning",
+    "SlycotError",
     "StateSpace",
     "Trajectory",
     "ValidityResult",
@@ -64,9 +70,11 @@ __all__ = [
     "ctrb",
     "dare",
     "default_weights",
+    "dlqe",
     "dlqr",
     "get_num_threads",
     "linearize",
+    "lqe",
     "lqr",
     "model_3dof",
     "model_6dof",

@@ -1,4 +1,5 @@
-"""LQR design (CARE/DARE solved in the Rust core) and closed-loop flight with rotor saturation.
+"""LQR design (CARE/DARE solved in the Rust core; the python-control-compatible functions live in
+:mod:`quadrs.riccati`) and closed-loop flight with rotor saturation.
 
 Closed loop, per control period (zero-order hold, every ``control_every`` plant steps):
 
@@ -20,13 +21,18 @@ from . import _core
 from ._validate import as_float_array, as_matrix, check_output_size, choice, count, positive_float, real
 from ._validate import threads as _threads
 from .params import QuadParams
+from .riccati import ArgumentError, SlycotError, care, dare, dlqe, dlqr, lqe, lqr
 from .statespace import StateSpace, model_6dof
 
 __all__ = [
+    "ArgumentError",
+    "SlycotError",
     "care",
     "dare",
     "lqr",
     "dlqr",
+    "lqe",
+    "dlqe",
     "bryson",
     "default_weights",
     "ClosedLoopResult",
@@ -38,65 +44,6 @@ __all__ = [
 
 #: Run status codes of closed-loop and Monte Carlo results.
 STATUS = ("ok", "diverged", "singular", "nonfinite")
-
-
-def _are_args(A, B, Q, R):
-    A = as_matrix("A", A)
-    n = A.shape[0]
-    if A.shape != (n, n) or n == 0:
-        raise ValueError(f"A: must be square, got shape {A.shape}")
-    B = as_matrix("B", B)
-    if B.shape[0] != n:
-        raise ValueError(f"B: must have {n} rows, got shape {B.shape}")
-    m = B.shape[1]
-    Q = as_matrix("Q", Q, (n, n))
-    R = as_matrix("R", np.atleast_2d(R) if np.ndim(R) < 2 else R, (m, m))
-    return A, B, Q, R
-
-
-def care(A: Any, B: Any, Q: Any, R: Any) -> np.ndarray:
-    """Stabilizing solution S of AᵀS + SA − SBR⁻¹BᵀS + Q = 0 (Q ⪰ 0, R ≻ 0), shape (n, n)."""
-    return _core.solve_are(*_are_args(A, B, Q, R), False)
-
-
-def dare(A: Any, B: Any, Q: Any, R: Any) -> np.ndarray:
-    """Stabilizing solution S of AᵀSA − S − AᵀSB(R + BᵀSB)⁻¹BᵀSA + Q = 0, shape (n, n)."""
-    return _core.solve_are(*_are_args(A, B, Q, R), True)
-
-
-def _split(args, name):
-    if len(args) == 3 and isinstance(args[0], StateSpace):
-        return args[0], args[0].A, args[0].B, args[1], args[2]
-    if len(args) == 4:
-        return None, args[0], args[1], args[2], args[3]
-    raise TypeError(f"{name}: call as {name}(sys, Q, R) or {name}(A, B, Q, R)")
-
-
-def lqr(*args: Any) -> Tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """Continuous LQR: minimise ∫ xᵀQx + uᵀRu dt for ẋ = Ax + Bu with u = −Kx.
-
-    ``lqr(sys, Q, R)`` or ``lqr(A, B, Q, R)``. Returns ``K`` (m, n), ``S`` (n, n) the CARE
-    solution, and ``E`` (n,) the closed-loop eigenvalues of A − BK (complex, sorted), like
-    python-control.
-    """
-    sys, A, B, Q, R = _split(args, "lqr")
-    if sys is not None and sys.is_discrete:
-        raise ValueError("sys: lqr needs a continuous system; use dlqr for a discrete one")
-    K, S, re, im = _core.lqr_design(*_are_args(A, B, Q, R), False)
-    return K, S, re + 1j * im
-
-
-def dlqr(*args: Any) -> Tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """Discrete LQR: minimise Σ xᵀQx + uᵀRu for x[k+1] = Ax + Bu with u = −Kx.
-
-    ``dlqr(dsys, Q, R)`` or ``dlqr(A, B, Q, R)``. Returns ``K``, ``S`` (the DARE solution) and
-    ``E``, the eigenvalues of A − BK.
-    """
-    sys, A, B, Q, R = _split(args, "dlqr")
-    if sys is not None and not sys.is_discrete:
-        raise ValueError("sys: dlqr needs a discrete system; discretize it first or use lqr")
-    K, S, re, im = _core.lqr_design(*_are_args(A, B, Q, R), True)
-    return K, S, re + 1j * im
 
 
 def bryson(max_state: Sequence[float], max_input: Sequence[float]) -> Tuple[np.ndarray, np.ndarray]:

@@ -77,6 +77,40 @@ fn lqr_design<'py>(
     ))
 }
 
+/// The generalized CARE (`discrete = false`) or DARE with optional cross term `s` and
+/// descriptor `e`, stabilizing or anti-stabilizing: (X, K, Re L, Im L).
+#[pyfunction]
+#[pyo3(signature = (a, b, q, r, s, e, discrete, stabilizing))]
+#[allow(clippy::too_many_arguments)]
+fn solve_riccati<'py>(
+    py: Python<'py>,
+    a: PyReadonlyArray2<'py, f64>,
+    b: PyReadonlyArray2<'py, f64>,
+    q: PyReadonlyArray2<'py, f64>,
+    r: PyReadonlyArray2<'py, f64>,
+    s: Option<PyReadonlyArray2<'py, f64>>,
+    e: Option<PyReadonlyArray2<'py, f64>>,
+    discrete: bool,
+    stabilizing: bool,
+) -> PyResult<Design<'py>> {
+    let [a, b, q, r] = mats4(&a, &b, &q, &r);
+    let s = s.as_ref().map(matrix);
+    let e = e.as_ref().map(matrix);
+    let d = py.detach(|| {
+        if discrete {
+            riccati::dare_general(&a, &b, &q, &r, s.as_ref(), e.as_ref(), stabilizing)
+        } else {
+            riccati::care_general(&a, &b, &q, &r, s.as_ref(), e.as_ref(), stabilizing)
+        }
+    })?;
+    Ok((
+        to_numpy(py, &d.s),
+        to_numpy(py, &d.k),
+        Array1::from(d.poles_re).into_pyarray(py),
+        Array1::from(d.poles_im).into_pyarray(py),
+    ))
+}
+
 /// Per-run vehicles from an N × 8 array [mass, Ix, Iy, Iz, arm, yaw_coeff, g, max_rotor_force
 /// (inf: none)] with the nominal layout.
 pub fn fleet_from(
@@ -223,6 +257,7 @@ fn py_closed_loop<'py>(
 pub fn register(m: &Bound<'_, PyModule>) -> PyResult<()> {
     m.add_function(wrap_pyfunction!(solve_are, m)?)?;
     m.add_function(wrap_pyfunction!(lqr_design, m)?)?;
+    m.add_function(wrap_pyfunction!(solve_riccati, m)?)?;
     m.add_function(wrap_pyfunction!(py_closed_loop, m)?)?;
     Ok(())
 }

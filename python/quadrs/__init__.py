@@ -23,7 +23,7 @@ from .control import (
     lqe,
     lqr,
 )
-from .control import SlycotError
+from .control import DimensionError, SlycotError
 from .montecarlo import LQR, Dispersion, Disturbance, InitialState, MonteCarlo, MonteCarloResult
 from .nonlinear import NonlinearQuad, NonlinearTrajectory, QuadrsWarning, linearize
 from .params import PRESETS, QuadParams, presets
@@ -48,6 +48,7 @@ __all__ = [
     "LQR",
     "PRESETS",
     "ClosedLoopResult",
+    "DimensionError",
     "Dispersion",
     "Disturbance",
     "Envelope",

@@ -21,11 +21,12 @@ from . import _core
 from ._validate import as_float_array, as_matrix, check_output_size, choice, count, positive_float, real
 from ._validate import threads as _threads
 from .params import QuadParams
-from .riccati import ArgumentError, SlycotError, care, dare, dlqe, dlqr, lqe, lqr
+from .riccati import ArgumentError, DimensionError, SlycotError, care, dare, dlqe, dlqr, lqe, lqr
 from .statespace import StateSpace, model_6dof
 
 __all__ = [
     "ArgumentError",
+    "DimensionError",
     "SlycotError",
     "care",
     "dare",

@@ -35,7 +35,7 @@ from . import _core
 from ._validate import as_float_array
 from .statespace import StateSpace
 
-__all__ = ["ArgumentError", "SlycotError", "care", "dare", "lqr", "dlqr", "lqe", "dlqe"]
+__all__ = ["ArgumentError", "DimensionError", "SlycotError", "care", "dare", "lqr", "dlqr", "lqe", "dlqe"]
 
 #: Relative tolerance of the symmetry test (the Rust core uses the same).
 _SYM_TOL = 1e-10
@@ -51,6 +51,29 @@ class ArgumentError(ValueError, TypeError):
 class SlycotError(ValueError, ImportError):
     """``method="slycot"`` without slycot installed (python-control: ``ControlSlycot``, an
     ``ImportError``)."""
+
+
+class DimensionError(ValueError):
+    """A matrix of the wrong shape (python-control: ``ControlDimension``, a ``ValueError``)."""
+
+
+#: quadrs error → the python-control exception it stands for.
+_PEER = {ArgumentError: "ControlArgument", SlycotError: "ControlSlycot", DimensionError: "ControlDimension"}
+_PEER_CLASSES: Dict[Tuple[type, type], type] = {}
+
+
+def _error(cls: type, msg: str) -> Exception:
+    """``cls(msg)``; when python-control is imported, of a subclass of ``cls`` and of the
+    matching python-control exception too, so that ``except control.ControlArgument`` (and
+    python-control's own tests) catch quadrs' errors."""
+    ct = _sys.modules.get("control")
+    peer = getattr(ct, _PEER[cls], None) if ct is not None else None
+    if not (isinstance(peer, type) and issubclass(peer, Exception)):
+        return cls(msg)
+    key = (cls, peer)
+    if key not in _PEER_CLASSES:
+        _PEER_CLASSES[key] = type(cls.__name__, (cls, peer), {"__module__": __name__, "__doc__": cls.__doc__})
+    return _PEER_CLASSES[key](msg)
 
 
 # ---- argument handling -------------------------------------------------------------------
@@ -71,14 +94,14 @@ def _check(name: str, M: np.ndarray, rows: int, cols: int, square: bool = False,
            symmetric: bool = False) -> np.ndarray:
     """python-control's shape checks, in its order: square, symmetric, then the dimensions."""
     if (square or symmetric) and M.shape[0] != M.shape[1]:
-        raise ValueError(f"{name}: {name} must be a square matrix, got shape {M.shape}")
+        raise _error(DimensionError, f"{name}: {name} must be a square matrix, got shape {M.shape}")
     if symmetric and M.size:
         asym = float(np.max(np.abs(M - M.T)))
         if asym > _SYM_TOL * float(np.max(np.abs(M))):
-            raise ArgumentError(f"{name}: {name} must be a symmetric matrix "
+            raise _error(ArgumentError, f"{name}: {name} must be a symmetric matrix "
                                 f"(max |{name} - {name}ᵀ| = {asym:.3e})")
     if M.shape != (rows, cols):
-        raise ValueError(f"{name}: Incompatible dimensions of {name} matrix; expected "
+        raise _error(DimensionError, f"{name}: Incompatible dimensions of {name} matrix; expected "
                          f"({rows}, {cols}) but found {M.shape}")
     return M
 
@@ -91,12 +114,12 @@ def _flag(name: str, value: object) -> bool:
 
 def _method(method: object, stabilizing: bool) -> None:
     if method is not None and (not isinstance(method, str) or method not in ("scipy", "slycot")):
-        raise ArgumentError(f"method: Unknown method {method!r}; use None, 'scipy' or 'slycot'")
+        raise _error(ArgumentError, f"method: Unknown method {method!r}; use None, 'scipy' or 'slycot'")
     if method == "slycot" and importlib.util.find_spec("slycot") is None:
-        raise SlycotError("method: Can't find slycot module; method='slycot' needs slycot "
+        raise _error(SlycotError, "method: Can't find slycot module; method='slycot' needs slycot "
                           "installed (quadrs solves with its own solver for method=None or 'scipy')")
     if method == "scipy" and not stabilizing:
-        raise ArgumentError("stabilizing: method='scipy' not valid when stabilizing is not True "
+        raise _error(ArgumentError, "stabilizing: method='scipy' not valid when stabilizing is not True "
                             "(method=None solves for the anti-stabilizing solution)")
 
 
@@ -121,7 +144,7 @@ def _system(obj: object) -> Optional[Tuple[np.ndarray, np.ndarray, np.ndarray, s
             return (np.array(obj.A, dtype=float, ndmin=2), np.array(obj.B, dtype=float, ndmin=2),
                     np.array(obj.C, dtype=float, ndmin=2), base)
         if isinstance(obj, ct.LTI):
-            raise ArgumentError("sys: LTI system must be in state space form (a StateSpace of "
+            raise _error(ArgumentError, "sys: LTI system must be in state space form (a StateSpace of "
                                 f"python-control or quadrs), got {type(obj).__name__}")
     return None
 
@@ -139,7 +162,7 @@ def _split(fname: str, args: Tuple[object, ...], matrix_names: Sequence[str],
     names = sys_names if sysinfo is not None else matrix_names
     forms = (f"{fname}({', '.join(sys_names)}[, …]) or {fname}({', '.join(matrix_names)}[, …])")
     if len(args) < len(names):
-        raise ArgumentError(f"{names[len(args)]}: not enough input arguments; call as {forms}")
+        raise _error(ArgumentError, f"{names[len(args)]}: not enough input arguments; call as {forms}")
     if len(args) > len(names) + optional:
         raise TypeError(f"args: too many positional arguments ({len(args)}); call as {forms}")
     return (None if sysinfo is None else sysinfo[:3]), list(args)
@@ -253,11 +276,11 @@ def _integral(A: np.ndarray, B: np.ndarray, C_int: object, discrete: bool) -> Tu
     """The plant augmented with integrators z' = C x (z[k+1] = z[k] + C x[k] when discrete)."""
     n, m = A.shape[0], B.shape[1]
     if not isinstance(C_int, np.ndarray):
-        raise ArgumentError("integral_action: Integral action must pass an array (the matrix C "
+        raise _error(ArgumentError, "integral_action: Integral action must pass an array (the matrix C "
                             f"of the integrated outputs C x), got {type(C_int).__name__}")
     C = as_float_array("integral_action", C_int, (1, 2))
     if C.ndim != 2 or C.shape[1] != n:
-        raise ArgumentError(f"integral_action: Integral gain size must match system state size "
+        raise _error(ArgumentError, f"integral_action: Integral gain size must match system state size "
                             f"({n} columns), got shape {C.shape}")
     ni = C.shape[0]
     corner = np.eye(ni) if discrete else np.zeros((ni, ni))
@@ -345,7 +368,7 @@ def dlqr(*args: object, **kwargs: object) -> Design:
     """
     method, integral_action = _keywords("dlqr", kwargs, ("method", "integral_action"))
     if _timebase(args) == "continuous":
-        raise ArgumentError("dsys: dsys must be discrete time (dt != 0); discretize it first or use lqr")
+        raise _error(ArgumentError, "dsys: dsys must be discrete time (dt != 0); discretize it first or use lqr")
     return _lqr("dlqr", True, args, method, integral_action)
 
 
@@ -421,5 +444,5 @@ def dlqe(*args: object, **kwargs: object) -> Design:
     """
     (method,) = _keywords("dlqe", kwargs, ("method",))
     if _timebase(args) == "continuous":
-        raise ArgumentError("sys: dlqe() called with a continuous-time system; discretize it first or use lqe")
+        raise _error(ArgumentError, "sys: dlqe() called with a continuous-time system; discretize it first or use lqe")
     return _lqe("dlqe", True, args, method)

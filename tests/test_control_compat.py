@@ -753,3 +753,19 @@ def test_errors_name_the_argument(call, arg):
     with pytest.raises((ValueError, TypeError)) as info:
         call()
     assert str(info.value).startswith(f"{arg}: "), str(info.value)
+
+
+@pytest.mark.parametrize("discrete", [False, True])
+def test_standard_calls_keep_their_bits(preset, discrete):
+    """The python-control-compatible entry points run the standard solver unchanged for the
+    old call forms: the same bits as the old bindings (``_core.lqr_design`` / ``solve_are``)."""
+    s6 = qr.model_6dof(preset)
+    sys = s6.discretize(2e-3) if discrete else s6
+    Q, R = qr.default_weights(preset)
+    K, S, E = (dlqr if discrete else lqr)(sys, Q, R)
+    Ko, So, re, im = qr._core.lqr_design(np.asarray(sys.A), np.asarray(sys.B), Q, R, discrete)
+    for got, want in ((K, Ko), (S, So), (E, re + 1j * im)):
+        assert got.tobytes() == want.tobytes()
+    X, L, G = (dare if discrete else care)(sys.A, sys.B, Q, R, np.zeros((12, 4)), np.eye(12))
+    assert X.tobytes() == qr._core.solve_are(np.asarray(sys.A), np.asarray(sys.B), Q, R, discrete).tobytes()
+    assert G.tobytes() == Ko.tobytes()

@@ -178,7 +178,9 @@ def _renamed(exc: ValueError, names: Dict[str, str]) -> Optional[ValueError]:
 
 def _are(discrete: bool, A: object, B: object, Q: object, R: object, S: object, E: object,
          stabilizing: object, method: object, names: Dict[str, str]) -> Design:
-    nm = lambda k: names.get(k, k)  # noqa: E731
+    def nm(key: str) -> str:
+        return names.get(key, key)
+
     stab = _flag("stabilizing", stabilizing)
     _method(method, stab)
     Am, Bm, Qm = _mat(nm("A"), A), _mat(nm("B"), B), _mat(nm("Q"), Q)

@@ -8,6 +8,12 @@
 //!   (all eigenvalues of `A - B (R + B'SB)⁻¹ B'SA` inside the unit circle).
 //! * [`lqr`] / [`dlqr`]: the gain `K` of the control law `u = -K x` (python-control's
 //!   convention), the Riccati solution and the closed-loop poles `eig(A - B K)`.
+//! * [`care_general`] / [`dare_general`]: the generalized equations with a cross term `S` and a
+//!   descriptor `E`, `A'XE + E'XA - (E'XB + S) R⁻¹ (B'XE + S') + Q = 0` and
+//!   `A'XA - E'XE - (A'XB + S) (R + B'XB)⁻¹ (B'XA + S') + Q = 0`, for any symmetric `Q`, and
+//!   for the stabilizing or the anti-stabilizing solution (python-control's `care`/`dare`).
+//!   They reduce to the standard equations (module `general`); the standard call with
+//!   `Q ⪰ 0` is exactly [`lqr`] / [`dlqr`].
 //!
 //! Both solvers return a symmetric `S` (exactly: it is symmetrized at the end), the same matrix
 //! as SciPy's `solve_continuous_are` / `solve_discrete_are`.
@@ -68,6 +74,12 @@
 //! rounding spreads a defective eigenvalue such as the double integrators of the 6DOF model;
 //! resp. with `‖·‖` replaced by `max(1, ‖·‖)` for the unit circle). All bad arguments give
 //! [`Error::Value`] naming `"A"`, `"B"`, `"Q"` or `"R"`; nothing here panics on user data.
+//!
+//! The generalized solvers check `S` (`n × m`) and `E` (`n × n`, finite, nonsingular) too, and
+//! accept any symmetric `Q`. For an indefinite `Q` the detectability test is replaced by a test
+//! of the spectrum itself: a Hamiltonian eigenvalue within `√ε ‖H‖` of the imaginary axis (resp.
+//! a symplectic-pencil eigenvalue near the unit circle) means that no stabilizing solution exists
+//! and is reported naming `Q`.
 
 use nalgebra::DMatrix;
 

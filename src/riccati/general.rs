@@ -20,7 +20,7 @@ use nalgebra::DMatrix;
 
 use super::care::{care_newton, care_sign};
 use super::checks::{all_finite, check_args_with, check_finite, is_psd, shape};
-use super::dare::dare_newton;
+use super::dare::stein_smith;
 use super::linalg::{rel, symmetrize};
 use super::scaling::balance;
 use super::sign::{sign_graph, Names, Subspace};
@@ -293,11 +293,7 @@ fn by_sign(
             boundary: "unit circle",
         };
         let s0 = sign_graph(z, n, sub, &names).map_err(no_solution)?;
-        if stabilizing {
-            dare_newton(&a_s, &f_s, &q_s, s0, 6, false)
-        } else {
-            s0
-        }
+        dare_refine(&a_s, &f_s, &q_s, s0, stabilizing)
     } else {
         let mut z = DMatrix::zeros(2 * n, 2 * n);
         z.view_mut((0, 0), (n, n)).copy_from(&a_s);
@@ -372,4 +368,74 @@ fn on_boundary(z: &DMatrix<f64>, discrete: bool) -> Result<()> {
         ));
     }
     Ok(())
+}
+
+/// DARE residual with `R = I` (whitened) by LU, for any symmetric `S` with `I + F'SF`
+/// nonsingular: `Res = A'SA - S - A'SF (I + F'SF)⁻¹ F'SA + Q`, the denominator of the relative
+/// residual, and the closed loop `A - F (I + F'SF)⁻¹ F'SA`.
+fn dare_res_lu(
+    a: &DMatrix<f64>,
+    f: &DMatrix<f64>,
+    q: &DMatrix<f64>,
+    s: &DMatrix<f64>,
+) -> Option<(DMatrix<f64>, f64, DMatrix<f64>)> {
+    let m = f.ncols();
+    let mut w = f.transpose() * s * f;
+    for i in 0..m {
+        w[(i, i)] += 1.0;
+    }
+    let ftsa = f.transpose() * s * a;
+    let k = w.lu().solve(&ftsa)?;
+    let atsa = a.transpose() * s * a;
+    let corr = ftsa.transpose() * &k;
+    let mut res = &atsa - s - &corr + q;
+    symmetrize(&mut res);
+    let denom = q.norm() + atsa.norm() + s.norm() + corr.norm();
+    let acl = a - f * k;
+    all_finite(&res).then_some((res, denom, acl))
+}
+
+/// Newton steps on the DARE from a stabilizing or anti-stabilizing `s`, taken while they lower
+/// the residual. The correction solves `A_c' Δ A_c - Δ = -Res`: by Smith's doubling with `A_c`
+/// (stable) or, for an anti-stable `A_c`, with `M = A_c⁻¹` as `Δ = M'ΔM - M' Res M`.
+fn dare_refine(
+    a: &DMatrix<f64>,
+    f: &DMatrix<f64>,
+    q: &DMatrix<f64>,
+    mut s: DMatrix<f64>,
+    stabilizing: bool,
+) -> DMatrix<f64> {
+    let Some((mut res, denom, mut acl)) = dare_res_lu(a, f, q, &s) else {
+        return s;
+    };
+    let mut r = rel(res.norm(), denom);
+    for _ in 0..6 {
+        if r <= 4.0 * EPS {
+            break;
+        }
+        let delta = if stabilizing {
+            stein_smith(&acl, &res)
+        } else {
+            acl.clone()
+                .try_inverse()
+                .and_then(|m| stein_smith(&m, &(-(m.transpose() * &res * &m))))
+        };
+        let Some(delta) = delta else {
+            break;
+        };
+        let mut s_new = &s + delta;
+        symmetrize(&mut s_new);
+        let Some((res_new, denom_new, acl_new)) = dare_res_lu(a, f, q, &s_new) else {
+            break;
+        };
+        let r_new = rel(res_new.norm(), denom_new);
+        if r_new.is_nan() || r_new >= r {
+            break;
+        }
+        s = s_new;
+        res = res_new;
+        acl = acl_new;
+        r = r_new;
+    }
+    s
 }

@@ -289,15 +289,17 @@ fn python_control_anti_stabilizing_cases() {
 
 #[test]
 fn random_indefinite_problems_recover_their_solution() {
-    // Build A and an indefinite Q around a chosen symmetric X with a stable closed loop, so that
-    // X is the stabilizing solution; the solver must find it.
+    // Build A and an indefinite Q around a chosen symmetric X with a stable (resp. anti-stable)
+    // closed loop, so that X is the stabilizing (anti-stabilizing) solution; the solver must
+    // find it.
     let mut rng = Rng(0xD1B5_4A32_D192_ED03);
     let mut worst = 0.0f64;
     let mut indefinite = 0;
-    for trial in 0..60 {
+    for trial in 0..120 {
         let n = 1 + trial % 6;
         let m = 1 + (trial / 6) % 3;
         let discrete = trial % 2 == 1;
+        let stabilizing = (trial / 2) % 2 == 0;
         let b = rng.matrix(n, m);
         let v = rng.matrix(m, m);
         let r = &v * v.transpose() + eye(m);
@@ -306,8 +308,9 @@ fn random_indefinite_problems_recover_their_solution() {
         let w = rng.matrix(n, n);
         let x = (&w + w.transpose()) * 0.5;
         let c = rng.matrix(n, n);
-        // A stable closed loop: spectral radius below 0.9 resp. real parts below -0.5.
-        let acl = if discrete {
+        // A stable closed loop: spectral radius below 0.9 resp. real parts below -0.5; its
+        // inverse resp. negative for the anti-stable one.
+        let stable = if discrete {
             let rho = eigenvalues(&c)
                 .unwrap()
                 .iter()
@@ -319,6 +322,14 @@ fn random_indefinite_problems_recover_their_solution() {
                 .iter()
                 .fold(f64::NEG_INFINITY, |acc, z| acc.max(z.0));
             &c - eye(n) * (top + 0.5)
+        };
+        let acl = match (stabilizing, discrete) {
+            (true, _) => stable,
+            (false, true) => match stable.clone().try_inverse() {
+                Some(inv) => inv,
+                None => continue,
+            },
+            (false, false) => -stable,
         };
         let (a, q) = if discrete {
             let a = (eye(n) + &g * &x) * &acl;
@@ -335,16 +346,23 @@ fn random_indefinite_problems_recover_their_solution() {
             indefinite += 1;
         }
         let d = if discrete {
-            dare_general(&a, &b, &q, &r, None, None, true)
+            dare_general(&a, &b, &q, &r, None, None, stabilizing)
         } else {
-            care_general(&a, &b, &q, &r, None, None, true)
+            care_general(&a, &b, &q, &r, None, None, stabilizing)
         };
         let d = d.unwrap_or_else(|e| panic!("trial {trial}: {e:?}"));
         let err = (&d.s - &x).norm() / x.norm();
         worst = worst.max(err);
-        assert!(poles_inside(&d, discrete).iter().all(|&p| p));
+        assert!(
+            err <= 1e-8,
+            "trial {trial} (discrete {discrete}, stabilizing {stabilizing}): {err:e}"
+        );
+        assert!(poles_inside(&d, discrete).iter().all(|&p| p == stabilizing));
+        let z = DMatrix::zeros(n, m);
+        let res = general_residual(&a, &b, &q, &r, &z, &eye(n), &d, discrete);
+        assert!(res <= 1e-13, "trial {trial}: residual {res:e}");
     }
-    assert!(indefinite >= 30, "only {indefinite} indefinite cases");
+    assert!(indefinite >= 60, "only {indefinite} indefinite cases");
     assert!(worst <= 1e-9, "{worst:e}");
 }
 

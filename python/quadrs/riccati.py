@@ -396,9 +396,11 @@ def _lqe(fname: str, discrete: bool, args: Tuple[object, ...], method: object) -
     k, p = Gm.shape[1], Cm.shape[0]
     QNm = _check("QN", _mat("QN", QN), k, k, symmetric=True)
     RNm = _check("RN", _mat("RN", RN), p, p, symmetric=True)
-    S = None if NN is None else Gm @ _check("NN", _mat("NN", NN), k, p)
-    W = Gm @ QNm @ Gm.T
-    W = (W + W.T) / 2
+    NNm = None if NN is None else _check("NN", _mat("NN", NN), k, p)
+    with np.errstate(over="ignore", invalid="ignore"):  # the core reports non-finite weights
+        S = None if NNm is None else Gm @ NNm
+        W = Gm @ QNm @ Gm.T
+        W = (W + W.T) / 2
     P, E, LT = _are(discrete, Am.T, Cm.T, W, RNm, S, None, True, method,
                     {"B": "C", "Q": "QN", "R": "RN", "S": "NN"})
     return LT.T, P, E

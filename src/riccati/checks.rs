@@ -33,6 +33,22 @@ pub(super) fn check_finite(arg: &str, x: &DMatrix<f64>) -> Result<()> {
     }
 }
 
+/// Largest entry magnitude accepted: squares and products of entries stay finite, so no
+/// factorization meets an overflow (beyond it the problem must be rescaled).
+pub(super) const MAX_ENTRY: f64 = 1e150;
+
+/// Refuse entries beyond [`MAX_ENTRY`] in magnitude.
+pub(super) fn check_magnitude(arg: &str, x: &DMatrix<f64>) -> Result<()> {
+    let big = max_abs(x);
+    if big > MAX_ENTRY {
+        return Err(Error::value(
+            arg,
+            format!("entries must be at most {MAX_ENTRY:e} in magnitude, got {big:e}; rescale the problem"),
+        ));
+    }
+    Ok(())
+}
+
 pub(super) fn shape(x: &DMatrix<f64>) -> String {
     format!("{}×{}", x.nrows(), x.ncols())
 }
@@ -95,6 +111,7 @@ pub(super) fn check_args_with(
         ));
     }
     check_finite("A", a)?;
+    check_magnitude("A", a)?;
     if b.nrows() != n {
         return Err(Error::value(
             "B",
@@ -109,6 +126,7 @@ pub(super) fn check_args_with(
         ));
     }
     check_finite("B", b)?;
+    check_magnitude("B", b)?;
     if q.nrows() != n || q.ncols() != n {
         return Err(Error::value(
             "Q",
@@ -116,6 +134,7 @@ pub(super) fn check_args_with(
         ));
     }
     check_finite("Q", q)?;
+    check_magnitude("Q", q)?;
     if r.nrows() != m || r.ncols() != m {
         return Err(Error::value(
             "R",
@@ -123,6 +142,7 @@ pub(super) fn check_args_with(
         ));
     }
     check_finite("R", r)?;
+    check_magnitude("R", r)?;
 
     let qs = if require_psd {
         symmetric_part("Q", q, "symmetric positive semi-definite")?

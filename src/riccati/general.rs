@@ -19,7 +19,7 @@
 use nalgebra::DMatrix;
 
 use super::care::{care_newton, care_sign};
-use super::checks::{all_finite, check_args_with, check_finite, is_psd, shape};
+use super::checks::{all_finite, check_args_with, check_finite, check_magnitude, is_psd, shape};
 use super::dare::stein_smith;
 use super::linalg::{rel, symmetrize};
 use super::scaling::balance;
@@ -50,6 +50,7 @@ pub(super) fn solve_general(
             ));
         }
         check_finite("S", s)?;
+        check_magnitude("S", s)?;
     }
     if let Some(e) = e {
         if e.nrows() != n || e.ncols() != n {
@@ -59,6 +60,7 @@ pub(super) fn solve_general(
             ));
         }
         check_finite("E", e)?;
+        check_magnitude("E", e)?;
     }
     let s = s.filter(|s| s.iter().any(|v| *v != 0.0));
     let e = e.filter(|e| **e != DMatrix::identity(n, n));

@@ -95,7 +95,7 @@ mod sign;
 mod staircase;
 
 use care::{care_newton, care_res, care_sign};
-use checks::{all_finite, check_args, check_s};
+use checks::{all_finite, check_args, check_magnitude, check_s};
 use dare::{dare_newton, dare_res, dare_sda};
 use linalg::{rel, symmetrize};
 use scaling::balance;
@@ -262,10 +262,13 @@ pub fn dare_general(
 /// controllability staircase (rank decisions with relative tolerance `100 n ε`, after scaling
 /// the columns of `B` to `‖A‖_F`); a mode within `1e4 ε ‖A‖_F` (resp. `1e4 ε max(1, ‖A‖_F)`)
 /// of the stability boundary counts as unstable. Returns `false` for inconsistent shapes,
-/// empty or non-finite matrices.
+/// empty or non-finite matrices, and entries beyond 1e150 in magnitude.
 pub fn is_stabilizable(a: &DMatrix<f64>, b: &DMatrix<f64>, discrete: bool) -> bool {
     let n = a.nrows();
     if n == 0 || a.ncols() != n || b.nrows() != n || !all_finite(a) || !all_finite(b) {
+        return false;
+    }
+    if check_magnitude("A", a).is_err() || check_magnitude("B", b).is_err() {
         return false;
     }
     match uncontrollable_modes(a, b) {

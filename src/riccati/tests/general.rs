@@ -473,6 +473,23 @@ fn general_validation_errors() {
             "stabilizable",
         );
     }
+    // Entries whose squares overflow are refused (they used to reach an SVD as NaN).
+    let huge = eye(2) * 1e200;
+    for solver in [care_general, dare_general] {
+        gen_err(solver(&huge, &b, &q, &r, None, None, true), "A", "rescale");
+        gen_err(
+            solver(&a, &b, &q, &r, None, Some(&huge), true),
+            "E",
+            "rescale",
+        );
+        gen_err(
+            solver(&a, &b, &q, &r, Some(&huge), None, true),
+            "S",
+            "rescale",
+        );
+    }
+    assert!(matches!(care(&huge, &b, &q, &r), Err(Error::Value { .. })));
+    assert!(!is_stabilizable(&huge, &b, false));
     // No stabilizing solution with an indefinite Q: Hamiltonian eigenvalues ±i.
     gen_err(
         care_general(&m1(1.0), &m1(1.0), &m1(-2.0), &m1(1.0), None, None, true),

@@ -240,7 +240,17 @@ fn reduced(
 ) -> Result<DMatrix<f64>> {
     if !discrete && !stabilizing {
         // A - G X anti-stable ⇔ -A - G (-X) stable, and -X solves the CARE with -A.
-        return Ok(-reduced(&(-a), b, q, r, false, true)?);
+        return match reduced(&(-a), b, q, r, false, true) {
+            Ok(x) => Ok(-x),
+            Err(Error::Value { arg, msg }) if arg == "B" => Err(Error::value(
+                "B",
+                format!(
+                    "the anti-stabilizing solution needs (-A, B) stabilizable (every mode with \
+                     Re λ ≤ 0 reachable); for -A: {msg}"
+                ),
+            )),
+            Err(e) => Err(e),
+        };
     }
     if stabilizing && is_psd(q)? {
         return Ok(solve(a, b, q, r, discrete)?.s);

@@ -473,6 +473,20 @@ fn general_validation_errors() {
             "stabilizable",
         );
     }
+    // Anti-stabilizing CARE with a stable mode no input reaches: refused, naming B.
+    gen_err(
+        care_general(
+            &mat(2, 2, &[1.0, 0.0, 0.0, -1.0]),
+            &mat(2, 1, &[1.0, 0.0]),
+            &eye(2),
+            &m1(1.0),
+            None,
+            None,
+            false,
+        ),
+        "B",
+        "anti-stabilizing",
+    );
     // Entries whose squares overflow are refused (they used to reach an SVD as NaN).
     let huge = eye(2) * 1e200;
     for solver in [care_general, dare_general] {

@@ -24,7 +24,7 @@ use super::dare::stein_smith;
 use super::linalg::{rel, symmetrize};
 use super::scaling::balance;
 use super::sign::{sign_graph, Names, Subspace};
-use super::staircase::{check_stabilizable, eigenvalues, fmt_mode};
+use super::staircase::{check_anti_stabilizable, check_stabilizable, eigenvalues, fmt_mode};
 use super::{solve, Lqr, ACCEPT_RESIDUAL, EPS};
 use crate::error::{Error, Result};
 
@@ -240,17 +240,8 @@ fn reduced(
 ) -> Result<DMatrix<f64>> {
     if !discrete && !stabilizing {
         // A - G X anti-stable ⇔ -A - G (-X) stable, and -X solves the CARE with -A.
-        return match reduced(&(-a), b, q, r, false, true) {
-            Ok(x) => Ok(-x),
-            Err(Error::Value { arg, msg }) if arg == "B" => Err(Error::value(
-                "B",
-                format!(
-                    "the anti-stabilizing solution needs (-A, B) stabilizable (every mode with \
-                     Re λ ≤ 0 reachable); for -A: {msg}"
-                ),
-            )),
-            Err(e) => Err(e),
-        };
+        check_anti_stabilizable(a, b, false)?;
+        return Ok(-reduced(&(-a), b, q, r, false, true)?);
     }
     if stabilizing && is_psd(q)? {
         return Ok(solve(a, b, q, r, discrete)?.s);
@@ -270,6 +261,8 @@ fn by_sign(
     let p = check_args_with(a, b, q, r, false)?;
     if stabilizing {
         check_stabilizable(a, b, discrete)?;
+    } else {
+        check_anti_stabilizable(a, b, discrete)?;
     }
     let (n, m) = (p.n, p.m);
     let g = &p.f * p.f.transpose();

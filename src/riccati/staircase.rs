@@ -79,6 +79,43 @@ pub(super) fn check_stabilizable(a: &DMatrix<f64>, b: &DMatrix<f64>, discrete: b
     Ok(())
 }
 
+/// For the anti-stabilizing solution, `(A, B)` must be anti-stabilizable: no mode with
+/// `Re λ ≤ 0` (resp. `|λ| ≤ 1`) that no input reaches. The error names `B`.
+pub(super) fn check_anti_stabilizable(
+    a: &DMatrix<f64>,
+    b: &DMatrix<f64>,
+    discrete: bool,
+) -> Result<()> {
+    let na = a.norm();
+    let unc = uncontrollable_modes(a, b).ok_or_else(|| {
+        Error::Numerical("the controllability staircase of (A, B) did not converge".into())
+    })?;
+    let d = 1e4 * EPS * if discrete { na.max(1.0) } else { na };
+    let bad = unc.modes.iter().copied().find(|z| {
+        if discrete {
+            z.0.hypot(z.1) <= 1.0 + d
+        } else {
+            z.0 <= d
+        }
+    });
+    if let Some(z) = bad {
+        let region = if discrete {
+            "|λ| ≤ 1"
+        } else {
+            "Re λ ≤ 0"
+        };
+        return Err(Error::value(
+            "B",
+            format!(
+                "A has the mode λ = {} ({region}) that no input reaches, so no anti-stabilizing \
+                 Riccati solution exists",
+                fmt_mode(z)
+            ),
+        ));
+    }
+    Ok(())
+}
+
 /// Stabilizability and the no-unobservable-mode-on-the-boundary condition. Returns whether
 /// `(A, Q)` is detectable in the usual sense.
 pub(super) fn check_structure(

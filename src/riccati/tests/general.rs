@@ -487,6 +487,19 @@ fn general_validation_errors() {
         "B",
         "anti-stabilizing",
     );
+    gen_err(
+        dare_general(
+            &mat(2, 2, &[2.0, 0.0, 0.0, 0.5]),
+            &mat(2, 1, &[1.0, 0.0]),
+            &eye(2),
+            &m1(1.0),
+            None,
+            None,
+            false,
+        ),
+        "B",
+        "|λ| ≤ 1",
+    );
     // Entries whose squares overflow are refused (they used to reach an SVD as NaN).
     let huge = eye(2) * 1e200;
     for solver in [care_general, dare_general] {

@@ -9,6 +9,7 @@ from __future__ import annotations
 from . import _core, paper
 from ._core import CancelToken, get_num_threads
 from .control import (
+    ArgumentError,
     ClosedLoopResult,
     Envelope,
     bryson,
@@ -17,9 +18,12 @@ from .control import (
     closed_loop_poles,
     dare,
     default_weights,
+    dlqe,
     dlqr,
+    lqe,
     lqr,
 )
+from .control import DimensionError, SlycotError
 from .montecarlo import LQR, Dispersion, Disturbance, InitialState, MonteCarlo, MonteCarloResult
 from .nonlinear import NonlinearQuad, NonlinearTrajectory, QuadrsWarning, linearize
 from .params import PRESETS, QuadParams, presets
@@ -40,10 +44,12 @@ def set_num_threads(n: int) -> None:
 
 
 __all__ = [
+    "ArgumentError",
     "LQR",
     "CancelToken",
     "PRESETS",
     "ClosedLoopResult",
+    "DimensionError",
     "Dispersion",
     "Disturbance",
     "Envelope",
@@ -54,6 +60,7 @@ __all__ = [
     "NonlinearTrajectory",
     "QuadParams",
     "QuadrsWarning",
+    "SlycotError",
     "StateSpace",
     "Trajectory",
     "ValidityResult",
@@ -65,9 +72,11 @@ __all__ = [
     "ctrb",
     "dare",
     "default_weights",
+    "dlqe",
     "dlqr",
     "get_num_threads",
     "linearize",
+    "lqe",
     "lqr",
     "model_3dof",
     "model_6dof",

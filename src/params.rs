@@ -1,6 +1,6 @@
 //! Physical parameters of a quadcopter, the presets of CONVENTIONS.md, validation and the mixer.
 
-use crate::error::{finite, positive, Error, Result};
+use crate::error::{positive, Error, Result};
 use nalgebra::Matrix4;
 
 /// Rotor layout. `Plus` is the paper's; `X` is the "+" layout turned 45° to the right.
@@ -77,6 +77,7 @@ impl QuadParams {
             layout,
         };
         p.validate()?;
+        p.check_rigid_body()?;
         Ok(p)
     }
 
@@ -111,19 +112,27 @@ impl QuadParams {
         }
     }
 
-    /// Check every field: mass, arm, inertia, yaw_coeff, g > 0 and finite; max_rotor_force > 0
-    /// when set, and large enough to hover (4 F_max ≥ m g).
+    /// Check every field: mass, arm, inertia, yaw_coeff, g finite, > 0 and normal (not
+    /// subnormal: their reciprocals must be finite); the weight m g and the model's ratios
+    /// (1/m, d/Ix, d/Iy, c/Iz) finite and normal; max_rotor_force > 0 when set, and large
+    /// enough to hover (4 F_max ≥ m g). [`QuadParams::new`] also checks
+    /// [`QuadParams::check_rigid_body`]; per-run vehicles of a batch (drawn or given) are
+    /// checked with this function only.
     pub fn validate(&self) -> Result<()> {
-        positive("mass", self.mass)?;
-        positive("arm", self.arm)?;
-        for (i, name) in ["inertia[0] (Ix)", "inertia[1] (Iy)", "inertia[2] (Iz)"]
-            .iter()
-            .enumerate()
-        {
-            positive(name, self.inertia[i])?;
+        normal("mass", self.mass)?;
+        normal("arm", self.arm)?;
+        let names = ["inertia[0] (Ix)", "inertia[1] (Iy)", "inertia[2] (Iz)"];
+        for (i, name) in names.iter().enumerate() {
+            normal(name, self.inertia[i])?;
         }
-        positive("yaw_coeff", self.yaw_coeff)?;
-        positive("g", self.g)?;
+        normal("yaw_coeff", self.yaw_coeff)?;
+        normal("g", self.g)?;
+        derived("mass", "m g", self.mass * self.g)?;
+        derived("mass", "1 / m", 1.0 / self.mass)?;
+        let [ix, iy, iz] = self.inertia;
+        derived(names[0], "arm / Ix", self.arm / ix)?;
+        derived(names[1], "arm / Iy", self.arm / iy)?;
+        derived(names[2], "yaw_coeff / Iz", self.yaw_coeff / iz)?;
         if let Some(f) = self.max_rotor_force {
             positive("max_rotor_force", f)?;
             if 4.0 * f < self.mass * self.g {
@@ -136,7 +145,31 @@ impl QuadParams {
                 ));
             }
         }
-        finite("g", self.g)?;
+        Ok(())
+    }
+
+    /// The principal inertias are those of a rigid body: each at most the sum of the other two.
+    pub fn check_rigid_body(&self) -> Result<()> {
+        let [ix, iy, iz] = self.inertia;
+        // A rigid body's principal moments obey the triangle inequalities (a flat plate has
+        // Iz = Ix + Iy); a few ulps of slack for sums rounded by the caller.
+        let slack = 1.0 - 8.0 * f64::EPSILON;
+        for (k, (a, b, c)) in [(ix, iy, iz), (iy, iz, ix), (iz, ix, iy)]
+            .into_iter()
+            .enumerate()
+        {
+            if a + b < c * slack {
+                let (na, nb, nc) = [("Ix", "Iy", "Iz"), ("Iy", "Iz", "Ix"), ("Iz", "Ix", "Iy")][k];
+                return Err(Error::value(
+                    "inertia",
+                    format!(
+                        "not the principal moments of a rigid body: {na} + {nb} = {} < {nc} = {c} \
+                         (each moment must be at most the sum of the other two)",
+                        a + b
+                    ),
+                ));
+            }
+        }
         Ok(())
     }
 
@@ -201,6 +234,30 @@ impl QuadParams {
     }
 }
 
+/// A finite, strictly positive, normal (not subnormal) number.
+fn normal(arg: &str, value: f64) -> Result<f64> {
+    positive(arg, value)?;
+    if !value.is_normal() {
+        return Err(Error::value(
+            arg,
+            format!("must not be subnormal (its reciprocal overflows), got {value:e}"),
+        ));
+    }
+    Ok(value)
+}
+
+/// A quantity derived from the parameters (`what`) must be finite and normal; `arg` is blamed.
+fn derived(arg: &str, what: &str, value: f64) -> Result<()> {
+    if value.is_normal() {
+        Ok(())
+    } else {
+        Err(Error::value(
+            arg,
+            format!("out of range: {what} = {value:e} is not a finite, normal number"),
+        ))
+    }
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -239,6 +296,28 @@ mod tests {
         .validate()
         .is_err());
         assert!(QuadParams::preset("nope").is_err());
+        let msg = |q: QuadParams| q.validate().unwrap_err().to_string();
+        assert!(msg(QuadParams { mass: 1e-310, ..p }).starts_with("mass: "));
+        assert!(msg(QuadParams { mass: 1e308, ..p }).starts_with("mass: "));
+        let rigid = |inertia: [f64; 3]| QuadParams { inertia, ..p }.check_rigid_body();
+        assert!(rigid([1.0, 2.0, 3.5])
+            .unwrap_err()
+            .to_string()
+            .starts_with("inertia: "));
+        assert!(rigid([3.5, 1.0, 2.0]).is_err());
+        assert!(rigid([1.0, 3.5, 2.0]).is_err());
+        rigid([0.1, 0.2, 0.1 + 0.2]).unwrap(); // a flat plate (Iz = Ix + Iy) is a rigid body
+        let q = p;
+        assert!(QuadParams::new(
+            q.mass,
+            q.arm,
+            [1.0, 2.0, 3.5],
+            q.yaw_coeff,
+            q.g,
+            None,
+            q.layout
+        )
+        .is_err());
         assert!(Layout::parse("h").is_err());
     }
 }

@@ -20,9 +20,11 @@ def rel_close(a, b, rtol=1e-12):
 
 
 params_st = st.builds(
-    lambda m, d, ix, iy, iz, c, g, layout: qr.QuadParams(m, d, (ix, iy, iz), c, g, None, layout),
+    # Iz between |Ix - Iy| and Ix + Iy: the principal moments of a rigid body
+    lambda m, d, ix, iy, f, c, g, layout: qr.QuadParams(
+        m, d, (ix, iy, abs(ix - iy) + f * (ix + iy - abs(ix - iy))), c, g, None, layout),
     st.floats(0.01, 20), st.floats(0.02, 1.0), st.floats(1e-6, 1.0), st.floats(1e-6, 1.0),
-    st.floats(1e-6, 1.0), st.floats(1e-4, 0.5), st.floats(1.0, 25.0), st.sampled_from(["plus", "x"]),
+    st.floats(0.05, 1.0), st.floats(1e-4, 0.5), st.floats(1.0, 25.0), st.sampled_from(["plus", "x"]),
 )
 
 

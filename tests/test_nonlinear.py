@@ -228,7 +228,7 @@ def test_free_fall(vehicle):
     assert tr.saturated_steps == 0  # F = 0 is inside [0, max]
 
 
-ASYM = qr.QuadParams(mass=0.5, arm=0.2, inertia=(1.0e-3, 2.0e-3, 3.5e-3), yaw_coeff=0.03)
+ASYM = qr.QuadParams(mass=0.5, arm=0.2, inertia=(1.0e-3, 2.0e-3, 2.5e-3), yaw_coeff=0.03)
 
 
 @pytest.mark.parametrize("wrench", ["zero", "hover"])

@@ -48,7 +48,9 @@ params_strategy = st.builds(
     make_params,
     mass=st.floats(0.01, 5.0),
     arm=st.floats(0.02, 0.5),
-    inertia=st.tuples(st.floats(1e-5, 1e-1), st.floats(1e-5, 1e-1), st.floats(1e-5, 1e-1)),
+    # principal moments of a rigid body: |Ix - Iy| <= Iz <= Ix + Iy
+    inertia=st.tuples(st.floats(1e-5, 1e-1), st.floats(1e-5, 1e-1), st.floats(0.05, 1.0)).map(
+        lambda t: (t[0], t[1], abs(t[0] - t[1]) + t[2] * (t[0] + t[1] - abs(t[0] - t[1])))),
     yaw_coeff=st.floats(1e-3, 0.1),
     g=st.floats(1.0, 20.0),
     layout=st.sampled_from(["plus", "x"]),

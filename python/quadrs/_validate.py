@@ -3,29 +3,45 @@
 from __future__ import annotations
 
 import math
+import os
 from typing import Any, Optional, Sequence
 
 import numpy as np
+
+#: Largest integer accepted for a count (steps, runs, threads, …): the core's signed 64-bit range.
+MAX_COUNT = 2**63 - 1
+
+
+class FileFormatError(ValueError):
+    """A file is not what it should be: not a quadrs file, truncated, corrupt, of a newer format,
+    or with arrays that do not match its configuration. The message names the file first."""
 
 
 def as_float_array(name: str, value: Any, ndims: Sequence[int], finite: bool = True) -> np.ndarray:
     """Convert ``value`` to a C-contiguous float64 array with one of ``ndims`` dimensions.
 
-    Raises ``TypeError`` when the values cannot be read as real numbers (complex, strings,
-    objects) and ``ValueError`` for a wrong number of dimensions or (unless ``finite=False``,
-    for arrays the Rust core checks itself) non-finite entries.
+    Raises ``TypeError`` when the values are not real numbers (complex, strings — numeric
+    strings too —, objects) and ``ValueError`` for a wrong number of dimensions or (unless
+    ``finite=False``, for arrays the Rust core checks itself) non-finite entries. A scalar is
+    kept 0-D when 0 is in ``ndims``, else read as one entry (1-D). The result may share memory
+    with ``value``: copy what you keep.
     """
     if value is None:
         raise TypeError(f"{name}: an array is required, got None")
     arr = np.asarray(value)
-    if arr.dtype.kind == "c":
+    kind = arr.dtype.kind
+    if kind == "c":
         raise TypeError(f"{name}: complex values are not supported (dtype {arr.dtype})")
-    if arr.dtype.kind not in "biuf":
+    if kind in "USV" or (kind == "O" and any(isinstance(v, (str, bytes)) for v in arr.flat)):
+        raise TypeError(f"{name}: must be real numbers, not strings (dtype {arr.dtype})")
+    if kind not in "biuf":
         try:
             arr = arr.astype(np.float64)
         except (TypeError, ValueError) as exc:
             raise TypeError(f"{name}: cannot be read as real numbers (dtype {arr.dtype})") from exc
-    arr = np.ascontiguousarray(arr, dtype=np.float64)
+    arr = np.asarray(arr, dtype=np.float64, order="C")
+    if arr.ndim == 0 and 0 not in ndims:
+        arr = arr.reshape(1)
     if arr.ndim not in ndims:
         want = " or ".join(f"{d}-D" for d in ndims)
         raise ValueError(f"{name}: must be {want}, got shape {arr.shape}")
@@ -55,8 +71,8 @@ def positive_float(name: str, value: Any) -> float:
 
 
 def real(name: str, value: Any) -> float:
-    """A finite real number (bools rejected)."""
-    if isinstance(value, (bool, np.bool_)) or value is None:
+    """A finite real number (bools, strings — numeric strings too — and complex rejected)."""
+    if isinstance(value, (bool, np.bool_, str, bytes, complex, np.complexfloating)) or value is None:
         raise TypeError(f"{name}: must be a real number, got {value!r}")
     try:
         x = float(value)
@@ -67,13 +83,16 @@ def real(name: str, value: Any) -> float:
     return x
 
 
-def count(name: str, value: Any, minimum: int = 0) -> int:
-    """A whole number ≥ ``minimum``."""
+def count(name: str, value: Any, minimum: int = 0, maximum: int = MAX_COUNT) -> int:
+    """A whole number in [``minimum``, ``maximum``] (default at most 2**63 − 1)."""
     if isinstance(value, (bool, np.bool_)) or not isinstance(value, (int, np.integer)):
         raise TypeError(f"{name}: must be an integer, got {value!r}")
     v = int(value)
     if v < minimum:
         raise ValueError(f"{name}: must be >= {minimum}, got {v}")
+    if v > maximum:
+        bound = "2**63 - 1" if maximum == MAX_COUNT else str(maximum)
+        raise ValueError(f"{name}: must be <= {bound}, got {v}")
     return v
 
 
@@ -82,6 +101,18 @@ def threads(value: Any) -> Optional[int]:
     if value is None:
         return None
     return count("threads", value, 1)
+
+
+def path(name: str, value: Any) -> str:
+    """A file system path: a non-empty ``str`` or ``os.PathLike`` (never a file descriptor)."""
+    if isinstance(value, (bool, int, np.integer)) or not isinstance(value, (str, os.PathLike)):
+        raise TypeError(f"{name}: must be a path (str or os.PathLike), got {value!r}")
+    p = os.fspath(value)
+    if not isinstance(p, str):
+        raise TypeError(f"{name}: must be a str path, got {p!r}")
+    if not p:
+        raise ValueError(f"{name}: must not be empty")
+    return p
 
 
 def choice(name: str, value: Any, options: Sequence[str]) -> str:

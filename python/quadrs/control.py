@@ -103,10 +103,21 @@ def bryson(max_state: Sequence[float], max_input: Sequence[float]) -> Tuple[np.n
     """Bryson's rule: Q = diag(1 / x_max²), R = diag(1 / u_max²) (each maximum > 0)."""
     xs = as_float_array("max_state", max_state, (1,))
     us = as_float_array("max_input", max_input, (1,))
+    weights = []
     for name, v in (("max_state", xs), ("max_input", us)):
+        if v.size == 0:
+            raise ValueError(f"{name}: at least one tolerance is needed")
         if np.any(v <= 0):
             raise ValueError(f"{name}: every tolerance must be > 0")
-    return np.diag(1.0 / xs**2), np.diag(1.0 / us**2)
+        with np.errstate(over="ignore", under="ignore", divide="ignore"):
+            w = 1.0 / v**2
+        bad = np.flatnonzero(~np.isfinite(w) | (w < np.finfo(float).tiny))
+        if bad.size:
+            i = int(bad[0])
+            raise ValueError(f"{name}: entry {i} ({v[i]:g}) is out of range: its weight 1 / {v[i]:g}**2 = {w[i]:g} "
+                             "is not a finite, normal number")
+        weights.append(np.diag(w))
+    return weights[0], weights[1]
 
 
 def default_weights(p: QuadParams) -> Tuple[np.ndarray, np.ndarray]:
@@ -121,7 +132,10 @@ def default_weights(p: QuadParams) -> Tuple[np.ndarray, np.ndarray]:
     mg = p.mass * p.g
     max_state = [0.1] * 3 + [0.5] * 3 + [0.1, 0.1, 0.2] + [1.0] * 3
     max_input = [0.3 * mg, 0.3 * p.arm * mg / 2, 0.3 * p.arm * mg / 2, 0.3 * p.yaw_coeff * mg / 2]
-    return bryson(max_state, max_input)
+    try:
+        return bryson(max_state, max_input)
+    except ValueError as exc:  # the vehicle's scale is out of range, not an argument the caller gave
+        raise ValueError(f"p: Bryson's rule overflows for this vehicle ({exc})") from None
 
 
 @dataclasses.dataclass(frozen=True)
@@ -230,7 +244,7 @@ def _fleet(p_true: Any, nominal: QuadParams, runs: int) -> Optional[np.ndarray]:
         cols = {"mass": [0], "inertia": [1, 2, 3], "arm": [4], "yaw_coeff": [5], "g": [6], "max_rotor_force": [7]}
         for key, idx in cols.items():
             if key in p_true:
-                v = np.asarray(p_true[key], dtype=float)
+                v = as_float_array(f"p_true[{key!r}]", p_true[key], (0, 1, 2), finite=False)
                 v = v.reshape(runs, len(idx)) if v.size == runs * len(idx) else None
                 if v is None:
                     raise ValueError(f"p_true: {key!r} must have {runs} x {len(idx)} values")

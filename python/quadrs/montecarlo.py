@@ -113,6 +113,14 @@ class LQR:
     R: Any = None
     discrete: bool = True
 
+    def __post_init__(self) -> None:
+        for name in ("Q", "R"):  # keep read-only copies: editing the caller's array changes nothing here
+            v = getattr(self, name)
+            if v is not None:
+                v = as_matrix(name, v).copy()
+                v.setflags(write=False)
+                object.__setattr__(self, name, v)
+
     def gain(self, p: QuadParams, period: float) -> np.ndarray:
         Qd, Rd = default_weights(p)
         Q = Qd if self.Q is None else as_matrix("Q", self.Q, (12, 12))
@@ -134,7 +142,7 @@ def _reference(reference: Any, steps: int) -> np.ndarray:
         r = full
     if r.ndim == 2 and r.shape[0] != steps:
         raise ValueError(f"reference: a series must have T = {steps} rows, got {r.shape[0]}")
-    return np.ascontiguousarray(r.reshape(1, 12) if r.ndim == 1 else r)
+    return np.array(r.reshape(1, 12) if r.ndim == 1 else r, order="C", copy=True)  # a copy: we keep it
 
 
 class MonteCarlo:
@@ -218,7 +226,7 @@ class MonteCarlo:
         if isinstance(controller, LQR):
             self.K = controller.gain(params, self.dt * self.control_every)
         else:
-            self.K = as_matrix("controller", controller, (4, 12))
+            self.K = as_matrix("controller", controller, (4, 12)).copy()  # a copy: we keep it
 
     @staticmethod
     def _check_samples(samples: Optional[Mapping[str, Any]], runs: Optional[int]) -> Dict[str, np.ndarray]:
@@ -234,7 +242,8 @@ class MonteCarlo:
             a = np.asarray(v)
             if a.dtype.kind not in "biuf":
                 raise TypeError(f"samples[{k!r}]: must be real numbers, got dtype {a.dtype}")
-            a = np.ascontiguousarray(a, dtype=np.float64)
+            a = np.array(a, dtype=np.float64, order="C", copy=True)  # a copy: editing the caller's array later
+            a.setflags(write=False)  # changes nothing; read-only, as results share it
             if (w == 1 and a.ndim != 1) or (w > 1 and (a.ndim != 2 or a.shape[1] != w)):
                 want = "(N,)" if w == 1 else f"(N, {w})"
                 raise ValueError(f"samples[{k!r}]: must have shape {want}, got {a.shape}")
@@ -308,6 +317,8 @@ class MonteCarlo:
         A pure function of the study and (start, count_): this is the unit of work that the
         local and the distributed runners schedule.
         """
+        start = count("start", start, 0)
+        count_ = count("count_", count_, 0)
         sl = slice(start, start + count_)
         samples = {k: np.ascontiguousarray(v[sl].reshape(-1)) for k, v in self.samples.items()}
         return _core.mc_chunk(

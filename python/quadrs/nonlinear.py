@@ -95,6 +95,9 @@ class NonlinearQuad:
             raise ValueError(f"x: last axis must have 12 states, got shape {xa.shape}")
         if Fa.shape[-1] != 4:
             raise ValueError(f"F: last axis must have 4 inputs, got shape {Fa.shape}")
+        for name, a in (("x", xa), ("F", Fa)):
+            if a.ndim == 2 and a.shape[0] == 0:
+                raise ValueError(f"{name}: the batch is empty (0 runs)")
         batch = xa.ndim == 2 or Fa.ndim == 2
         N = max(xa.shape[0] if xa.ndim == 2 else 1, Fa.shape[0] if Fa.ndim == 2 else 1)
         if (xa.ndim == 2 and xa.shape[0] != N) or (Fa.ndim == 2 and Fa.shape[0] != N):
@@ -126,6 +129,8 @@ class NonlinearQuad:
             raise ValueError(f"x0: batch of {x0a.shape[0]} runs does not match F's batch of {Fa.shape[0]}")
         if x0a.ndim == 2 and x0a.shape[0] == 0:
             raise ValueError("x0: the batch is empty (0 runs)")
+        if Fa.ndim == 3 and Fa.shape[0] == 0:
+            raise ValueError("F: the batch is empty (0 runs)")
         batch = x0a.ndim == 2 or Fa.ndim == 3
         runs = x0a.shape[0] if x0a.ndim == 2 else (Fa.shape[0] if Fa.ndim == 3 else 1)
         return x0a, Fa, dt, T, batch, runs
@@ -158,6 +163,8 @@ class NonlinearQuad:
         x0a, Fa, dt, T, batch, runs = self._prepare(F, x0, dt, method, steps)
         check_output_size("x", runs, T + 1, 12)
         out = _core.nl_propagate(self.p, x0a, Fa, dt, T, self.inputs == "wrench", True, _threads(threads))
+        if isinstance(F, np.ndarray) and np.may_share_memory(Fa, F):
+            Fa = Fa.copy()  # the trajectory keeps the inputs: not the caller's array
         status = np.array([_STATUS[int(c)] for c in out["status"]])
         if batch:
             return NonlinearTrajectory(np.arange(T + 1) * dt, out["x"], Fa, status, out["status_step"], out["sat_steps"])

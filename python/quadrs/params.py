@@ -10,6 +10,7 @@ from typing import Any, Dict, Mapping, Optional, Tuple, Union
 import numpy as np
 
 from . import _core
+from ._validate import path as _path
 from ._validate import positive_float, real
 
 if sys.version_info >= (3, 11):
@@ -146,7 +147,7 @@ class QuadParams:
     @classmethod
     def from_toml(cls, path: Union[str, os.PathLike]) -> "QuadParams":
         """From a TOML file: the fields at top level or in a ``[params]`` table."""
-        with open(path, "rb") as f:
+        with open(_path("path", path), "rb") as f:
             data = tomllib.load(f)
         if "params" in data and isinstance(data["params"], dict):
             data = data["params"]

@@ -129,6 +129,9 @@ class StateSpace:
             raise ValueError(f"D: must have shape ({p}, {m}), got {D.shape}")
         if dt is not None:
             dt = positive_float("dt", dt)
+        # Keep read-only copies: the caller's arrays are neither changed (flags included) nor
+        # shared, so editing them later does not change the system.
+        A, B, C, D = (np.array(mat, copy=True) for mat in (A, B, C, D))
         for mat in (A, B, C, D):
             mat.setflags(write=False)
         self._A, self._B, self._C, self._D, self._dt = A, B, C, D, dt
@@ -269,8 +272,10 @@ class StateSpace:
         if nx is not None and nu is not None and nx != nu:
             raise ValueError(f"x0: batch of {nx} runs does not match u's batch of {nu}")
         runs = nx if nx is not None else (nu if nu is not None else 1)
-        if runs == 0:
-            raise ValueError("x0: the batch is empty (0 runs)")
+        if runs == 0:  # an empty batch is refused everywhere, naming the array that carries it
+            raise ValueError(f"{'x0' if nx == 0 else 'u'}: the batch is empty (0 runs)")
+        if isinstance(u, np.ndarray) and np.may_share_memory(u_shown, u):
+            u_shown = u_shown.copy()  # the trajectory keeps u: not the caller's array
         batch = nx is not None or nu is not None
         if batch and u_shown.ndim == 2:
             u_shown = np.broadcast_to(u_shown, (runs,) + u_shown.shape)

@@ -44,6 +44,248 @@ def assert_same(a, b):
     assert a.config == b.config and a.metrics == b.metrics
 
 
+# -- item 5: atomic saves ----------------------------------------------------------------------
+
+
+def test_interrupted_save_keeps_the_earlier_file(result, tmp_path, monkeypatch):
+    path = tmp_path / "res.npz"
+    result.save(path)
+    before = path.read_bytes()
+
+    def dies_halfway(file, **arrays):  # writes a little, then the process is "killed"
+        if isinstance(file, (str, os.PathLike)):
+            file = open(file, "wb")
+        file.write(b"PK\x03\x04 partial")
+        file.flush()
+        raise KeyboardInterrupt
+
+    monkeypatch.setattr(np, "savez_compressed", dies_halfway)
+    with pytest.raises(KeyboardInterrupt):
+        result.save(path, overwrite=True)
+    assert path.read_bytes() == before
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["res.npz"]  # no temporary file left
+
+
+def test_failed_save_to_a_new_path_leaves_nothing(result, tmp_path, monkeypatch):
+    def fails(file, **arrays):
+        raise OSError(28, "No space left on device")
+
+    monkeypatch.setattr(np, "savez_compressed", fails)
+    with pytest.raises(OSError):
+        result.save(tmp_path / "new.npz")
+    assert list(tmp_path.iterdir()) == []
+
+
+def test_save_syncs_then_renames_in_the_same_directory(result, tmp_path, monkeypatch):
+    calls = []
+    real_fsync, real_replace = os.fsync, os.replace
+    monkeypatch.setattr(os, "fsync", lambda fd: (calls.append("fsync"), real_fsync(fd))[1])
+    monkeypatch.setattr(os, "replace", lambda a, b: (calls.append(("replace", os.path.dirname(a), b)),
+                                                     real_replace(a, b))[1])
+    path = tmp_path / "res.npz"
+    path.write_bytes(b"old")
+    result.save(path, overwrite=True)
+    assert calls[0] == "fsync"
+    assert calls[1] == ("replace", str(tmp_path), str(path))
+    assert_same(qr.MonteCarloResult.load(path), result)
+
+
+# -- item 6: exact names, no silent overwrite ----------------------------------------------------
+
+
+def test_save_refuses_a_name_without_npz(result, tmp_path):
+    with pytest.raises(ValueError, match=r"^path: must end in \.npz"):
+        result.save(tmp_path / "res.dat")
+    assert list(tmp_path.iterdir()) == []  # neither res.dat nor res.dat.npz
+
+
+def test_save_writes_exactly_the_path_and_returns_it(result, tmp_path):
+    path = tmp_path / "res.npz"
+    assert result.save(path) == str(path)
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["res.npz"]
+    assert_same(qr.MonteCarloResult.load(path), result)
+    assert_same(qr.MonteCarloResult.load(str(path)), result)
+
+
+def test_save_refuses_to_overwrite_unless_asked(result, tmp_path):
+    path = tmp_path / "res.npz"
+    path.write_bytes(b"precious")
+    with pytest.raises(FileExistsError, match=r"^path: .*exists; pass overwrite=True"):
+        result.save(path)
+    assert path.read_bytes() == b"precious"
+    result.save(path, overwrite=True)
+    assert_same(qr.MonteCarloResult.load(path), result)
+
+
+@pytest.mark.parametrize("bad,exc,pattern", [
+    (1, TypeError, r"^path: must be a path"),  # a file descriptor is not a path
+    (None, TypeError, r"^path: "),
+    ("", ValueError, r"^path: must not be empty"),
+])
+def test_save_and_load_paths_are_checked(result, bad, exc, pattern):
+    with pytest.raises(exc, match=pattern):
+        result.save(bad)
+    with pytest.raises(exc, match=pattern):
+        qr.MonteCarloResult.load(bad)
+
+
+def test_save_into_a_missing_directory_or_onto_a_directory(result, tmp_path):
+    with pytest.raises(FileNotFoundError, match=r"^path: the directory .* does not exist"):
+        result.save(tmp_path / "nope" / "res.npz")
+    (tmp_path / "d.npz").mkdir()
+    with pytest.raises(IsADirectoryError, match=r"^path: "):
+        result.save(tmp_path / "d.npz", overwrite=True)
+    with pytest.raises(TypeError, match=r"^overwrite: "):
+        result.save(tmp_path / "x.npz", overwrite="yes")
+
+
+# -- item 8: every bad file gives FileFormatError naming the file -----------------------------
+
+
+@pytest.fixture(scope="module")
+def good_bytes(result, tmp_path_factory):
+    path = tmp_path_factory.mktemp("good") / "res.npz"
+    result.save(path)
+    return path.read_bytes()
+
+
+def rewrite(good: bytes, change) -> bytes:
+    """The archive with its members passed through ``change(name, data) -> data or None``."""
+    src = zipfile.ZipFile(io.BytesIO(good))
+    buf = io.BytesIO()
+    with zipfile.ZipFile(buf, "w", zipfile.ZIP_DEFLATED) as out:
+        for info in src.infolist():
+            data = change(info.filename, src.read(info))
+            if data is not None:
+                out.writestr(info.filename, data)
+    return buf.getvalue()
+
+
+def npy(arr) -> bytes:
+    b = io.BytesIO()
+    np.lib.format.write_array(b, np.asarray(arr), allow_pickle=True)
+    return b.getvalue()
+
+
+def with_meta(good: bytes, edit) -> bytes:
+    def change(name, data):
+        if name != "meta.npy":
+            return data
+        meta = json.loads(str(np.lib.format.read_array(io.BytesIO(data))))
+        return npy(np.array(json.dumps(edit(meta))))
+    return rewrite(good, change)
+
+
+def replace_member(good: bytes, member: str, arr) -> bytes:
+    return rewrite(good, lambda name, data: npy(arr) if name == member else data)
+
+
+def huge_header(shape) -> bytes:
+    """A .npy whose header declares ``shape`` but that holds 16 bytes of data."""
+    b = io.BytesIO()
+    np.lib.format.write_array_header_1_0(b, dict(descr="<f8", fortran_order=False, shape=shape))
+    return b.getvalue() + b"\0" * 16
+
+
+BAD_FILES = {
+    "empty": lambda g: b"",
+    "text named .npz": lambda g: b"runs = 10\nthis is not an archive\n",
+    "an .npy": lambda g: npy(np.zeros(10)),
+    "truncated to half": lambda g: g[: len(g) // 2],
+    "truncated by one byte": lambda g: g[:-1],
+    "last 100 bytes lost": lambda g: g[:-100],
+    "no meta": lambda g: rewrite(g, lambda n, d: None if n == "meta.npy" else d),
+    "no mean": lambda g: rewrite(g, lambda n, d: None if n == "mean.npy" else d),
+    "no final (per-run arrays incomplete)": lambda g: rewrite(g, lambda n, d: None if n == "final.npy" else d),
+    "mean of the wrong shape": lambda g: replace_member(g, "mean.npy", np.zeros((16, 11))),
+    "final for other runs": lambda g: replace_member(g, "final.npy", np.zeros((41, 12))),
+    "trajectories of other steps": lambda g: replace_member(g, "trajectories.npy", np.zeros((3, 15, 12))),
+    "count as floats": lambda g: replace_member(g, "count.npy", np.zeros(16)),
+    "count above runs": lambda g: replace_member(g, "count.npy", np.full(16, 41, dtype=np.int64)),
+    "status with other values": lambda g: replace_member(g, "status.npy", np.array(["fine"] * 40)),
+    "pickled objects": lambda g: replace_member(g, "t.npy", np.array([object()] * 16, dtype=object)),
+    "meta not JSON": lambda g: replace_member(g, "meta.npy", np.array("{not json")),
+    "meta a list": lambda g: replace_member(g, "meta.npy", np.array("[1, 2]")),
+    "meta an array": lambda g: replace_member(g, "meta.npy", np.zeros(3)),
+    "future format": lambda g: with_meta(g, lambda m: {**m, "format": 2}),
+    "format missing": lambda g: with_meta(g, lambda m: {k: v for k, v in m.items() if k != "format"}),
+    "format a string": lambda g: with_meta(g, lambda m: {**m, "format": "1"}),
+    "version not a string": lambda g: with_meta(g, lambda m: {**m, "quadrs_version": 1}),
+    "no config": lambda g: with_meta(g, lambda m: {k: v for k, v in m.items() if k != "config"}),
+    "config without runs": lambda g: with_meta(g, lambda m: {**m, "config": {k: v for k, v in m["config"].items()
+                                                                              if k != "runs"}}),
+    "runs a string": lambda g: with_meta(g, lambda m: {**m, "config": {**m["config"], "runs": "40"}}),
+    "runs disagree": lambda g: with_meta(g, lambda m: {**m, "config": {**m["config"], "runs": 41}}),
+    "huge declared shape": lambda g: rewrite(g, lambda n, d: huge_header((10**12,)) if n == "t.npy" else d),
+    "huge declared final": lambda g: rewrite(g, lambda n, d: huge_header((2**40, 12)) if n == "final.npy" else d),
+}
+
+
+def _with_extra(good: bytes) -> bytes:
+    buf = io.BytesIO(good)
+    with zipfile.ZipFile(buf, "a") as z:
+        z.writestr("evil.npy", npy(np.zeros(2)))
+    return buf.getvalue()
+
+
+BAD_FILES["extra member"] = _with_extra
+
+
+@pytest.mark.parametrize("case", sorted(BAD_FILES))
+def test_bad_file_raises_file_format_error_naming_the_file(case, good_bytes, tmp_path):
+    path = tmp_path / "bad.npz"
+    path.write_bytes(BAD_FILES[case](good_bytes))
+    with pytest.raises(qr.FileFormatError) as info:
+        qr.MonteCarloResult.load(path)
+    assert str(info.value).startswith(f"path: {path}: "), str(info.value)
+    assert isinstance(info.value, ValueError)
+
+
+def test_every_flipped_byte_is_refused_or_harmless(result, good_bytes, tmp_path):
+    # A flipped byte is caught by the zip structure or the CRC; the few bytes nothing checks
+    # (time stamps, attributes) leave the result as it was.
+    path = tmp_path / "flip.npz"
+    positions = sorted(set(range(0, len(good_bytes), max(1, len(good_bytes) // 150))) | {len(good_bytes) - 1})
+    refused = 0
+    for i in positions:
+        data = bytearray(good_bytes)
+        data[i] ^= 0x55
+        path.write_bytes(bytes(data))
+        try:
+            got = qr.MonteCarloResult.load(path)
+        except qr.FileFormatError as exc:
+            assert str(exc).startswith(f"path: {path}: ")
+            refused += 1
+        else:
+            assert_same(got, result)
+    assert refused > len(positions) // 2
+
+
+def test_a_missing_file_is_an_os_error(tmp_path):
+    with pytest.raises(FileNotFoundError):
+        qr.MonteCarloResult.load(tmp_path / "none.npz")
+
+
+def test_load_reads_what_save_wrote_with_exact_dtypes(result, tmp_path):
+    path = tmp_path / "r.npz"
+    result.save(path)
+    got = qr.MonteCarloResult.load(path)
+    assert_same(got, result)
+    assert got.count.dtype == np.int64 and got.status.dtype == result.status.dtype
+    assert got.saturated_steps.dtype == np.uint64
+
+
+def test_a_compact_result_round_trips(tmp_path):
+    res = small_study().run(keep=0, keep_final=False)
+    path = tmp_path / "c.npz"
+    res.save(path)
+    assert_same(qr.MonteCarloResult.load(path), res)
+
+
+def test_the_format_number_is_exported():
+    assert mc_result.FORMAT == 1 and issubclass(qr.FileFormatError, ValueError)
+
+
 # -- item 10: the caller's arrays are neither changed nor kept ----------------------------------
 
 

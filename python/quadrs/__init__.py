@@ -20,7 +20,9 @@ from .control import (
     dlqr,
     lqr,
 )
-from .montecarlo import LQR, Dispersion, Disturbance, InitialState, MonteCarlo, MonteCarloResult
+from ._validate import FileFormatError
+from .mc_result import MonteCarloResult
+from .montecarlo import LQR, Dispersion, Disturbance, InitialState, MonteCarlo
 from .nonlinear import NonlinearQuad, NonlinearTrajectory, QuadrsWarning, linearize
 from .params import PRESETS, QuadParams, presets
 from .statespace import StateSpace, Trajectory, ctrb, model_3dof, model_6dof, obsv
@@ -46,6 +48,7 @@ __all__ = [
     "Dispersion",
     "Disturbance",
     "Envelope",
+    "FileFormatError",
     "InitialState",
     "MonteCarlo",
     "MonteCarloResult",

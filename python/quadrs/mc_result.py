@@ -3,13 +3,26 @@ file format (``.npz``, no pickles)."""
 
 from __future__ import annotations
 
+import contextlib
 import dataclasses
 import json
-from typing import Any, Dict, Optional
+import math
+import os
+import secrets
+import zipfile
+import zlib
+from typing import Any, Callable, Dict, Optional, Tuple
 
 import numpy as np
 
-__all__ = ["MonteCarloResult"]
+from . import _validate
+from ._validate import FileFormatError
+
+__all__ = ["MonteCarloResult", "FileFormatError", "FORMAT"]
+
+#: The file format number written by :meth:`MonteCarloResult.save`; :meth:`~MonteCarloResult.load`
+#: reads this format and refuses newer ones.
+FORMAT = 1
 
 
 @dataclasses.dataclass
@@ -77,10 +90,19 @@ class MonteCarloResult:
 
     # -- files ------------------------------------------------------------------------------
 
-    def save(self, path: Any) -> None:
-        """Write an ``.npz`` (no pickles) with every array, the configuration and the version."""
+    def save(self, path: Any, overwrite: bool = False) -> str:
+        """Write the result to ``path``, an ``.npz`` archive (no pickles) with every array, the
+        configuration, the quadrs version and the file format number; return the path written.
+
+        ``path`` must end in ``.npz`` (ValueError otherwise: nothing is renamed behind your
+        back) and is written exactly. An existing file is refused (``FileExistsError``) unless
+        ``overwrite=True``. The save is atomic: the archive is written to a temporary file in
+        the same directory, flushed to disk (fsync), then renamed over ``path``, so an
+        interrupted save leaves any earlier file at ``path`` whole.
+        """
         from . import __version__
 
+        target = _check_save_path(path, overwrite)
         arrays = dict(t=self.t, mean=self.mean, std=self.std, min=self.min, max=self.max, count=self.count,
                       trajectories=self.trajectories)
         for k in ("final", "status_step", "saturated_steps", "max_tilt"):
@@ -91,25 +113,25 @@ class MonteCarloResult:
             arrays["status"] = self.status.astype("U9")
         for k, v in self.samples.items():
             arrays[f"samples__{k}"] = v
-        meta = dict(config=self.config, metrics=self.metrics, quadrs_version=__version__, format=1)
+        meta = dict(config=self.config, metrics=self.metrics, quadrs_version=__version__, format=FORMAT)
         arrays["meta"] = np.array(json.dumps(meta))
-        np.savez_compressed(path, **arrays)
+        _atomic_write(target, lambda f: np.savez_compressed(f, **arrays), overwrite)
+        return target
 
     @classmethod
     def load(cls, path: Any) -> "MonteCarloResult":
-        """Read a file written by :meth:`save` (``allow_pickle=False``: a file cannot run code)."""
-        with np.load(path, allow_pickle=False) as z:
-            if "meta" not in z.files:
-                raise ValueError(f"path: {path} is not a quadrs Monte Carlo result (no 'meta')")
-            meta = json.loads(str(z["meta"]))
-            get = lambda k: z[k] if k in z.files else None  # noqa: E731
-            samples = {k[len("samples__"):]: z[k] for k in z.files if k.startswith("samples__")}
-            return cls(
-                config=meta["config"], t=z["t"], mean=z["mean"], std=z["std"], min=z["min"], max=z["max"],
-                count=z["count"], final=get("final"), trajectories=z["trajectories"], samples=samples,
-                status=get("status"), status_step=get("status_step"), saturated_steps=get("saturated_steps"),
-                max_tilt=get("max_tilt"), metrics=meta["metrics"],
-            )
+        """Read a file written by :meth:`save`.
+
+        Nothing in the file can run code (no pickles). Every problem with the file's content —
+        not a zip archive, truncated, a flipped byte (CRC), a missing or unexpected array, a
+        wrong dtype or shape for the stored configuration, a newer file format — raises
+        :class:`quadrs.FileFormatError` (a ``ValueError``) naming the file and what is wrong.
+        Array sizes are checked against the file's size before anything is read, so a small
+        file cannot make ``load`` allocate much more than deflate can expand it (about 1000×).
+        A missing file raises ``FileNotFoundError``.
+        """
+        name = _validate.path("path", path)
+        return cls(**_read(name))
 
     def plot(self, path: Any) -> Any:
         """Mean ± std bands and min/max envelopes of position and attitude, with the kept runs,
@@ -144,3 +166,257 @@ class MonteCarloResult:
         fig.savefig(path, dpi=110)
         plt.close(fig)
         return path
+
+
+# -- writing --------------------------------------------------------------------------------------
+
+
+def _check_save_path(path: Any, overwrite: Any) -> str:
+    """The path to write, checked before any work: ``.npz``, an existing directory, and no
+    existing file unless ``overwrite``."""
+    target = _validate.path("path", path)
+    if not isinstance(overwrite, (bool, np.bool_)):
+        raise TypeError(f"overwrite: must be True or False, got {overwrite!r}")
+    if not target.endswith(".npz"):
+        raise ValueError(f"path: must end in .npz (the result is an .npz archive), got {target!r}")
+    directory = os.path.dirname(os.path.abspath(target))
+    if not os.path.isdir(directory):
+        raise FileNotFoundError(f"path: the directory {directory} does not exist")
+    if os.path.isdir(target):
+        raise IsADirectoryError(f"path: {target} is a directory")
+    if not overwrite and os.path.lexists(target):
+        raise FileExistsError(f"path: {target} exists; pass overwrite=True to replace it")
+    return target
+
+
+def _atomic_write(target: str, write: Callable[[Any], None], overwrite: bool) -> None:
+    """Write ``target`` through a temporary file of the same directory: write, fsync, rename."""
+    directory = os.path.dirname(os.path.abspath(target))
+    tmp = os.path.join(directory, f".{os.path.basename(target)}.{secrets.token_hex(6)}.tmp")
+    fd = os.open(tmp, os.O_WRONLY | os.O_CREAT | os.O_EXCL | getattr(os, "O_BINARY", 0), 0o666)
+    try:
+        with os.fdopen(fd, "wb") as f:
+            write(f)
+            f.flush()
+            os.fsync(f.fileno())
+        if overwrite:
+            os.replace(tmp, target)
+        else:
+            try:
+                os.link(tmp, target)  # atomic, and refuses an existing target
+            except FileExistsError:
+                raise FileExistsError(f"path: {target} exists; pass overwrite=True to replace it") from None
+            except OSError:  # a file system without hard links
+                if os.path.lexists(target):
+                    raise FileExistsError(f"path: {target} exists; pass overwrite=True to replace it") from None
+                os.replace(tmp, target)
+        _fsync_directory(directory)
+    finally:
+        with contextlib.suppress(OSError):
+            os.unlink(tmp)
+
+
+def _fsync_directory(directory: str) -> None:
+    try:
+        fd = os.open(directory, os.O_RDONLY)
+    except OSError:  # pragma: no cover - e.g. Windows
+        return
+    try:
+        os.fsync(fd)
+    except OSError:  # pragma: no cover - some file systems refuse it
+        pass
+    finally:
+        os.close(fd)
+
+
+# -- reading --------------------------------------------------------------------------------------
+
+#: Largest expansion of deflate (RFC 1951): about 1032 output bytes per input byte.
+_DEFLATE_RATIO = 1032
+_PER_RUN = ("final", "status", "status_step", "saturated_steps", "max_tilt")
+_CONFIG_KEYS = ("params", "plant", "K", "reference", "dt", "steps", "runs", "seed", "dispersion", "initial",
+                "disturbance", "envelope", "control_every", "samples")
+_METRIC_KEYS = ("runs", "steps", "settled_fraction", "diverged", "singular", "nonfinite", "stopped_fraction",
+                "max_tilt", "saturated_runs", "saturation_fraction", "final_position_rms",
+                "final_position_error_max", "active_at_end")
+
+
+def _read(name: str) -> Dict[str, Any]:
+    """The fields of a MonteCarloResult from file ``name``; FileFormatError for any bad content."""
+
+    def bad(what: str) -> FileFormatError:
+        return FileFormatError(f"path: {name}: {what}")
+
+    size = os.path.getsize(name)  # FileNotFoundError / IsADirectoryError... as the OS says
+    if os.path.isdir(name):
+        raise IsADirectoryError(f"path: {name} is a directory")
+    try:
+        with zipfile.ZipFile(name) as z:
+            infos = _members(z, size, bad)
+            meta = _read_meta(z, infos, bad)
+            return _read_arrays(z, infos, meta, bad)
+    except FileFormatError:
+        raise
+    except (zipfile.BadZipFile, zipfile.LargeZipFile, zlib.error, EOFError, NotImplementedError, ValueError,
+            KeyError, UnicodeDecodeError) as exc:
+        raise bad(f"not a readable quadrs Monte Carlo result (corrupt or truncated .npz: {exc})") from exc
+
+
+def _members(z: zipfile.ZipFile, size: int, bad: Callable[[str], FileFormatError]) -> Dict[str, zipfile.ZipInfo]:
+    infos: Dict[str, zipfile.ZipInfo] = {}
+    total = 0
+    for info in z.infolist():
+        if not info.filename.endswith(".npy"):
+            raise bad(f"unexpected member {info.filename!r} (not a quadrs Monte Carlo result)")
+        key = info.filename[:-4]
+        if key in infos:
+            raise bad(f"member {info.filename!r} appears twice")
+        total += info.compress_size
+        limit = info.compress_size if info.compress_type == zipfile.ZIP_STORED else info.compress_size * _DEFLATE_RATIO
+        if info.file_size > limit + 1024:
+            raise bad(f"member {info.filename!r} declares {info.file_size} bytes, more than its "
+                      f"{info.compress_size} compressed bytes can hold")
+        infos[key] = info
+    if total > size:
+        raise bad(f"truncated: its members declare {total} compressed bytes, the file has {size}")
+    if "meta" not in infos:
+        raise bad("not a quadrs Monte Carlo result (no 'meta')")
+    return infos
+
+
+def _header(z: zipfile.ZipFile, info: zipfile.ZipInfo, bad: Callable[[str], FileFormatError]) -> Tuple[Tuple[int, ...], np.dtype]:
+    """Shape and dtype of a member's .npy header, checked against the member's declared size."""
+    key = info.filename[:-4]
+    with z.open(info) as fp:
+        version = np.lib.format.read_magic(fp)
+        if version == (1, 0):
+            shape, fortran, dtype = np.lib.format.read_array_header_1_0(fp)
+        elif version == (2, 0):
+            shape, fortran, dtype = np.lib.format.read_array_header_2_0(fp)
+        else:
+            raise bad(f"array {key!r}: unsupported .npy version {version}")
+        offset = fp.tell()
+    if dtype.hasobject:
+        raise bad(f"array {key!r} holds Python objects (pickles are never loaded)")
+    if fortran:
+        raise bad(f"array {key!r} is in Fortran order (not written by quadrs)")
+    nbytes = math.prod(shape) * dtype.itemsize
+    if offset + nbytes != info.file_size:
+        raise bad(f"array {key!r} declares shape {shape} ({nbytes} bytes) but its member holds "
+                  f"{info.file_size - offset} bytes of data")
+    return tuple(shape), dtype
+
+
+def _load_array(z: zipfile.ZipFile, info: zipfile.ZipInfo) -> np.ndarray:
+    with z.open(info) as fp:
+        return np.lib.format.read_array(fp, allow_pickle=False)
+
+
+def _read_meta(z: zipfile.ZipFile, infos: Dict[str, zipfile.ZipInfo],
+               bad: Callable[[str], FileFormatError]) -> Dict[str, Any]:
+    shape, dtype = _header(z, infos["meta"], bad)
+    if shape != () or dtype.kind != "U":
+        raise bad(f"'meta' must be a text scalar, got dtype {dtype} shape {shape}")
+    try:
+        meta = json.loads(str(_load_array(z, infos["meta"])))
+    except json.JSONDecodeError as exc:
+        raise bad(f"'meta' is not valid JSON ({exc})") from exc
+    if not isinstance(meta, dict):
+        raise bad("'meta' must be a JSON object")
+    fmt = meta.get("format")
+    if isinstance(fmt, bool) or not isinstance(fmt, int):
+        raise bad(f"'meta.format' must be an integer file format number, got {fmt!r}")
+    version = meta.get("quadrs_version")
+    if not isinstance(version, str):
+        raise bad(f"'meta.quadrs_version' must be a version string, got {version!r}")
+    if fmt > FORMAT:
+        raise bad(f"file format {fmt} was written by a newer quadrs ({version}); this quadrs reads format "
+                  f"{FORMAT}: upgrade quadrs")
+    if fmt < 1:
+        raise bad(f"unknown file format {fmt}")
+    cfg, metrics = meta.get("config"), meta.get("metrics")
+    if not isinstance(cfg, dict) or not isinstance(metrics, dict):
+        raise bad("'meta' must hold the 'config' and 'metrics' objects")
+    missing = [k for k in _CONFIG_KEYS if k not in cfg]
+    if missing:
+        raise bad(f"'meta.config' lacks {missing}")
+    missing = [k for k in _METRIC_KEYS if k not in metrics]
+    if missing:
+        raise bad(f"'meta.metrics' lacks {missing}")
+    for k in ("runs", "steps"):
+        v = cfg[k]
+        if isinstance(v, bool) or not isinstance(v, int) or not 1 <= v <= _validate.MAX_COUNT:
+            raise bad(f"'meta.config.{k}' must be an integer >= 1, got {v!r}")
+        if metrics[k] != v:
+            raise bad(f"'meta.metrics.{k}' ({metrics[k]!r}) differs from 'meta.config.{k}' ({v})")
+    dt = cfg["dt"]
+    if isinstance(dt, bool) or not isinstance(dt, (int, float)) or not (math.isfinite(dt) and dt > 0):
+        raise bad(f"'meta.config.dt' must be a number > 0, got {dt!r}")
+    for k in _METRIC_KEYS:
+        v = metrics[k]
+        if isinstance(v, bool) or not isinstance(v, (int, float)):
+            raise bad(f"'meta.metrics.{k}' must be a number, got {v!r}")
+    given = cfg["samples"]
+    if not isinstance(given, list) or not all(isinstance(k, str) for k in given):
+        raise bad(f"'meta.config.samples' must be a list of names, got {given!r}")
+    return meta
+
+
+def _read_arrays(z: zipfile.ZipFile, infos: Dict[str, zipfile.ZipInfo], meta: Dict[str, Any],
+                 bad: Callable[[str], FileFormatError]) -> Dict[str, Any]:
+    from .control import STATUS
+    from .montecarlo import _SAMPLE_KEYS
+
+    cfg = meta["config"]
+    N, T = cfg["runs"], cfg["steps"]
+    unknown = sorted(set(cfg["samples"]) - set(_SAMPLE_KEYS))
+    if unknown:
+        raise bad(f"'meta.config.samples' names unknown samples {unknown}")
+    floats, ints = "f", "iu"
+    want: Dict[str, Tuple[Tuple[Optional[int], ...], str]] = dict(
+        t=((T + 1,), floats), mean=((T + 1, 12), floats), std=((T + 1, 12), floats), min=((T + 1, 12), floats),
+        max=((T + 1, 12), floats), count=((T + 1,), ints), trajectories=((None, T + 1, 12), floats),
+        final=((N, 12), floats), status=((N,), "U"), status_step=((N,), ints), saturated_steps=((N,), ints),
+        max_tilt=((N,), floats),
+    )
+    for k, w in _SAMPLE_KEYS.items():
+        want[f"samples__{k}"] = ((N,) if w == 1 else (N, w), floats)
+    unexpected = sorted(set(infos) - set(want) - {"meta"})
+    if unexpected:
+        raise bad(f"unexpected arrays {unexpected}")
+    per_run = [k for k in _PER_RUN if k in infos]
+    if per_run and len(per_run) != len(_PER_RUN):
+        raise bad(f"per-run arrays {sorted(set(_PER_RUN) - set(per_run))} are missing")
+    samples = sorted(k[len("samples__"):] for k in infos if k.startswith("samples__"))
+    if per_run and samples != sorted(_SAMPLE_KEYS):
+        raise bad(f"samples {sorted(set(_SAMPLE_KEYS) - set(samples))} are missing")
+    missing = [k for k in ("t", "mean", "std", "min", "max", "count", "trajectories") if k not in infos]
+    if missing:
+        raise bad(f"arrays {missing} are missing")
+    out: Dict[str, Any] = {}
+    for key, info in infos.items():
+        if key == "meta":
+            continue
+        shape, dtype = _header(z, info, bad)
+        wshape, kinds = want[key]
+        if dtype.kind not in kinds or (kinds == floats and dtype.itemsize != 8):
+            raise bad(f"array {key!r} has dtype {dtype}, expected " + {"f": "float64", "iu": "integers",
+                                                                          "U": "text"}[kinds])
+        if len(shape) != len(wshape) or any(w is not None and s != w for s, w in zip(shape, wshape)):
+            shown = tuple("k" if w is None else w for w in wshape)
+            raise bad(f"array {key!r} has shape {shape}, expected {shown} for runs = {N}, steps = {T}")
+        if key == "trajectories" and shape[0] > N:
+            raise bad(f"array 'trajectories' keeps {shape[0]} runs of {N}")
+        out[key] = _load_array(z, info)
+    if np.any(out["count"] < 0) or np.any(out["count"] > N):
+        raise bad(f"array 'count' must be in [0, runs = {N}]")
+    if "status" in out and not np.all(np.isin(out["status"], STATUS)):
+        raise bad(f"array 'status' holds values other than {list(STATUS)}")
+    get = out.get
+    return dict(
+        config=cfg, t=out["t"], mean=out["mean"], std=out["std"], min=out["min"], max=out["max"],
+        count=out["count"], final=get("final"), trajectories=out["trajectories"],
+        samples={k[len("samples__"):]: v for k, v in out.items() if k.startswith("samples__")},
+        status=get("status"), status_step=get("status_step"), saturated_steps=get("saturated_steps"),
+        max_tilt=get("max_tilt"), metrics=meta["metrics"],
+    )

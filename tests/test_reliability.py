@@ -286,6 +286,35 @@ def test_the_format_number_is_exported():
     assert mc_result.FORMAT == 1 and issubclass(qr.FileFormatError, ValueError)
 
 
+# -- item 9: every saved result re-runs to the same bits ----------------------------------------
+
+
+def explicit_samples(n=40):
+    rng = np.random.default_rng(5)
+    return {"mass": F450.mass * rng.uniform(0.9, 1.1, n), "x0": rng.normal(0, 0.05, (n, 12))}
+
+
+@pytest.mark.parametrize("keep_final", [True, False])
+@pytest.mark.parametrize("through_file", [False, True])
+def test_from_result_with_explicit_samples(keep_final, through_file, tmp_path):
+    mc = small_study(runs=None, samples=explicit_samples())
+    res = mc.run(keep=2, keep_final=keep_final)
+    if through_file:
+        res.save(tmp_path / "r.npz")
+        res = qr.MonteCarloResult.load(tmp_path / "r.npz")
+    again = qr.MonteCarlo.from_result(res).run(keep=2, keep_final=keep_final)
+    assert_same(again, res)
+
+
+def test_from_result_says_why_it_cannot_rerun(tmp_path):
+    res = small_study(runs=None, samples=explicit_samples()).run(keep=0, keep_final=False)
+    res.samples = {}  # as an older quadrs wrote it
+    with pytest.raises(ValueError, match=r"^res: the study was given explicit samples \['mass', 'x0'\]"):
+        qr.MonteCarlo.from_result(res)
+    with pytest.raises(TypeError, match=r"^res: "):
+        qr.MonteCarlo.from_result({"config": {}})
+
+
 # -- item 10: the caller's arrays are neither changed nor kept ----------------------------------
 
 

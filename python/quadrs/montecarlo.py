@@ -304,8 +304,20 @@ class MonteCarlo:
 
     @classmethod
     def from_result(cls, res: "MonteCarloResult") -> "MonteCarlo":
-        """The study that produced ``res`` (same seed, same samples): re-running it gives the same result."""
-        given = {k: res.samples[k] for k in res.config.get("samples", [])}
+        """The study that produced ``res`` (same seed, same samples): re-running it gives the same result.
+
+        A study given explicit ``samples=`` needs them: every result of this version keeps them
+        (also with ``keep_final=False``); a result without them (written by an older quadrs with
+        ``keep_final=False``) cannot be re-run, and ValueError says so.
+        """
+        if not isinstance(res, MonteCarloResult):
+            raise TypeError(f"res: must be a quadrs.MonteCarloResult, got {type(res).__name__}")
+        names = list(res.config.get("samples", []))
+        lost = [k for k in names if k not in res.samples]
+        if lost:
+            raise ValueError(f"res: the study was given explicit samples {lost} and the result does not hold them "
+                             "(run with keep_final=False by an older quadrs), so it cannot be re-run")
+        given = {k: res.samples[k] for k in names}
         return cls.from_config(res.config, given)
 
     # -- running ------------------------------------------------------------------------------
@@ -524,7 +536,9 @@ class _Accumulator:
             final_position_error_max=self.final_err_max,
             active_at_end=int(last),
         )
-        samples = {}
+        # Without the per-run arrays the result still keeps the explicit samples the study was
+        # given (read-only, shared with the study): from_result needs them to re-run it.
+        samples = dict(study.samples)
         if self.keep_final:
             samples = dict(
                 mass=self.params[:, 0], inertia=self.params[:, 1:4], arm=self.params[:, 4],

@@ -11,9 +11,9 @@ import quadrs as qr
 from quadrs.cli import main
 
 
-def run(*args):
+def run(*args, cwd=None):
     return subprocess.run([sys.executable, "-m", "quadrs", *args], capture_output=True, text=True, timeout=120,
-                          stdin=subprocess.DEVNULL)
+                          stdin=subprocess.DEVNULL, cwd=cwd)
 
 
 def test_model_json_matches_api(capsys):
@@ -39,10 +39,11 @@ def test_model_params_file(tmp_path, capsys):
     assert out["B"][5][0] == -1.0
 
 
-def test_demo_subprocess():
-    r = run("demo")
+def test_demo_subprocess(tmp_path):
+    r = run("demo", cwd=tmp_path)
     assert r.returncode == 0, r.stderr
     assert "quadrs demo" in r.stdout and len(r.stdout.splitlines()) > 5
+    assert (tmp_path / "demo.png").read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
 
 
 @pytest.mark.parametrize("args", [["model", "--dof", "5"], ["fly"], ["model", "--dt", "-1"], ["model", "--preset", "dji"]])

@@ -184,28 +184,28 @@ def test_bad_flags_give_usage_errors(args, word, capsys):
         main(["montecarlo", "--no-progress", "--out", "", "--no-plot", *args])
     assert e.value.code == 2
     err = capsys.readouterr().err
-    assert "usage:" in err and word in err
+    assert err.startswith(f"quadrs montecarlo: error: {word}") and err.count("\n") == 1, err  # one line
 
 
 @pytest.mark.parametrize("args, word", [
-    (["--runs", "-5"], "runs"),
-    (["--runs", "0"], "runs"),
-    (["--steps", "0"], "steps"),
-    (["--dt", "-0.001"], "dt"),
-    (["--seed", "-1"], "seed"),
-    (["--mass-dispersion", "1.5"], "dispersion.mass"),
-    (["--dispersion-kind", "normal", "--inertia-dispersion", "0.5"], "dispersion.inertia"),
-    (["--max-force-dispersion", "0.1"], "dispersion.max_rotor_force"),  # f450 has no rotor limit
-    (["--position-std", "-1"], "initial.std"),
-    (["--max-tilt", "0"], "max_tilt"),
-    (["--threads", "0"], "threads"),
+    (["--runs", "-5"], "--runs"),
+    (["--runs", "0"], "--runs"),
+    (["--steps", "0"], "--steps"),
+    (["--dt", "-0.001"], "--dt"),
+    (["--seed", "-1"], "--seed"),
+    (["--mass-dispersion", "1.5"], "--mass-dispersion"),
+    (["--dispersion-kind", "normal", "--inertia-dispersion", "0.5"], "--inertia-dispersion"),
+    (["--max-force-dispersion", "0.1"], "--max-force-dispersion"),  # f450 has no rotor limit
+    (["--position-std", "-1"], "--position-std"),
+    (["--max-tilt", "0"], "--max-tilt"),
+    (["--threads", "0"], "--threads"),
 ])
 def test_bad_values_give_clear_errors(args, word, capsys):
     with pytest.raises(SystemExit) as e:
         main(["montecarlo", "--runs", "10", "--steps", "5", "--no-progress", "--out", "", "--no-plot", *args])
     assert e.value.code == 2
     err = capsys.readouterr().err
-    assert word in err and "Traceback" not in err
+    assert err.startswith(f"quadrs montecarlo: error: {word}: ") and err.count("\n") == 1, err
 
 
 def test_bad_config_files(tmp_path, capsys):
@@ -224,4 +224,4 @@ def test_bad_config_files(tmp_path, capsys):
 
 def test_usage_error_subprocess():
     r = run("--runs", "many")
-    assert r.returncode == 2 and "usage:" in r.stderr and "--runs" in r.stderr and "Traceback" not in r.stderr
+    assert r.returncode == 2 and r.stderr.startswith("quadrs montecarlo: error: --runs: ") and "Traceback" not in r.stderr

@@ -229,5 +229,5 @@ def test_bad_params_and_cli_amplitudes(capsys):
     with pytest.raises(SystemExit):
         parse("--amplitudes", "0.1,abc")
     assert "--amplitudes" in capsys.readouterr().err
-    with pytest.raises(ValueError, match="^amplitudes:"):
+    with pytest.raises(ValueError, match="^--amplitudes:"):  # the CLI names its flags
         main(parse("--amplitudes", "0.1,2.0"))

@@ -1,16 +1,157 @@
-"""The ``quadrs`` command line: ``quadrs model``, ``quadrs demo`` (and ``python -m quadrs``)."""
+"""The ``quadrs`` command line: ``quadrs model``, ``demo``, ``montecarlo``, ``validity`` (and
+``python -m quadrs``).
+
+Exit status: 0 on success; 2 for a bad flag or configuration value, printed as one line that
+names the flag (``--dt: must be > 0, got 0``) or the file and key
+(``study.toml: json: must be true or false, got 'false'``), with no traceback; 130 when
+interrupted. Every argument, and every output path (its directory exists and is writable; an
+existing file is refused without ``--force``), is checked before any work is done.
+"""
 
 from __future__ import annotations
 
 import argparse
 import json
+import math
+import os
+import re
 import sys
 import time
-from typing import Any, Dict, List, Optional, Sequence
+from typing import Any, Callable, Dict, List, Mapping, Optional, Sequence
 
 import numpy as np
 
+from . import _validate
 from .params import QuadParams, presets
+
+
+class UsageError(ValueError):
+    """A bad flag, configuration value or output path; the message starts with its name."""
+
+
+class _Parser(argparse.ArgumentParser):
+    """argparse with one-line errors: ``quadrs demo: error: --dt: ...`` (no usage dump)."""
+
+    def error(self, message: str) -> None:  # type: ignore[override]
+        m = re.match(r"argument ([^:]+): (.*)", message, re.S)
+        if m:
+            message = f"{m.group(1).split('/')[0]}: {m.group(2)}"
+        m = re.match(r"unrecognized arguments: (.*)", message, re.S)
+        if m:
+            message = f"{m.group(1).split()[0]}: unknown option (unrecognized arguments: {m.group(1)})"
+        self.exit(2, f"{self.prog}: error: {message} (see {self.prog} --help)\n")
+
+
+def _relabel(exc: BaseException, names: Mapping[str, str]) -> UsageError:
+    """An API error ``"arg: what"`` as a usage error naming the flag or key ``names[arg]``."""
+    msg = str(exc)
+    arg, sep, rest = msg.partition(": ")
+    if sep and arg in names:
+        return UsageError(f"{names[arg]}: {rest}")
+    return UsageError(msg)
+
+
+def _checked(label: str, fn: Callable[..., Any], *args: Any) -> Any:
+    """``fn(label, *args)`` (a check of :mod:`quadrs._validate`) with its error as a usage error."""
+    try:
+        return fn(label, *args)
+    except (TypeError, ValueError) as exc:
+        raise UsageError(str(exc)) from None
+
+
+def _positive(label: str, v: Any) -> float:
+    return _checked(label, _validate.positive_float, v)
+
+
+def _nonneg(label: str, v: Any) -> float:
+    x = _checked(label, _validate.real, v)
+    if x < 0:
+        raise UsageError(f"{label}: must be >= 0, got {x}")
+    return x
+
+
+def _bound(label: str, v: Any) -> float:
+    """An envelope bound: a number > 0, inf allowed (switches the bound off)."""
+    if isinstance(v, (bool, str)) or not isinstance(v, (int, float)) or math.isnan(v) or not v > 0:
+        raise UsageError(f"{label}: must be a number > 0 (or inf), got {v!r}")
+    return float(v)
+
+
+def _int(label: str, v: Any, minimum: int = 0) -> int:
+    return _checked(label, _validate.count, v, minimum)
+
+
+def _bool(label: str, v: Any) -> bool:
+    if not isinstance(v, bool):
+        raise UsageError(f"{label}: must be true or false, got {v!r}")
+    return v
+
+
+def _text(label: str, v: Any) -> str:
+    if not isinstance(v, str):
+        raise UsageError(f"{label}: must be a string, got {v!r}")
+    return v
+
+
+def _one_of(label: str, v: Any, options: Sequence[str]) -> str:
+    if not isinstance(v, str) or v not in options:
+        raise UsageError(f"{label}: must be one of {', '.join(map(repr, options))}; got {v!r}")
+    return v
+
+
+def _image_types() -> Optional[Sequence[str]]:
+    try:
+        from matplotlib.backend_bases import FigureCanvasBase
+    except ImportError:
+        return None
+    return sorted(FigureCanvasBase.get_supported_filetypes())
+
+
+def _output(label: str, path: Any, force: bool, kind: str = "file") -> Optional[str]:
+    """Check an output path before any work: a string ('' for none), its directory exists and is
+    writable, it is not a directory, and it does not exist unless ``force``; ``kind="npz"``: a
+    result file (the rules of :meth:`MonteCarloResult.save`), ``"image"``: a known image type."""
+    path = _text(label, path)
+    if not path:
+        return None
+    if kind == "npz":
+        from .mc_result import _check_save_path
+
+        try:
+            _check_save_path(path, True)  # the rules of save (.npz); existing files are checked below
+        except (OSError, ValueError, TypeError) as exc:
+            raise _relabel(exc, {"path": label}) from None
+    elif kind == "image":
+        types = _image_types()
+        ext = os.path.splitext(path)[1].lower().lstrip(".")
+        if types is not None and ext not in types:
+            raise UsageError(f"{label}: {path!r} must end in an image type matplotlib writes "
+                             f"({', '.join('.' + t for t in types)})")
+    directory = os.path.dirname(os.path.abspath(path))
+    if not os.path.isdir(directory):
+        raise UsageError(f"{label}: the directory {directory} does not exist")
+    if os.path.isdir(path):
+        raise UsageError(f"{label}: {path} is a directory")
+    if not os.access(directory, os.W_OK | os.X_OK):
+        raise UsageError(f"{label}: cannot write in {directory}")
+    if not force and os.path.lexists(path):
+        raise UsageError(f"{label}: {path} exists; use --force to replace it")
+    return path
+
+
+#: QuadParams fields named by an error, as the flags that set them.
+_VEHICLE_FLAGS = {"layout": "--layout", "max_rotor_force": "--max-rotor-force"}
+
+
+def _read_params(label: str, path: Any) -> QuadParams:
+    """The vehicle of a TOML file; errors name ``label``, the file and the key."""
+    path = _text(label, path)
+    try:
+        return QuadParams.from_toml(path)
+    except OSError as exc:
+        raise UsageError(f"{label}: cannot read {path}: {exc.strerror or exc}") from None
+    except (ValueError, TypeError) as exc:  # TOMLDecodeError is a ValueError
+        raise UsageError(f"{label}: {path}: {exc}") from None
 
 
 def _add_vehicle_args(p: argparse.ArgumentParser) -> None:
@@ -20,7 +161,7 @@ def _add_vehicle_args(p: argparse.ArgumentParser) -> None:
 
 
 def _vehicle(args: argparse.Namespace) -> QuadParams:
-    p = QuadParams.from_toml(args.params) if args.params else QuadParams.preset(args.preset)
+    p = _read_params("--params", args.params) if args.params else QuadParams.preset(args.preset)
     if args.layout:
         p = p.replace(layout=args.layout)
     return p
@@ -39,9 +180,14 @@ def cmd_model(args: argparse.Namespace) -> int:
     from .statespace import model_3dof, model_6dof
 
     p = _vehicle(args)
+    if args.dt is not None:
+        _positive("--dt", args.dt)
     s = model_3dof(p) if args.dof == 3 else model_6dof(p, inputs=args.inputs)
     if args.dt is not None:
-        s = s.discretize(args.dt, method=args.method)
+        try:
+            s = s.discretize(args.dt, method=args.method)
+        except ValueError as exc:
+            raise _relabel(exc, {"dt": "--dt", "method": "--method"}) from None
     if args.json:
         out = {
             "params": p.to_dict(),
@@ -67,6 +213,10 @@ def cmd_model(args: argparse.Namespace) -> int:
     return 0
 
 
+#: Most steps ``quadrs demo`` flies (its trajectory is kept in memory and plotted).
+DEMO_MAX_STEPS = 10_000_000
+
+
 def _step_metrics(t: np.ndarray, y: np.ndarray, target: float) -> Dict[str, float]:
     """Rise time (10→90 %), overshoot (%), 2 % settling time of a step response y(t) from 0 to target."""
     s = y / target
@@ -88,10 +238,20 @@ def cmd_demo(args: argparse.Namespace) -> int:
     from .control import closed_loop, default_weights, dlqr
     from .statespace import model_6dof
 
+    dt, duration = _positive("--dt", args.dt), _positive("--duration", args.duration)
+    T = round(duration / dt)
+    if T < 1:
+        raise UsageError(f"--duration: {duration:g} s is shorter than one step (--dt {dt:g} s)")
+    if T > DEMO_MAX_STEPS:
+        raise UsageError(f"--duration: {duration:g} s / --dt {dt:g} s is {T:.3g} steps, more than the demo's "
+                         f"{DEMO_MAX_STEPS:,}")
+    plot = None if args.no_plot else _output("--plot", args.plot, args.force, "image")
     p = _vehicle(args)
     if args.max_rotor_force is not None:
-        p = p.replace(max_rotor_force=args.max_rotor_force)
-    dt, T = args.dt, int(round(args.duration / args.dt))
+        try:
+            p = p.replace(max_rotor_force=_positive("--max-rotor-force", args.max_rotor_force))
+        except ValueError as exc:
+            raise _relabel(exc, _VEHICLE_FLAGS) from None
     Q, R = default_weights(p)
     K, _, E = dlqr(model_6dof(p).discretize(dt), Q, R)
     target = np.array([1.0, 1.0, -1.0, 0.0])  # 1 m forward, 1 m right, 1 m up (z is down)
@@ -111,8 +271,8 @@ def cmd_demo(args: argparse.Namespace) -> int:
     print()
     print(f"max tilt: {tilt:.3f} rad ({np.degrees(tilt):.1f} deg); rotor saturation: {int(sat.sum())} of {T} steps "
           f"({sat.mean() * 100:.1f} %); rotor forces {cl.F.min():.3f} … {cl.F.max():.3f} N (hover {p.hover_force:.3f} N)")
-    if not args.no_plot:
-        path = _plot_demo(cl, p, args.plot)
+    if plot:
+        path = _plot_demo(cl, p, plot)
         if path:
             print(f"plot written to {path}")
     return 0
@@ -158,7 +318,52 @@ MC_DEFAULTS: Dict[str, Any] = dict(
     attitude_std=0.2, rate_std=0.0, force_std=0.0, torque_std=0.0, reference=[0.0, 0.0, 0.0, 0.0],
     max_tilt=1.4, max_position=1000.0, control_every=1, keep=16, threads=None, chunk_runs=None,
     out="mc.npz", plot="mc.png", no_plot=False, no_progress=False, json=False, scheduler=None, workers=None,
+    force=False,
 )
+
+_DISPERSIONS = ("mass_dispersion", "inertia_dispersion", "arm_dispersion", "yaw_dispersion", "max_force_dispersion")
+_STDS = ("position_std", "velocity_std", "attitude_std", "rate_std", "force_std", "torque_std")
+
+#: How each setting is checked (the value may come from a flag or a TOML file: types are strict).
+_MC_CHECKS: Dict[str, Callable[[str, Any], Any]] = dict(
+    preset=lambda k, v: _one_of(k, v, presets()),
+    params=_text,
+    layout=lambda k, v: _one_of(k, v, ("plus", "x")),
+    runs=lambda k, v: _int(k, v, 1),
+    steps=lambda k, v: _int(k, v, 1),
+    dt=_positive,
+    seed=lambda k, v: _checked(k, _validate.count, v, 0, 2**64 - 1),
+    plant=lambda k, v: _one_of(k, v, ("nonlinear", "linear")),
+    dispersion_kind=lambda k, v: _one_of(k, v, ("uniform", "normal")),
+    reference=lambda k, v: _reference4(k, v),
+    max_tilt=_bound,
+    max_position=_bound,
+    control_every=lambda k, v: _int(k, v, 1),
+    keep=lambda k, v: _int(k, v, 0),
+    threads=lambda k, v: _int(k, v, 1),
+    chunk_runs=lambda k, v: _int(k, v, 1),
+    out=_text,
+    plot=_text,
+    no_plot=_bool,
+    no_progress=_bool,
+    json=_bool,
+    force=_bool,
+    scheduler=lambda k, v: _scheduler(k, v),
+    workers=lambda k, v: _int(k, v, 1),
+    **{k: _nonneg for k in _DISPERSIONS + _STDS},
+)
+
+
+def _reference4(label: str, v: Any) -> List[float]:
+    if isinstance(v, str) or not isinstance(v, (list, tuple)) or len(v) != 4:
+        raise UsageError(f"{label}: must be 4 numbers x, y, z, yaw, got {v!r}")
+    return [float(x) for x in _checked(label, _validate.as_float_array, v, (1,))]
+
+
+def _scheduler(label: str, v: Any) -> str:
+    if not isinstance(v, str) or not v:
+        raise UsageError(f"{label}: must be a scheduler address like tcp://HOST:8786, got {v!r}")
+    return v
 
 
 def _floats(text: str) -> List[float]:
@@ -168,8 +373,15 @@ def _floats(text: str) -> List[float]:
         raise argparse.ArgumentTypeError(f"expected comma-separated numbers, got {text!r}") from exc
 
 
-def _mc_settings(args: argparse.Namespace, parser: argparse.ArgumentParser) -> Dict[str, Any]:
-    """Defaults < --config FILE.toml < explicit flags."""
+def _flag(key: str) -> str:
+    return "--" + key.replace("_", "-")
+
+
+def _mc_settings(args: argparse.Namespace) -> Dict[str, Any]:
+    """Defaults < --config FILE.toml < explicit flags, every value checked and named.
+
+    Returns the settings and, under ``"_labels"``, where each came from (its flag, or
+    ``FILE: key`` for a value of the configuration file)."""
     cfg: Dict[str, Any] = {}
     if args.config:
         if sys.version_info >= (3, 11):
@@ -177,48 +389,80 @@ def _mc_settings(args: argparse.Namespace, parser: argparse.ArgumentParser) -> D
         else:  # pragma: no cover - Python < 3.11
             import tomli as tomllib
 
+        name = _text("--config", args.config)
         try:
-            with open(args.config, "rb") as f:
+            with open(name, "rb") as f:
                 cfg = tomllib.load(f)
-        except (OSError, tomllib.TOMLDecodeError) as exc:
-            parser.error(f"--config: cannot read {args.config}: {exc}")
+        except OSError as exc:
+            raise UsageError(f"--config: cannot read {name}: {exc.strerror or exc}") from None
+        except tomllib.TOMLDecodeError as exc:
+            raise UsageError(f"--config: cannot read {name}: not valid TOML ({exc})") from None
         cfg = {k.replace("-", "_"): v for k, v in cfg.items()}
         unknown = sorted(set(cfg) - set(MC_DEFAULTS))
         if unknown:
-            parser.error(f"--config: unknown key(s) {unknown}; known: {sorted(MC_DEFAULTS)}")
-    out = {}
+            raise UsageError(f"--config: {name}: unknown key(s) {unknown}; known: {sorted(MC_DEFAULTS)}")
+    for key, v in cfg.items():  # every value of the file is checked, also those a flag overrides
+        _MC_CHECKS[key](f"{args.config}: {key}", v)
+    out: Dict[str, Any] = {}
+    labels: Dict[str, str] = {}
     for key, default in MC_DEFAULTS.items():
         v = getattr(args, key, None)
-        out[key] = v if v is not None and v is not False else cfg.get(key, default if v is None else v)
-    if isinstance(out["reference"], str):
-        out["reference"] = _floats(out["reference"])
+        if v is not None:
+            out[key], labels[key] = v, _flag(key)
+        elif key in cfg:
+            out[key], labels[key] = cfg[key], f"{args.config}: {key}"
+        else:
+            out[key], labels[key] = default, _flag(key)
+        if out[key] is not None:
+            out[key] = _MC_CHECKS[key](labels[key], out[key])
+    if out["scheduler"] is not None and out["workers"] is not None:
+        raise UsageError(f"{labels['workers']}: give either a scheduler (a running cluster) or workers (a local one)")
+    out["_labels"] = labels
     return out
 
 
-def cmd_montecarlo(args: argparse.Namespace, parser: argparse.ArgumentParser) -> int:
+def cmd_montecarlo(args: argparse.Namespace) -> int:
     from .control import Envelope
     from .montecarlo import Dispersion, Disturbance, InitialState, MonteCarlo
 
-    s = _mc_settings(args, parser)
-    p = QuadParams.from_toml(s["params"]) if s["params"] else QuadParams.preset(s["preset"])
+    s = _mc_settings(args)
+    lab = s["_labels"]
+    out = _output(lab["out"], s["out"], s["force"], "npz")
+    plot = None if s["no_plot"] else _output(lab["plot"], s["plot"], s["force"], "image")
+    if out and plot and os.path.abspath(out) == os.path.abspath(plot):
+        raise UsageError(f"{lab['plot']}: the same file as {lab['out']}")
+    if s["params"]:
+        p = _read_params(lab["params"], s["params"])
+    else:
+        p = QuadParams.preset(s["preset"])
     if s["layout"]:
         p = p.replace(layout=s["layout"])
-    ref = np.asarray(s["reference"], dtype=float)
-    if ref.shape != (4,):
-        parser.error(f"--reference: expected x,y,z,yaw (4 numbers), got {s['reference']!r}")
     std = [s["position_std"]] * 3 + [s["velocity_std"]] * 3 + [s["attitude_std"]] * 3 + [s["rate_std"]] * 3
-    mc = MonteCarlo(
-        p, plant=s["plant"], reference=ref, dt=s["dt"], steps=s["steps"], runs=s["runs"], seed=s["seed"],
-        dispersion=Dispersion(mass=s["mass_dispersion"], inertia=s["inertia_dispersion"], arm=s["arm_dispersion"],
-                              yaw_coeff=s["yaw_dispersion"], max_rotor_force=s["max_force_dispersion"],
-                              kind=s["dispersion_kind"]),
-        initial=InitialState(std=std),
-        disturbance=Disturbance(force_std=s["force_std"], torque_std=s["torque_std"]),
-        envelope=Envelope(max_tilt=s["max_tilt"], max_position=s["max_position"]),
-        control_every=s["control_every"],
-    )
+    names = {
+        "dt": lab["dt"], "steps": lab["steps"], "runs": lab["runs"], "seed": lab["seed"], "plant": lab["plant"],
+        "reference": lab["reference"], "control_every": lab["control_every"], "kind": lab["dispersion_kind"],
+        "dispersion.mass": lab["mass_dispersion"], "dispersion.inertia": lab["inertia_dispersion"],
+        "dispersion.arm": lab["arm_dispersion"], "dispersion.yaw_coeff": lab["yaw_dispersion"],
+        "dispersion.max_rotor_force": lab["max_force_dispersion"], "max_tilt": lab["max_tilt"],
+        "max_position": lab["max_position"], "disturbance.force_std": lab["force_std"],
+        "disturbance.torque_std": lab["torque_std"],
+    }
+    try:
+        mc = MonteCarlo(
+            p, plant=s["plant"], reference=np.asarray(s["reference"], dtype=float), dt=s["dt"], steps=s["steps"],
+            runs=s["runs"], seed=s["seed"],
+            dispersion=Dispersion(mass=s["mass_dispersion"], inertia=s["inertia_dispersion"],
+                                  arm=s["arm_dispersion"], yaw_coeff=s["yaw_dispersion"],
+                                  max_rotor_force=s["max_force_dispersion"], kind=s["dispersion_kind"]),
+            initial=InitialState(std=std),
+            disturbance=Disturbance(force_std=s["force_std"], torque_std=s["torque_std"]),
+            envelope=Envelope(max_tilt=s["max_tilt"], max_position=s["max_position"]),
+            control_every=s["control_every"],
+        )
+    except (ValueError, TypeError) as exc:
+        raise _relabel(exc, names) from None
     client = cluster = None
-    if s["scheduler"] or s["workers"]:
+    if s["scheduler"] is not None or s["workers"] is not None:
         from .distributed import make_client
 
         client, cluster = make_client(scheduler=s["scheduler"], workers=s["workers"])
@@ -238,20 +482,90 @@ def cmd_montecarlo(args: argparse.Namespace, parser: argparse.ArgumentParser) ->
         print(res.summary())
         rate = s["runs"] * s["steps"] / elapsed
         print(f"\n{s['runs']:,} runs x {s['steps']:,} steps in {elapsed:.2f} s ({rate:.3g} run-steps/s)")
-    if s["out"]:
-        res.save(s["out"])
-        print(f"results written to {s['out']}")
-    if s["plot"] and not s["no_plot"]:
+    if out:
+        print(f"results written to {res.save(out, overwrite=s['force'])}")
+    if plot:
         try:
-            res.plot(s["plot"])
-            print(f"plot written to {s['plot']}")
+            res.plot(plot)
+            print(f"plot written to {plot}")
         except ImportError as exc:
             print(f"({exc}: no plot)")
     return 0
 
 
+# -- quadrs validity ----------------------------------------------------------------------------
+
+
+def _amplitude_list(text: str) -> List[float]:
+    try:
+        vals = [float(s) for s in text.replace(" ", "").split(",") if s]
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"expected comma-separated numbers in rad, e.g. 0.1,0.2,0.5; got {text!r}")
+    if not vals:
+        raise argparse.ArgumentTypeError("at least one amplitude is needed")
+    return vals
+
+
+def configure_validity_parser(parser: argparse.ArgumentParser) -> argparse.ArgumentParser:
+    """Add the options of ``quadrs validity`` to ``parser`` (and make :func:`cmd_validity` its handler)."""
+    from .validity import _AXES, _MODES
+
+    _add_vehicle_args(parser)
+    parser.add_argument("--mode", choices=_MODES, default="tilt",
+                        help="tilt: initial tilt at hover thrust; doublet: torque doublet from level (default tilt)")
+    parser.add_argument("--axis", choices=_AXES, default="pitch", help="tilted axis (default pitch)")
+    parser.add_argument("--amplitudes", type=_amplitude_list, metavar="A1,A2,...",
+                        help="amplitudes in rad, comma-separated (default 0.05,0.1,0.2,0.3,0.4,0.5,0.6,0.8,1.0)")
+    parser.add_argument("--horizon", type=float, default=2.0, help="seconds flown open loop (default 2)")
+    parser.add_argument("--dt", type=float, default=1e-3, help="step in s (default 1e-3)")
+    parser.add_argument("--threshold", type=float, default=0.1,
+                        help="relative position error taken as invalid (default 0.1)")
+    parser.add_argument("--plot", metavar="PATH", help="write a PNG of error vs amplitude (needs matplotlib)")
+    parser.add_argument("--force", action="store_true", help="replace an existing --plot file")
+    parser.add_argument("--json", action="store_true", help="print JSON instead of the table")
+    parser.set_defaults(func=cmd_validity)
+    return parser
+
+
+def cmd_validity(args: argparse.Namespace) -> int:
+    """Run the study from parsed arguments; print the table and the verdict (or JSON).
+
+    Every value is checked before the study runs; a bad one raises :class:`UsageError` (a
+    ValueError) naming the flag (the ``quadrs`` CLI prints it, exit status 2).
+    """
+    from .validity import validity
+
+    for flag, v in (("--horizon", args.horizon), ("--dt", args.dt), ("--threshold", args.threshold)):
+        _positive(flag, v)
+    plot = _output("--plot", args.plot, getattr(args, "force", False), "image") if args.plot else None
+    p = _vehicle(args)
+    names = {k: "--" + k for k in ("amplitudes", "mode", "axis", "horizon", "dt", "threshold")}
+    try:
+        res = validity(p, amplitudes=args.amplitudes, mode=args.mode, horizon=args.horizon, dt=args.dt,
+                       axis=args.axis, threshold=args.threshold)
+    except (ValueError, TypeError) as exc:
+        raise _relabel(exc, names) from None
+    if plot:
+        res.plot(plot)
+    name = args.params if args.params else args.preset
+    if args.json:
+        out = res.to_dict()
+        out["vehicle"] = name
+        print(json.dumps(out, indent=2))
+        if plot:
+            print(f"plot written to {plot}", file=sys.stderr)
+        return 0
+    print(f"quadrs validity: {name} (m = {p.mass:g} kg, layout {p.layout!r}), mode {res.mode}, axis {res.axis}")
+    print(res.table())
+    print()
+    print(res.verdict())
+    if plot:
+        print(f"plot written to {plot}")
+    return 0
+
+
 def build_parser() -> argparse.ArgumentParser:
-    parser = argparse.ArgumentParser(prog="quadrs", description="Quadcopter state-space models and simulation.")
+    parser = _Parser(prog="quadrs", description="Quadcopter state-space models and simulation.")
     sub = parser.add_subparsers(dest="command", required=True)
 
     pm = sub.add_parser("model", help="print the model matrices with state/input names")
@@ -261,7 +575,7 @@ def build_parser() -> argparse.ArgumentParser:
     pm.add_argument("--dt", type=float, help="discretize with this step (s)")
     pm.add_argument("--method", choices=("zoh", "euler", "tustin"), default="zoh")
     pm.add_argument("--json", action="store_true", help="print JSON")
-    pm.set_defaults(func=cmd_model)
+    pm.set_defaults(func=cmd_model, _parser=pm)
 
     pd = sub.add_parser("demo", help="LQR step of 1 m in x, y, z on the nonlinear model: table and plot")
     _add_vehicle_args(pd)
@@ -270,7 +584,8 @@ def build_parser() -> argparse.ArgumentParser:
     pd.add_argument("--max-rotor-force", type=float, help="rotor force limit (N) to fly with")
     pd.add_argument("--plot", default="demo.png", help="PNG to write (default demo.png)")
     pd.add_argument("--no-plot", action="store_true", help="do not write a plot")
-    pd.set_defaults(func=cmd_demo)
+    pd.add_argument("--force", action="store_true", help="replace an existing --plot file")
+    pd.set_defaults(func=cmd_demo, _parser=pd)
 
     mc = sub.add_parser("montecarlo", help="a Monte Carlo study of the LQR closed loop (progress, summary, npz, png)",
                         description="Every option can also come from --config FILE.toml (keys as the option "
@@ -305,29 +620,35 @@ def build_parser() -> argparse.ArgumentParser:
     a("--threads", type=int, help="worker threads (default: all cores)")
     a("--chunk-runs", type=int, help="runs per chunk (default: automatic)")
     a("--scheduler", metavar="tcp://HOST:PORT", help="run on this Dask scheduler")
-    a("--workers", type=int, help="start a local Dask cluster with this many worker processes")
-    a("--out", help="result file (default mc.npz; '' for none)")
+    a("--workers", type=int, help="start a local Dask cluster with this many worker processes (>= 1)")
+    a("--out", help="result file, .npz (default mc.npz; '' for none)")
     a("--plot", help="plot file (default mc.png)")
     a("--no-plot", action="store_true", default=None, help="do not write a plot")
     a("--no-progress", action="store_true", default=None, help="no progress bar")
     a("--json", action="store_true", default=None, help="print the metrics as JSON instead of the table")
-    mc.set_defaults(func=lambda args: cmd_montecarlo(args, mc))
-
-    from .validity import configure_parser as _validity_parser
+    a("--force", action="store_true", default=None, help="replace existing --out / --plot files")
+    mc.set_defaults(func=cmd_montecarlo, _parser=mc)
 
     pv = sub.add_parser("validity", help="how far the paper's linear model can be trusted: linear vs nonlinear "
                                          "over a sweep of tilt amplitudes")
-    _validity_parser(pv)
+    configure_validity_parser(pv)
+    pv.set_defaults(_parser=pv)
     return parser
 
 
 def main(argv: Optional[List[str]] = None) -> int:
+    """Run the command line; exit status 2 (one line, no traceback) for any bad input."""
     parser = build_parser()
-    args = parser.parse_args(argv)
+    args, extra = parser.parse_known_args(argv)
+    if extra:  # reported by the subcommand's parser, one line naming the option
+        args._parser.error(f"unrecognized arguments: {' '.join(extra)}")
+    prog = f"quadrs {args.command}"
     try:
         return int(args.func(args))
+    except KeyboardInterrupt:
+        parser.exit(130, f"{prog}: interrupted\n")
     except (ValueError, TypeError, OSError, MemoryError) as exc:
-        parser.exit(2, f"quadrs: error: {exc}\n")
+        parser.exit(2, f"{prog}: error: {' '.join(str(exc).split())}\n")
     return 0  # pragma: no cover
 
 

@@ -32,15 +32,13 @@ from __future__ import annotations
 
 import argparse
 import dataclasses
-import json
 import math
-import sys
-from typing import Any, Dict, List, Optional
+from typing import Any, Dict, Optional
 
 import numpy as np
 
 from ._validate import choice, positive_float
-from .params import QuadParams, presets
+from .params import QuadParams
 
 __all__ = ["ValidityResult", "validity", "configure_parser", "main", "DEFAULT_AMPLITUDES", "PAPER_LIMIT"]
 
@@ -462,65 +460,18 @@ def validity(p: QuadParams, amplitudes: Any = None, mode: str = "tilt", horizon:
     )
 
 
-# -- command line ---------------------------------------------------------------------------
-
-
-def _amplitude_list(text: str) -> List[float]:
-    try:
-        vals = [float(s) for s in text.replace(" ", "").split(",") if s]
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"expected comma-separated numbers in rad, e.g. 0.1,0.2,0.5; got {text!r}")
-    if not vals:
-        raise argparse.ArgumentTypeError("at least one amplitude is needed")
-    return vals
+# -- command line (in quadrs.cli; these names stay as aliases) ------------------------------------
 
 
 def configure_parser(parser: argparse.ArgumentParser) -> argparse.ArgumentParser:
-    """Add the options of ``quadrs validity`` to ``parser`` (and make :func:`main` its handler)."""
-    parser.add_argument("--preset", default="f450", choices=presets(), help="vehicle preset (default f450)")
-    parser.add_argument("--params", metavar="FILE.toml",
-                        help="vehicle parameters from a TOML file (overrides --preset)")
-    parser.add_argument("--layout", choices=("plus", "x"), help="rotor layout (default: the preset's)")
-    parser.add_argument("--mode", choices=_MODES, default="tilt",
-                        help="tilt: initial tilt at hover thrust; doublet: torque doublet from level (default tilt)")
-    parser.add_argument("--axis", choices=_AXES, default="pitch", help="tilted axis (default pitch)")
-    parser.add_argument("--amplitudes", type=_amplitude_list, metavar="A1,A2,...",
-                        help="amplitudes in rad, comma-separated (default 0.05,0.1,0.2,0.3,0.4,0.5,0.6,0.8,1.0)")
-    parser.add_argument("--horizon", type=float, default=2.0, help="seconds flown open loop (default 2)")
-    parser.add_argument("--dt", type=float, default=1e-3, help="step in s (default 1e-3)")
-    parser.add_argument("--threshold", type=float, default=0.1,
-                        help="relative position error taken as invalid (default 0.1)")
-    parser.add_argument("--plot", metavar="PATH", help="write a PNG of error vs amplitude (needs matplotlib)")
-    parser.add_argument("--json", action="store_true", help="print JSON instead of the table")
-    parser.set_defaults(func=main)
-    return parser
+    """Alias of :func:`quadrs.cli.configure_validity_parser`."""
+    from .cli import configure_validity_parser
+
+    return configure_validity_parser(parser)
 
 
 def main(args: argparse.Namespace) -> int:
-    """Run the study from parsed arguments; print the table and the verdict (or JSON).
+    """Alias of :func:`quadrs.cli.cmd_validity`."""
+    from .cli import cmd_validity
 
-    Invalid values raise ValueError / TypeError naming the option (the ``quadrs`` CLI turns
-    them into a usage error, exit status 2).
-    """
-    p = QuadParams.from_toml(args.params) if args.params else QuadParams.preset(args.preset)
-    if getattr(args, "layout", None):
-        p = p.replace(layout=args.layout)
-    res = validity(p, amplitudes=args.amplitudes, mode=args.mode, horizon=args.horizon, dt=args.dt, axis=args.axis,
-                   threshold=args.threshold)
-    if args.plot:
-        res.plot(args.plot)
-    if args.json:
-        out = res.to_dict()
-        out["vehicle"] = args.params if args.params else args.preset
-        print(json.dumps(out, indent=2))
-        if args.plot:
-            print(f"plot written to {args.plot}", file=sys.stderr)
-        return 0
-    name = args.params if args.params else args.preset
-    print(f"quadrs validity: {name} (m = {p.mass:g} kg, layout {p.layout!r}), mode {res.mode}, axis {res.axis}")
-    print(res.table())
-    print()
-    print(res.verdict())
-    if args.plot:
-        print(f"plot written to {args.plot}")
-    return 0
+    return cmd_validity(args)

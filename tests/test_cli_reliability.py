@@ -128,7 +128,9 @@ def test_demo_and_validity_plots_are_checked_first(no_study, capsys, tmp_path, m
     (["montecarlo", *QUICK, "--threads", str(2**64)], "quadrs montecarlo: error: --threads: must be <= 2**63 - 1"),
     (["montecarlo", *QUICK, "--dt", "nan"], "quadrs montecarlo: error: --dt: must be finite"),
     (["montecarlo", *QUICK, "--dt", "inf"], "quadrs montecarlo: error: --dt: must be finite"),
-    (["montecarlo", *QUICK, "--max-tilt", "nan"], "quadrs montecarlo: error: --max-tilt: must be a number > 0"),
+    (["montecarlo", *QUICK, "--max-tilt", "nan"], "quadrs montecarlo: error: --max-tilt: must be > 0 (or inf)"),
+    (["montecarlo", *QUICK, "--max-position", "-1"], "quadrs montecarlo: error: --max-position: must be > 0"),
+    (["montecarlo", *QUICK, "--mass-dispersion", "nan"], "quadrs montecarlo: error: --mass-dispersion: must be"),
     (["montecarlo", *QUICK, "--position-std", "nan"], "quadrs montecarlo: error: --position-std: must be finite"),
     (["montecarlo", *QUICK, "--force-std", "-1"], "quadrs montecarlo: error: --force-std: must be >= 0"),
     (["montecarlo", *QUICK, "--torque-std", "inf"], "quadrs montecarlo: error: --torque-std: must be finite"),
@@ -171,14 +173,17 @@ CONFIG_CASES = [
     ("workers = 0", "workers: must be >= 1"),
     ('workers = "2"', "workers: must be an integer"),
     ("scheduler = 5", "scheduler: must be a scheduler address"),
-    ("max_tilt = nan", "max_tilt: must be a number > 0"),
-    ('max_tilt = "1.2"', "max_tilt: must be a number > 0"),
+    ("max_tilt = nan", "max_tilt: must be > 0 (or inf)"),
+    ('max_tilt = "1.2"', "max_tilt: must be a number"),
+    ("max_tilt = inf", None),  # allowed: the bound is off
     ("mass_dispersion = 1.5", "mass_dispersion: must be < 1.0"),
     ('mass_dispersion = "0.1"', "mass_dispersion: must be a real number"),
     ("position_std = -0.1", "position_std: must be >= 0"),
     ('plant = "quadratic"', "plant: must be one of"),
-    ('preset = "dji"', "preset: must be one of"),
-    ("layout = 3", "layout: must be one of"),
+    ('preset = "dji"', "preset: unknown preset 'dji'"),
+    ("preset = 1", "preset: must be a string"),
+    ("layout = 3", "layout: must be a string"),
+    ('layout = "h"', "layout: unknown layout"),
     ('dispersion_kind = "triangular"', "dispersion_kind: must be one of"),
 ]
 
@@ -188,8 +193,19 @@ def test_bad_config_values_name_the_file_and_key(no_study, capsys, tmp_path, mon
     monkeypatch.chdir(tmp_path)
     cfg = tmp_path / "study.toml"
     cfg.write_text(line + "\n")
-    usage_error(capsys, ["montecarlo", *QUICK, "--config", str(cfg), "--out", "", "--no-plot"],
-                f"quadrs montecarlo: error: {cfg}: {message}")
+    argv = ["montecarlo", *QUICK, "--config", str(cfg), "--out", "", "--no-plot"]
+    if message is None:  # a valid value: the study is reached
+        class Reached(Exception):
+            pass
+
+        def reached(*a, **k):
+            raise Reached
+
+        monkeypatch.setattr(montecarlo.MonteCarlo, "run", reached)
+        with pytest.raises(Reached):
+            main(argv)
+        return
+    usage_error(capsys, argv, f"quadrs montecarlo: error: {cfg}: {message}")
 
 
 def test_a_bad_params_file_names_the_flag_the_file_and_the_key(no_study, capsys, tmp_path):

@@ -12,7 +12,6 @@ from __future__ import annotations
 
 import argparse
 import json
-import math
 import os
 import re
 import sys
@@ -70,13 +69,6 @@ def _nonneg(label: str, v: Any) -> float:
     return x
 
 
-def _bound(label: str, v: Any) -> float:
-    """An envelope bound: a number > 0, inf allowed (switches the bound off)."""
-    if isinstance(v, (bool, str)) or not isinstance(v, (int, float)) or math.isnan(v) or not v > 0:
-        raise UsageError(f"{label}: must be a number > 0 (or inf), got {v!r}")
-    return float(v)
-
-
 def _int(label: str, v: Any, minimum: int = 0) -> int:
     return _checked(label, _validate.count, v, minimum)
 
@@ -90,12 +82,6 @@ def _bool(label: str, v: Any) -> bool:
 def _text(label: str, v: Any) -> str:
     if not isinstance(v, str):
         raise UsageError(f"{label}: must be a string, got {v!r}")
-    return v
-
-
-def _one_of(label: str, v: Any, options: Sequence[str]) -> str:
-    if not isinstance(v, str) or v not in options:
-        raise UsageError(f"{label}: must be one of {', '.join(map(repr, options))}; got {v!r}")
     return v
 
 
@@ -325,19 +311,21 @@ _DISPERSIONS = ("mass_dispersion", "inertia_dispersion", "arm_dispersion", "yaw_
 _STDS = ("position_std", "velocity_std", "attitude_std", "rate_std", "force_std", "torque_std")
 
 #: How each setting is checked (the value may come from a flag or a TOML file: types are strict).
+#: The allowed values of names and bounds (presets, plants, layouts, dispersion kinds and limits,
+#: envelope bounds) are the API's own rules: its errors are relabelled with the flag or key.
 _MC_CHECKS: Dict[str, Callable[[str, Any], Any]] = dict(
-    preset=lambda k, v: _one_of(k, v, presets()),
+    preset=_text,
     params=_text,
-    layout=lambda k, v: _one_of(k, v, ("plus", "x")),
+    layout=_text,
     runs=lambda k, v: _int(k, v, 1),
     steps=lambda k, v: _int(k, v, 1),
     dt=_positive,
     seed=lambda k, v: _checked(k, _validate.count, v, 0, 2**64 - 1),
-    plant=lambda k, v: _one_of(k, v, ("nonlinear", "linear")),
-    dispersion_kind=lambda k, v: _one_of(k, v, ("uniform", "normal")),
+    plant=_text,
+    dispersion_kind=_text,
     reference=lambda k, v: _reference4(k, v),
-    max_tilt=_bound,
-    max_position=_bound,
+    max_tilt=lambda k, v: v,  # Envelope checks it (a number > 0, inf allowed)
+    max_position=lambda k, v: v,
     control_every=lambda k, v: _int(k, v, 1),
     keep=lambda k, v: _int(k, v, 0),
     threads=lambda k, v: _int(k, v, 1),
@@ -431,12 +419,14 @@ def cmd_montecarlo(args: argparse.Namespace) -> int:
     plot = None if s["no_plot"] else _output(lab["plot"], s["plot"], s["force"], "image")
     if out and plot and os.path.abspath(out) == os.path.abspath(plot):
         raise UsageError(f"{lab['plot']}: the same file as {lab['out']}")
-    if s["params"]:
-        p = _read_params(lab["params"], s["params"])
-    else:
-        p = QuadParams.preset(s["preset"])
-    if s["layout"]:
-        p = p.replace(layout=s["layout"])
+    try:
+        p = _read_params(lab["params"], s["params"]) if s["params"] else QuadParams.preset(s["preset"])
+        if s["layout"]:
+            p = p.replace(layout=s["layout"])
+    except (ValueError, TypeError) as exc:
+        if isinstance(exc, UsageError):
+            raise
+        raise _relabel(exc, {"preset": lab["preset"], "layout": lab["layout"]}) from None
     std = [s["position_std"]] * 3 + [s["velocity_std"]] * 3 + [s["attitude_std"]] * 3 + [s["rate_std"]] * 3
     names = {
         "dt": lab["dt"], "steps": lab["steps"], "runs": lab["runs"], "seed": lab["seed"], "plant": lab["plant"],

@@ -321,9 +321,10 @@ def closed_loop(
         raise ValueError(f"x0: last axis must have 12 states, got shape {x0a.shape}")
     batch = x0a.ndim == 2
     ref, per_run = _setpoint(reference, steps, x0a.shape[0] if batch else None)
+    carrier = "x0"  # the argument whose batch axis sets the number of runs
     if per_run and not batch:
         x0a = np.broadcast_to(x0a, (ref.shape[0], 12))
-        batch = True
+        batch, carrier = True, "reference"
     fleet = _fleet_size(p_true)
     if not batch and fleet is not None and fleet > 0:
         # one initial state, N vehicles: every vehicle starts from it (like per-run setpoints)
@@ -332,7 +333,7 @@ def closed_loop(
     X0 = np.ascontiguousarray(np.atleast_2d(x0a))
     runs = X0.shape[0]
     if runs == 0:
-        raise ValueError("x0: the batch is empty (0 runs)")
+        raise ValueError(f"{carrier}: the batch is empty (0 runs)")
     table = _fleet(p_true, p, runs)
     if table is not None and not isinstance(p_true, QuadParams):
         batch = True

@@ -18,7 +18,7 @@ from typing import Any, Callable, Dict, Iterator, List, Mapping, Optional, Tuple
 import numpy as np
 
 from . import _core
-from ._validate import as_float_array, as_matrix, choice, count, positive_float, real
+from ._validate import as_float_array, as_matrix, check_output_size, choice, count, positive_float, real
 from ._validate import threads as _threads
 from .control import STATUS, Envelope, default_weights, dlqr, lqr
 from .mc_result import MonteCarloResult
@@ -247,6 +247,8 @@ class MonteCarlo:
             if (w == 1 and a.ndim != 1) or (w > 1 and (a.ndim != 2 or a.shape[1] != w)):
                 want = "(N,)" if w == 1 else f"(N, {w})"
                 raise ValueError(f"samples[{k!r}]: must have shape {want}, got {a.shape}")
+            if a.shape[0] == 0:
+                raise ValueError(f"samples[{k!r}]: the batch is empty (0 runs)")
             bad = np.isnan(a) if k == "max_rotor_force" else ~np.isfinite(a)
             if np.any(bad):
                 raise ValueError(f"samples[{k!r}]: must be finite (max_rotor_force may be inf)")
@@ -330,7 +332,7 @@ class MonteCarlo:
         local and the distributed runners schedule.
         """
         start = count("start", start, 0)
-        count_ = count("count_", count_, 0)
+        count_ = count("count", count_, 0)
         sl = slice(start, start + count_)
         samples = {k: np.ascontiguousarray(v[sl].reshape(-1)) for k, v in self.samples.items()}
         return _core.mc_chunk(
@@ -370,6 +372,9 @@ class MonteCarlo:
         """
         keep = count("keep", keep, 0)
         threads = _threads(threads)
+        check_output_size("keep", min(keep, self.runs), self.steps + 1, 12)
+        if keep_final:  # final, x0 (12 each), params (7) and four more per run
+            check_output_size("runs", self.runs, 35)
         if client is not None:
             from .distributed import run_distributed
 

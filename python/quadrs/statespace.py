@@ -197,7 +197,7 @@ class StateSpace:
             raise ValueError("dt: the system is already discrete")
         dt = positive_float("dt", dt)
         method = choice("method", method, ("zoh", "euler", "tustin"))
-        Ad, Bd, Cd, Dd = _core.discretize(self._A, self._B, self._C, self._D, dt, method)
+        Ad, Bd, Cd, Dd = _step_error(dt, _core.discretize, self._A, self._B, self._C, self._D, dt, method)
         return self._with(Ad, Bd, Cd, Dd, dt)
 
     def to_scipy(self):
@@ -235,9 +235,9 @@ class StateSpace:
         key = (method, dt)
         if key not in self._rk4_cache:
             if method == "rk4":
-                self._rk4_cache[key] = _core.rk4_matrices(self._A, self._B, dt)
+                self._rk4_cache[key] = _step_error(dt, _core.rk4_matrices, self._A, self._B, dt)
             else:
-                Ad, Bd, _, _ = _core.discretize(self._A, self._B, self._C, self._D, dt, "zoh")
+                Ad, Bd, _, _ = _step_error(dt, _core.discretize, self._A, self._B, self._C, self._D, dt, "zoh")
                 self._rk4_cache[key] = (Ad, Bd)
         phi, gam = self._rk4_cache[key]
         return phi, gam, dt
@@ -344,12 +344,24 @@ class StateSpace:
         return x if batch else x[0]
 
 
+def _step_error(dt: float, fn: Any, *args: Any) -> Any:
+    """``fn(*args)`` (a step-matrix computation of the core); its failure for matrices that were
+    checked finite can only come from the step, so the error names ``dt``."""
+    try:
+        out = fn(*args)
+    except ValueError as exc:
+        raise ValueError(f"dt: {dt:g} s is too large for this system ({exc})") from None
+    if not all(np.all(np.isfinite(m)) for m in out):
+        raise ValueError(f"dt: {dt:g} s is too large for this system (the step matrices overflow)")
+    return out
+
+
 def ctrb(A: Any, B: Any) -> np.ndarray:
     """Controllability matrix [B, AB, …, Aⁿ⁻¹B], shape (n, n·m)."""
     A = as_matrix("A", A)
     n = A.shape[0]
-    if A.shape[1] != n:
-        raise ValueError(f"A: must be square, got shape {A.shape}")
+    if A.shape[1] != n or n == 0:
+        raise ValueError(f"A: must be square with n >= 1, got shape {A.shape}")
     B = as_matrix("B", B, (n, None))
     blocks = [B]
     for _ in range(n - 1):
@@ -361,8 +373,8 @@ def obsv(A: Any, C: Any) -> np.ndarray:
     """Observability matrix [C; CA; …; CAⁿ⁻¹], shape (n·p, n)."""
     A = as_matrix("A", A)
     n = A.shape[0]
-    if A.shape[1] != n:
-        raise ValueError(f"A: must be square, got shape {A.shape}")
+    if A.shape[1] != n or n == 0:
+        raise ValueError(f"A: must be square with n >= 1, got shape {A.shape}")
     C = as_matrix("C", C, (None, n))
     return ctrb(A.T, C.T).T
 

@@ -219,7 +219,7 @@ def test_a_bad_params_file_names_the_flag_the_file_and_the_key(no_study, capsys,
     usage_error(capsys, ["montecarlo", *QUICK, "--config", str(cfg), "--out", "", "--no-plot"],
                 f"quadrs montecarlo: error: {cfg}: params: {v}: mass: ")
     v.write_text("mass = = 1\n")
-    usage_error(capsys, ["demo", "--params", str(v)], f"quadrs demo: error: --params: {v}: ")
+    usage_error(capsys, ["demo", "--params", str(v)], f"quadrs demo: error: --params: {v} is not valid TOML")
 
 
 def test_config_switches_take_toml_booleans(capsys, tmp_path, monkeypatch):

@@ -435,6 +435,25 @@ GAPS = [
 ]
 
 
+def test_plots_write_exactly_the_path_given(result, tmp_path):
+    v = qr.validity(F450, [0.1], horizon=0.05)
+    for plot in (result.plot, v.plot):
+        for bad, exc in (("noext", ValueError), (str(tmp_path / "x.dat"), ValueError), (1, TypeError)):
+            with pytest.raises(exc, match=r"^path: "):
+                plot(bad)
+    assert list(tmp_path.iterdir()) == []
+
+
+def test_a_params_file_that_is_not_toml_names_the_path(tmp_path):
+    f = tmp_path / "v.toml"
+    f.write_text("mass = = 1\n")
+    with pytest.raises(ValueError, match=rf"^path: {f} is not valid TOML"):
+        qr.QuadParams.from_toml(f)
+    f.write_text('preset = "f450"\nmass = "1"\n')
+    with pytest.raises(TypeError, match=r"^mass: "):
+        qr.QuadParams.from_toml(f)
+
+
 @pytest.mark.parametrize("name,call,exc,arg", GAPS, ids=[g[0] for g in GAPS])
 def test_validation_gap_is_closed(name, call, exc, arg):
     with pytest.raises(exc, match=rf"^{arg}: "):

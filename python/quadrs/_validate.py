@@ -115,6 +115,21 @@ def path(name: str, value: Any) -> str:
     return p
 
 
+def image_path(name: str, value: Any) -> str:
+    """A path for a plot: :func:`path`, ending in an image type that matplotlib writes (so that
+    the file written is exactly the one named). Without matplotlib only :func:`path` is checked."""
+    p = path(name, value)
+    try:
+        from matplotlib.backend_bases import FigureCanvasBase
+    except ImportError:
+        return p
+    types = sorted(FigureCanvasBase.get_supported_filetypes())
+    if os.path.splitext(p)[1].lower().lstrip(".") not in types:
+        raise ValueError(f"{name}: {p!r} must end in an image type matplotlib writes "
+                         f"({', '.join('.' + t for t in types)})")
+    return p
+
+
 def choice(name: str, value: Any, options: Sequence[str]) -> str:
     """One of ``options``."""
     if not isinstance(value, str) or value not in options:

@@ -85,14 +85,6 @@ def _text(label: str, v: Any) -> str:
     return v
 
 
-def _image_types() -> Optional[Sequence[str]]:
-    try:
-        from matplotlib.backend_bases import FigureCanvasBase
-    except ImportError:
-        return None
-    return sorted(FigureCanvasBase.get_supported_filetypes())
-
-
 def _output(label: str, path: Any, force: bool, kind: str = "file") -> Optional[str]:
     """Check an output path before any work: a string ('' for none), its directory exists and is
     writable, it is not a directory, and it does not exist unless ``force``; ``kind="npz"``: a
@@ -108,11 +100,7 @@ def _output(label: str, path: Any, force: bool, kind: str = "file") -> Optional[
         except (OSError, ValueError, TypeError) as exc:
             raise _relabel(exc, {"path": label}) from None
     elif kind == "image":
-        types = _image_types()
-        ext = os.path.splitext(path)[1].lower().lstrip(".")
-        if types is not None and ext not in types:
-            raise UsageError(f"{label}: {path!r} must end in an image type matplotlib writes "
-                             f"({', '.join('.' + t for t in types)})")
+        _checked(label, _validate.image_path, path)
     directory = os.path.dirname(os.path.abspath(path))
     if not os.path.isdir(directory):
         raise UsageError(f"{label}: the directory {directory} does not exist")
@@ -136,8 +124,11 @@ def _read_params(label: str, path: Any) -> QuadParams:
         return QuadParams.from_toml(path)
     except OSError as exc:
         raise UsageError(f"{label}: cannot read {path}: {exc.strerror or exc}") from None
-    except (ValueError, TypeError) as exc:  # TOMLDecodeError is a ValueError
-        raise UsageError(f"{label}: {path}: {exc}") from None
+    except (ValueError, TypeError) as exc:
+        msg = str(exc)
+        if msg.startswith("path: "):  # the file itself (not TOML)
+            raise UsageError(f"{label}: {msg[len('path: '):]}") from None
+        raise UsageError(f"{label}: {path}: {msg}") from None  # a key of the file
 
 
 def _add_vehicle_args(p: argparse.ArgumentParser) -> None:

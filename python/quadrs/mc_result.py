@@ -135,7 +135,8 @@ class MonteCarloResult:
 
     def plot(self, path: Any) -> Any:
         """Mean ± std bands and min/max envelopes of position and attitude, with the kept runs,
-        written to ``path`` (PNG). Needs matplotlib."""
+        written to ``path`` (PNG, or another image type by its extension). Needs matplotlib."""
+        _validate.image_path("path", path)
         try:
             import matplotlib
 

@@ -147,8 +147,12 @@ class QuadParams:
     @classmethod
     def from_toml(cls, path: Union[str, os.PathLike]) -> "QuadParams":
         """From a TOML file: the fields at top level or in a ``[params]`` table."""
-        with open(_path("path", path), "rb") as f:
-            data = tomllib.load(f)
+        name = _path("path", path)
+        with open(name, "rb") as f:
+            try:
+                data = tomllib.load(f)
+            except tomllib.TOMLDecodeError as exc:
+                raise ValueError(f"path: {name} is not valid TOML ({exc})") from None
         if "params" in data and isinstance(data["params"], dict):
             data = data["params"]
         return cls.from_dict(data)

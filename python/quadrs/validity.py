@@ -277,6 +277,9 @@ class ValidityResult:
 
         Needs matplotlib (``pip install 'quadrs[plot]'``); pyplot's global state is not touched.
         """
+        from ._validate import image_path
+
+        image_path("path", path)
         try:
             from matplotlib.backends.backend_agg import FigureCanvasAgg
             from matplotlib.figure import Figure

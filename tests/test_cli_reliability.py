@@ -117,6 +117,8 @@ def test_demo_and_validity_plots_are_checked_first(no_study, capsys, tmp_path, m
     (["demo", "--max-rotor-force", "0.1"], "quadrs demo: error: --max-rotor-force: 0.1 N per rotor cannot lift"),
     (["model", "--dt", "nan"], "quadrs model: error: --dt: must be finite"),
     (["model", "--dt", "inf"], "quadrs model: error: --dt: must be finite"),
+    (["model", "--dt", "1e300"], "quadrs model: error: --dt: 1e+300 s is too large"),
+    (["montecarlo", "--runs", str(2**63), "--no-progress"], "quadrs montecarlo: error: --runs: must be <= 2**63 - 1"),
     (["validity", "--horizon", "inf"], "quadrs validity: error: --horizon: must be finite"),
     (["validity", "--threshold", "nan"], "quadrs validity: error: --threshold: must be finite"),
     (["validity", "--dt", "5"], "quadrs validity: error: --dt: must be <= horizon"),
@@ -230,6 +232,14 @@ def test_config_switches_take_toml_booleans(capsys, tmp_path, monkeypatch):
     assert main(["montecarlo", "--config", str(cfg)]) == 0
     out = capsys.readouterr().out
     assert out.startswith("quadrs Monte Carlo: 10 runs")  # the table, not JSON
+
+
+def test_sizes_checked_by_the_study_name_the_flag(capsys, tmp_path, monkeypatch):
+    monkeypatch.chdir(tmp_path)
+    usage_error(capsys, ["montecarlo", "--runs", str(2**61), "--steps", "2", "--no-progress", "--out", "",
+                         "--no-plot"], "quadrs montecarlo: error: --runs: ")
+    usage_error(capsys, ["montecarlo", "--runs", "10", "--steps", str(2**60), "--no-progress", "--out", "",
+                         "--no-plot"], "quadrs montecarlo: error: --keep: ")
 
 
 def test_interrupt_is_exit_130_without_traceback(capsys, monkeypatch):

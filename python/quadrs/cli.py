@@ -451,6 +451,9 @@ def cmd_montecarlo(args: argparse.Namespace) -> int:
     try:
         res = mc.run(progress=not s["no_progress"], threads=s["threads"], keep=s["keep"], chunk_runs=s["chunk_runs"],
                      client=client)
+    except (ValueError, TypeError, MemoryError) as exc:  # e.g. sizes checked before the first step
+        names.update(keep=lab["keep"], threads=lab["threads"], chunk_runs=lab["chunk_runs"])
+        raise _relabel(exc, names) from None
     finally:
         if client is not None:
             client.close()

@@ -103,8 +103,8 @@ class MonteCarloResult:
         from . import __version__
 
         target = _check_save_path(path, overwrite)
-        arrays = dict(t=self.t, mean=self.mean, std=self.std, min=self.min, max=self.max, count=self.count,
-                      trajectories=self.trajectories)
+        arrays: Dict[str, Any] = dict(t=self.t, mean=self.mean, std=self.std, min=self.min, max=self.max,
+                                      count=self.count, trajectories=self.trajectories)
         for k in ("final", "status_step", "saturated_steps", "max_tilt"):
             v = getattr(self, k)
             if v is not None:

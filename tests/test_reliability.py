@@ -411,6 +411,8 @@ GAPS = [
      ValueError, "reference"),
     ("empty x0 closed loop", lambda: qr.closed_loop(F450, K0, x0=np.zeros((0, 12)), steps=3), ValueError, "x0"),
     ("empty ctrb", lambda: qr.ctrb(np.zeros((0, 0)), np.zeros((0, 1))), ValueError, "A"),
+    ("empty fleet list", lambda: qr.closed_loop(F450, K0, p_true=[], steps=3), ValueError, "p_true"),
+    ("empty fleet dict", lambda: qr.closed_loop(F450, K0, p_true={"mass": []}, steps=3), ValueError, "p_true"),
     # silent infinities and subnormals
     ("bryson tiny", lambda: qr.bryson([1e-200], [1.0]), ValueError, "max_state"),
     ("bryson huge", lambda: qr.bryson([1.0], [1e200]), ValueError, "max_input"),

@@ -326,6 +326,8 @@ def closed_loop(
         x0a = np.broadcast_to(x0a, (ref.shape[0], 12))
         batch, carrier = True, "reference"
     fleet = _fleet_size(p_true)
+    if fleet == 0:
+        raise ValueError("p_true: the batch is empty (0 vehicles)")
     if not batch and fleet is not None and fleet > 0:
         # one initial state, N vehicles: every vehicle starts from it (like per-run setpoints)
         x0a = np.broadcast_to(x0a, (fleet, 12))

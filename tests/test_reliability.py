@@ -432,6 +432,21 @@ GAPS = [
      "inertia"),
     ("Ix + Iz < Iy", lambda: qr.QuadParams(**{**F450_FIELDS, "inertia": (1e-3, 5e-3, 2e-3)}), ValueError,
      "inertia"),
+    # switches are booleans, names are sequences, long horizons are refused before allocating
+    ("closed_loop full array", lambda: qr.closed_loop(F450, K0, steps=2, full=np.zeros(0)), TypeError, "full"),
+    ("run keep_final string", lambda: qr.MonteCarlo(F450, runs=4, steps=2).run(keep_final="no"), TypeError,
+     "keep_final"),
+    ("run progress array", lambda: qr.MonteCarlo(F450, runs=4, steps=2).run(progress=np.ones(2)), TypeError,
+     "progress"),
+    ("LQR discrete string", lambda: qr.LQR(discrete="yes"), TypeError, "discrete"),
+    ("return_status number", lambda: NL.propagate(np.zeros(4), dt=0.01, steps=2, return_status=2), TypeError,
+     "return_status"),
+    ("states a number", lambda: qr.StateSpace(np.eye(1), np.ones((1, 1)), states=5), TypeError, "states"),
+    ("states a string", lambda: qr.StateSpace(np.eye(2), np.ones((2, 1)), states="ab"), TypeError, "states"),
+    ("p_true a number", lambda: qr.closed_loop(F450, K0, steps=2, p_true=1.0), TypeError, "p_true"),
+    ("validity horizon huge", lambda: qr.validity(F450, [0.1], horizon=1e308), ValueError, "horizon"),
+    ("validity dt tiny", lambda: qr.validity(F450, [0.1], horizon=1.0, dt=1e-310), ValueError, "horizon"),
+    ("validity horizon 2**64", lambda: qr.validity(F450, [0.1], horizon=2**64), ValueError, "horizon"),
     # paths are paths, never file descriptors
     ("params from fd 1", lambda: qr.QuadParams.from_toml(1), TypeError, "path"),
 ]

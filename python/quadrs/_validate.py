@@ -130,6 +130,13 @@ def image_path(name: str, value: Any) -> str:
     return p
 
 
+def flag(name: str, value: Any) -> bool:
+    """A switch: True or False (a NumPy bool too); not an array, a number or a string."""
+    if not isinstance(value, (bool, np.bool_)):
+        raise TypeError(f"{name}: must be True or False, got {value!r}")
+    return bool(value)
+
+
 def choice(name: str, value: Any, options: Sequence[str]) -> str:
     """One of ``options``."""
     if not isinstance(value, str) or value not in options:

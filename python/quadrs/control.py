@@ -17,7 +17,7 @@ from typing import Any, Optional, Sequence, Tuple, Union
 import numpy as np
 
 from . import _core
-from ._validate import as_float_array, as_matrix, check_output_size, choice, count, positive_float, real
+from ._validate import as_float_array, as_matrix, check_output_size, choice, count, flag, positive_float, real
 from ._validate import threads as _threads
 from .params import QuadParams
 from .statespace import StateSpace, model_6dof
@@ -220,6 +220,9 @@ def _fleet_size(p_true: Any) -> Optional[int]:
     cannot tell (then :func:`_fleet` reports the problem)."""
     if p_true is None or isinstance(p_true, QuadParams):
         return None
+    if isinstance(p_true, (str, bytes)) or not hasattr(p_true, "__iter__"):
+        raise TypeError(f"p_true: must be a QuadParams, a list of QuadParams or a dict of per-run arrays, "
+                        f"got {type(p_true).__name__}")
     if isinstance(p_true, dict):
         sizes = {np.size(v) // _FLEET_WIDTH[k] for k, v in p_true.items() if k in _FLEET_WIDTH}
         return sizes.pop() if len(sizes) == 1 else None
@@ -313,6 +316,7 @@ def closed_loop(
     dt = positive_float("dt", dt)
     steps = count("steps", steps, 0)
     control_every = count("control_every", control_every, 1)
+    full = flag("full", full)
     env = Envelope() if envelope is None else envelope
     if not isinstance(env, Envelope):
         raise TypeError(f"envelope: must be an Envelope, got {type(envelope).__name__}")

@@ -18,7 +18,7 @@ from typing import Any, Callable, Dict, Iterator, List, Mapping, Optional, Tuple
 import numpy as np
 
 from . import _core
-from ._validate import as_float_array, as_matrix, check_output_size, choice, count, positive_float, real
+from ._validate import as_float_array, as_matrix, check_output_size, choice, count, flag, positive_float, real
 from ._validate import threads as _threads
 from .control import STATUS, Envelope, default_weights, dlqr, lqr
 from .mc_result import MonteCarloResult
@@ -114,6 +114,7 @@ class LQR:
     discrete: bool = True
 
     def __post_init__(self) -> None:
+        object.__setattr__(self, "discrete", flag("discrete", self.discrete))
         for name in ("Q", "R"):  # keep read-only copies: editing the caller's array changes nothing here
             v = getattr(self, name)
             if v is not None:
@@ -372,6 +373,7 @@ class MonteCarlo:
         """
         keep = count("keep", keep, 0)
         threads = _threads(threads)
+        progress, keep_final = flag("progress", progress), flag("keep_final", keep_final)
         check_output_size("keep", min(keep, self.runs), self.steps + 1, 12)
         if keep_final:  # final, x0 (12 each), params (7) and four more per run
             check_output_size("runs", self.runs, 35)

@@ -22,7 +22,7 @@ from typing import Any, Optional, Tuple
 import numpy as np
 
 from . import _core
-from ._validate import as_float_array, check_output_size, choice, count, positive_float
+from ._validate import as_float_array, check_output_size, choice, count, flag, positive_float
 from ._validate import threads as _threads
 from .params import QuadParams
 from .statespace import DELTA_ROTOR_INPUTS, OUTPUTS_6DOF, STATES_6DOF, StateSpace
@@ -180,6 +180,7 @@ class NonlinearQuad:
         ``(x, status, status_step, saturated_steps)`` instead.
         """
         x0a, Fa, dt, T, batch, runs = self._prepare(F, x0, dt, method, steps)
+        return_status = flag("return_status", return_status)
         out = _core.nl_propagate(self.p, x0a, Fa, dt, T, self.inputs == "wrench", False, _threads(threads))
         x = out["x"] if batch else out["x"][0]
         if return_status:

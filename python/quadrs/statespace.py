@@ -74,6 +74,8 @@ class Trajectory:
 def _names(name: str, given: Optional[Sequence[str]], size: int, prefix: str) -> Tuple[str, ...]:
     if given is None:
         return tuple(f"{prefix}{i}" for i in range(size))
+    if isinstance(given, (str, bytes)) or not hasattr(given, "__iter__"):
+        raise TypeError(f"{name}: must be a sequence of {size} names, got {given!r}")
     names = tuple(str(s) for s in given)
     if len(names) != size:
         raise ValueError(f"{name}: expected {size} names, got {len(names)}")

@@ -37,7 +37,7 @@ from typing import Any, Dict, Optional
 
 import numpy as np
 
-from ._validate import choice, positive_float
+from ._validate import MAX_COUNT, check_output_size, choice, positive_float
 from .params import QuadParams
 
 __all__ = ["ValidityResult", "validity", "configure_parser", "main", "DEFAULT_AMPLITUDES", "PAPER_LIMIT"]
@@ -406,8 +406,12 @@ def validity(p: QuadParams, amplitudes: Any = None, mode: str = "tilt", horizon:
     if dt > horizon:
         raise ValueError(f"dt: must be <= horizon ({horizon:g} s), got {dt:g}")
     threshold = positive_float("threshold", threshold)
-    steps = max(1, int(round(horizon / dt)))
+    ratio = horizon / dt
+    if not ratio <= MAX_COUNT:
+        raise ValueError(f"horizon: {horizon:g} s is too many steps of dt = {dt:g} s")
+    steps = max(1, int(round(ratio)))
     N = amps.size
+    check_output_size("horizon", 2 * N, steps + 1, 12)  # the linear and nonlinear trajectories
     angle_idx = {"pitch": [7], "roll": [6], "both": [6, 7]}[axis]
 
     x0 = np.zeros((N, 12))

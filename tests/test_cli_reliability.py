@@ -127,6 +127,8 @@ def test_demo_and_validity_plots_are_checked_first(no_study, capsys, tmp_path, m
     (["montecarlo", *QUICK, "--workers", "0"], "quadrs montecarlo: error: --workers: must be >= 1"),
     (["montecarlo", *QUICK, "--scheduler", "tcp://127.0.0.1:1", "--workers", "2"],
      "quadrs montecarlo: error: --workers: give either a scheduler"),
+    (["montecarlo", *QUICK, "--scheduler", "not-an-address"], "quadrs montecarlo: error: --scheduler: cannot start"),
+    (["montecarlo", *QUICK, "--dt", "1e23"], "quadrs montecarlo: error: --dt: the LQR design"),
     (["montecarlo", *QUICK, "--threads", str(2**64)], "quadrs montecarlo: error: --threads: must be <= 2**63 - 1"),
     (["montecarlo", *QUICK, "--dt", "nan"], "quadrs montecarlo: error: --dt: must be finite"),
     (["montecarlo", *QUICK, "--dt", "inf"], "quadrs montecarlo: error: --dt: must be finite"),

@@ -395,6 +395,7 @@ GAPS = [
     ("dt too large for rk4", lambda: qr.model_6dof(F450).simulate(None, np.zeros(12), dt=1e300, steps=2),
      ValueError, "dt"),
     ("mc dt too large", lambda: qr.MonteCarlo(F450, runs=4, dt=1e300), ValueError, "dt"),
+    ("mc LQR design fails", lambda: qr.MonteCarlo(F450, runs=4, dt=1e23), ValueError, "controller"),
     ("mc steps 2**64", lambda: qr.MonteCarlo(F450, runs=4, steps=2**64), ValueError, "steps"),
     ("mc keep 2**64", lambda: qr.MonteCarlo(F450, runs=4, steps=2).run(keep=2**64), ValueError, "keep"),
     ("nl steps 2**64", lambda: NL.propagate(np.zeros(4), dt=0.01, steps=2**64), ValueError, "steps"),

@@ -426,7 +426,7 @@ def cmd_montecarlo(args: argparse.Namespace) -> int:
         "dispersion.arm": lab["arm_dispersion"], "dispersion.yaw_coeff": lab["yaw_dispersion"],
         "dispersion.max_rotor_force": lab["max_force_dispersion"], "max_tilt": lab["max_tilt"],
         "max_position": lab["max_position"], "disturbance.force_std": lab["force_std"],
-        "disturbance.torque_std": lab["torque_std"],
+        "disturbance.torque_std": lab["torque_std"], "controller": lab["dt"],
     }
     try:
         mc = MonteCarlo(
@@ -446,7 +446,11 @@ def cmd_montecarlo(args: argparse.Namespace) -> int:
     if s["scheduler"] is not None or s["workers"] is not None:
         from .distributed import make_client
 
-        client, cluster = make_client(scheduler=s["scheduler"], workers=s["workers"])
+        where = lab["scheduler"] if s["scheduler"] is not None else lab["workers"]
+        try:
+            client, cluster = make_client(scheduler=s["scheduler"], workers=s["workers"])
+        except (ValueError, TypeError, OSError) as exc:  # OSError: also a scheduler that does not answer
+            raise UsageError(f"{where}: cannot start or reach the Dask cluster ({exc})") from None
     t0 = time.perf_counter()
     try:
         res = mc.run(progress=not s["no_progress"], threads=s["threads"], keep=s["keep"], chunk_runs=s["chunk_runs"],

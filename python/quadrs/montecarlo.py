@@ -127,9 +127,15 @@ class LQR:
         Q = Qd if self.Q is None else as_matrix("Q", self.Q, (12, 12))
         R = Rd if self.R is None else as_matrix("R", self.R, (4, 4))
         s6 = model_6dof(p)
-        if self.discrete:
-            return dlqr(s6.discretize(period), Q, R)[0]
-        return lqr(s6, Q, R)[0]
+        try:
+            if self.discrete:
+                return dlqr(s6.discretize(period), Q, R)[0]
+            return lqr(s6, Q, R)[0]
+        except ValueError as exc:  # the design's own matrices are not the caller's arguments
+            if str(exc).startswith("dt: "):  # a control period too long to discretize
+                raise
+            raise ValueError(f"controller: the LQR design on the nominal vehicle at the control period "
+                             f"{period:g} s failed ({exc})") from None
 
 
 def _reference(reference: Any, steps: int) -> np.ndarray:

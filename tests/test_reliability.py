@@ -107,6 +107,13 @@ def test_save_writes_exactly_the_path_and_returns_it(result, tmp_path):
     assert_same(qr.MonteCarloResult.load(str(path)), result)
 
 
+def test_load_reads_a_result_under_any_name(result, tmp_path):
+    path = tmp_path / "res.npz"
+    result.save(path)
+    os.replace(path, tmp_path / "res.dat")  # renamed by hand: still the same result
+    assert_same(qr.MonteCarloResult.load(tmp_path / "res.dat"), result)
+
+
 def test_save_refuses_to_overwrite_unless_asked(result, tmp_path):
     path = tmp_path / "res.npz"
     path.write_bytes(b"precious")

@@ -449,7 +449,7 @@ def cmd_montecarlo(args: argparse.Namespace) -> int:
         where = lab["scheduler"] if s["scheduler"] is not None else lab["workers"]
         try:
             client, cluster = make_client(scheduler=s["scheduler"], workers=s["workers"])
-        except (ValueError, TypeError, OSError) as exc:  # OSError: also a scheduler that does not answer
+        except (ValueError, TypeError, OSError, RuntimeError) as exc:  # OSError: a scheduler that does not answer
             raise UsageError(f"{where}: cannot start or reach the Dask cluster ({exc})") from None
     t0 = time.perf_counter()
     try:

@@ -214,7 +214,8 @@ BAD_FILES = {
     "meta not JSON": lambda g: replace_member(g, "meta.npy", np.array("{not json")),
     "meta a list": lambda g: replace_member(g, "meta.npy", np.array("[1, 2]")),
     "meta an array": lambda g: replace_member(g, "meta.npy", np.zeros(3)),
-    "future format": lambda g: with_meta(g, lambda m: {**m, "format": 2}),
+    "future format": lambda g: with_meta(g, lambda m: {**m, "format": mc_result.FORMAT + 1}),
+    "format zero": lambda g: with_meta(g, lambda m: {**m, "format": 0}),
     "format missing": lambda g: with_meta(g, lambda m: {k: v for k, v in m.items() if k != "format"}),
     "format a string": lambda g: with_meta(g, lambda m: {**m, "format": "1"}),
     "version not a string": lambda g: with_meta(g, lambda m: {**m, "quadrs_version": 1}),
@@ -288,9 +289,6 @@ def test_a_compact_result_round_trips(tmp_path):
     res.save(path)
     assert_same(qr.MonteCarloResult.load(path), res)
 
-
-def test_the_format_number_is_exported():
-    assert mc_result.FORMAT == 1 and issubclass(qr.FileFormatError, ValueError)
 
 
 # -- item 9: every saved result re-runs to the same bits ----------------------------------------

@@ -98,7 +98,8 @@ class MonteCarloResult:
         back) and is written exactly. An existing file is refused (``FileExistsError``) unless
         ``overwrite=True``. The save is atomic: the archive is written to a temporary file in
         the same directory, flushed to disk (fsync), then renamed over ``path``, so an
-        interrupted save leaves any earlier file at ``path`` whole.
+        interrupted save leaves any earlier file at ``path`` whole (a process killed during the
+        write may leave its hidden ``.NAME.*.tmp`` file beside it).
         """
         from . import __version__
 

@@ -224,6 +224,16 @@ BAD_FILES = {
                                                                               if k != "runs"}}),
     "runs a string": lambda g: with_meta(g, lambda m: {**m, "config": {**m["config"], "runs": "40"}}),
     "runs disagree": lambda g: with_meta(g, lambda m: {**m, "config": {**m["config"], "runs": 41}}),
+    "dispersion a list": lambda g: with_meta(g, lambda m: {**m, "config": {**m["config"], "dispersion": []}}),
+    "dispersion without kind": lambda g: with_meta(g, lambda m: {**m, "config": {
+        **m["config"], "dispersion": {k: v for k, v in m["config"]["dispersion"].items() if k != "kind"}}}),
+    "K of the wrong shape": lambda g: with_meta(g, lambda m: {**m, "config": {**m["config"], "K": [[0.0] * 12]}}),
+    "reference of other steps": lambda g: with_meta(g, lambda m: {**m, "config": {
+        **m["config"], "reference": [[0.0] * 12] * 3}}),
+    "initial std short": lambda g: with_meta(g, lambda m: {**m, "config": {
+        **m["config"], "initial": {"mean": [0.0] * 12, "std": [0.1]}}}),
+    "plant a number": lambda g: with_meta(g, lambda m: {**m, "config": {**m["config"], "plant": 1}}),
+    "seed a float": lambda g: with_meta(g, lambda m: {**m, "config": {**m["config"], "seed": 3.0}}),
     "huge declared shape": lambda g: rewrite(g, lambda n, d: huge_header((10**12,)) if n == "t.npy" else d),
     "huge declared final": lambda g: rewrite(g, lambda n, d: huge_header((2**40, 12)) if n == "final.npy" else d),
 }

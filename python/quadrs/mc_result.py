@@ -361,7 +361,45 @@ def _read_meta(z: zipfile.ZipFile, infos: Dict[str, zipfile.ZipInfo],
     given = cfg["samples"]
     if not isinstance(given, list) or not all(isinstance(k, str) for k in given):
         raise bad(f"'meta.config.samples' must be a list of names, got {given!r}")
+    _check_config(cfg, bad)
     return meta
+
+
+def _is_number(v: Any) -> bool:
+    return not isinstance(v, bool) and isinstance(v, (int, float))
+
+
+def _check_config(cfg: Dict[str, Any], bad: Callable[[str], FileFormatError]) -> None:
+    """The configuration's structure and types (what summary, plot and from_result read). Its
+    values are not judged by today's rules, so a result of an older quadrs still loads."""
+    def table(key: str, fields: Tuple[str, ...], kinds: Callable[[str, Any], bool]) -> None:
+        v = cfg[key]
+        if not isinstance(v, dict) or any(f not in v or not kinds(f, v[f]) for f in fields):
+            raise bad(f"'meta.config.{key}' must be an object with {list(fields)}, got {v!r}")
+
+    def rows(key: str, width: int, counts: Tuple[int, ...]) -> None:
+        v = cfg[key]
+        ok = isinstance(v, list) and len(v) in counts and all(
+            isinstance(r, list) and len(r) == width and all(_is_number(x) for x in r) for r in v)
+        if not ok:
+            raise bad(f"'meta.config.{key}' must be {' or '.join(map(str, counts))} rows of {width} numbers")
+
+    number = lambda f, v: _is_number(v)  # noqa: E731
+    for key in ("params", "dispersion", "initial", "disturbance", "envelope"):
+        if not isinstance(cfg[key], dict):
+            raise bad(f"'meta.config.{key}' must be an object, got {cfg[key]!r}")
+    if not isinstance(cfg["plant"], str):
+        raise bad(f"'meta.config.plant' must be a name, got {cfg['plant']!r}")
+    for key in ("seed", "control_every"):
+        if isinstance(cfg[key], bool) or not isinstance(cfg[key], int):
+            raise bad(f"'meta.config.{key}' must be an integer, got {cfg[key]!r}")
+    rows("K", 12, (4,))
+    rows("reference", 12, (1, cfg["steps"]))
+    table("dispersion", ("mass", "inertia", "arm", "yaw_coeff", "max_rotor_force", "kind"),
+          lambda f, v: isinstance(v, str) if f == "kind" else _is_number(v))
+    table("initial", ("mean", "std"), lambda f, v: isinstance(v, list) and len(v) == 12 and all(map(_is_number, v)))
+    table("disturbance", ("force_std", "torque_std"), number)
+    table("envelope", ("max_tilt", "max_position"), number)
 
 
 def _read_arrays(z: zipfile.ZipFile, infos: Dict[str, zipfile.ZipInfo], meta: Dict[str, Any],

@@ -10,7 +10,6 @@ order, so they are bit-identical for any thread count and chunking.
 from __future__ import annotations
 
 import dataclasses
-import json
 import math
 import time
 from typing import Any, Dict, Iterator, List, Mapping, Optional, Tuple, Union
@@ -19,9 +18,10 @@ import numpy as np
 
 from . import _core
 from ._core import CancelToken
-from ._validate import as_float_array, as_matrix, choice, count, positive_float, real
+from ._validate import as_float_array, as_matrix, check_output_size, choice, count, flag, positive_float, real
 from ._validate import threads as _threads
 from .control import STATUS, Envelope, default_weights, dlqr, lqr
+from .mc_result import MonteCarloResult
 from .params import QuadParams
 from .statespace import model_6dof
 
@@ -113,14 +113,29 @@ class LQR:
     R: Any = None
     discrete: bool = True
 
+    def __post_init__(self) -> None:
+        object.__setattr__(self, "discrete", flag("discrete", self.discrete))
+        for name in ("Q", "R"):  # keep read-only copies: editing the caller's array changes nothing here
+            v = getattr(self, name)
+            if v is not None:
+                v = as_matrix(name, v).copy()
+                v.setflags(write=False)
+                object.__setattr__(self, name, v)
+
     def gain(self, p: QuadParams, period: float) -> np.ndarray:
         Qd, Rd = default_weights(p)
         Q = Qd if self.Q is None else as_matrix("Q", self.Q, (12, 12))
         R = Rd if self.R is None else as_matrix("R", self.R, (4, 4))
         s6 = model_6dof(p)
-        if self.discrete:
-            return dlqr(s6.discretize(period), Q, R)[0]
-        return lqr(s6, Q, R)[0]
+        try:
+            if self.discrete:
+                return dlqr(s6.discretize(period), Q, R)[0]
+            return lqr(s6, Q, R)[0]
+        except ValueError as exc:  # the design's own matrices are not the caller's arguments
+            if str(exc).startswith("dt: "):  # a control period too long to discretize
+                raise
+            raise ValueError(f"controller: the LQR design on the nominal vehicle at the control period "
+                             f"{period:g} s failed ({exc})") from None
 
 
 def _reference(reference: Any, steps: int) -> np.ndarray:
@@ -134,7 +149,7 @@ def _reference(reference: Any, steps: int) -> np.ndarray:
         r = full
     if r.ndim == 2 and r.shape[0] != steps:
         raise ValueError(f"reference: a series must have T = {steps} rows, got {r.shape[0]}")
-    return np.ascontiguousarray(r.reshape(1, 12) if r.ndim == 1 else r)
+    return np.array(r.reshape(1, 12) if r.ndim == 1 else r, order="C", copy=True)  # a copy: we keep it
 
 
 class MonteCarlo:
@@ -218,7 +233,7 @@ class MonteCarlo:
         if isinstance(controller, LQR):
             self.K = controller.gain(params, self.dt * self.control_every)
         else:
-            self.K = as_matrix("controller", controller, (4, 12))
+            self.K = as_matrix("controller", controller, (4, 12)).copy()  # a copy: we keep it
 
     @staticmethod
     def _check_samples(samples: Optional[Mapping[str, Any]], runs: Optional[int]) -> Dict[str, np.ndarray]:
@@ -234,10 +249,13 @@ class MonteCarlo:
             a = np.asarray(v)
             if a.dtype.kind not in "biuf":
                 raise TypeError(f"samples[{k!r}]: must be real numbers, got dtype {a.dtype}")
-            a = np.ascontiguousarray(a, dtype=np.float64)
+            a = np.array(a, dtype=np.float64, order="C", copy=True)  # a copy: editing the caller's array later
+            a.setflags(write=False)  # changes nothing; read-only, as results share it
             if (w == 1 and a.ndim != 1) or (w > 1 and (a.ndim != 2 or a.shape[1] != w)):
                 want = "(N,)" if w == 1 else f"(N, {w})"
                 raise ValueError(f"samples[{k!r}]: must have shape {want}, got {a.shape}")
+            if a.shape[0] == 0:
+                raise ValueError(f"samples[{k!r}]: the batch is empty (0 runs)")
             bad = np.isnan(a) if k == "max_rotor_force" else ~np.isfinite(a)
             if np.any(bad):
                 raise ValueError(f"samples[{k!r}]: must be finite (max_rotor_force may be inf)")
@@ -295,8 +313,20 @@ class MonteCarlo:
 
     @classmethod
     def from_result(cls, res: "MonteCarloResult") -> "MonteCarlo":
-        """The study that produced ``res`` (same seed, same samples): re-running it gives the same result."""
-        given = {k: res.samples[k] for k in res.config.get("samples", [])}
+        """The study that produced ``res`` (same seed, same samples): re-running it gives the same result.
+
+        A study given explicit ``samples=`` needs them: every result of this version keeps them
+        (also with ``keep_final=False``); a result without them (written by an older quadrs with
+        ``keep_final=False``) cannot be re-run, and ValueError says so.
+        """
+        if not isinstance(res, MonteCarloResult):
+            raise TypeError(f"res: must be a quadrs.MonteCarloResult, got {type(res).__name__}")
+        names = list(res.config.get("samples", []))
+        lost = [k for k in names if k not in res.samples]
+        if lost:
+            raise ValueError(f"res: the study was given explicit samples {lost} and the result does not hold them "
+                             "(run with keep_final=False by an older quadrs), so it cannot be re-run")
+        given = {k: res.samples[k] for k in names}
         return cls.from_config(res.config, given)
 
     # -- running ------------------------------------------------------------------------------
@@ -310,6 +340,8 @@ class MonteCarlo:
         local and the distributed runners schedule. Ctrl-C, or ``cancel.cancel()`` from another
         thread, stops it with KeyboardInterrupt within a fraction of a second.
         """
+        start = count("start", start, 0)
+        count_ = count("count", count_, 0)
         sl = slice(start, start + count_)
         samples = {k: np.ascontiguousarray(v[sl].reshape(-1)) for k, v in self.samples.items()}
         return _core.mc_chunk(
@@ -354,6 +386,10 @@ class MonteCarlo:
             raise TypeError(f"cancel: must be a quadrs.CancelToken, got {type(cancel).__name__}")
         keep = count("keep", keep, 0)
         threads = _threads(threads)
+        progress, keep_final = flag("progress", progress), flag("keep_final", keep_final)
+        check_output_size("keep", min(keep, self.runs), self.steps + 1, 12)
+        if keep_final:  # final, x0 (12 each), params (7) and four more per run
+            check_output_size("runs", self.runs, 35)
         if client is not None:
             from .distributed import run_distributed
 
@@ -489,7 +525,9 @@ class _Accumulator:
             final_position_error_max=self.final_err_max,
             active_at_end=int(last),
         )
-        samples = {}
+        # Without the per-run arrays the result still keeps the explicit samples the study was
+        # given (read-only, shared with the study): from_result needs them to re-run it.
+        samples = dict(study.samples)
         if self.keep_final:
             samples = dict(
                 mass=self.params[:, 0], inertia=self.params[:, 1:4], arm=self.params[:, 4],
@@ -529,137 +567,3 @@ def _settled(final: np.ndarray, ref: np.ndarray) -> np.ndarray:
         & (np.linalg.norm(final[:, 3:6], axis=1) < SETTLE_SPEED)
         & (np.max(np.abs(final[:, 6:8]), axis=1) < SETTLE_TILT)
     )
-
-
-@dataclasses.dataclass
-class MonteCarloResult:
-    """The result of :meth:`MonteCarlo.run`.
-
-    Attributes
-    ----------
-    config : dict — the study (so that :meth:`MonteCarlo.from_result` re-runs it).
-    t : (T+1,) — times.
-    mean, std, min, max : (T+1, 12) — over the runs still flying at each step (std: ddof = 0).
-    count : (T+1,) — runs still flying (not diverged) at each step.
-    final : (N, 12) or None — final states (a stopped run: its frozen state).
-    trajectories : (keep, T+1, 12) — the first ``keep`` runs in full.
-    samples : dict — per-run values used: mass (N,), inertia (N, 3), arm, yaw_coeff,
-        max_rotor_force (inf: none), x0 (N, 12).
-    status : (N,) str — "ok", "diverged", "singular", "nonfinite"; status_step (N,) — when.
-    saturated_steps : (N,) — steps with a rotor clipped; max_tilt (N,) — largest |φ|, |θ|.
-    metrics : dict — settled fraction, diverged counts, max tilt, saturation fraction, …
-    """
-
-    config: Dict[str, Any]
-    t: np.ndarray
-    mean: np.ndarray
-    std: np.ndarray
-    min: np.ndarray
-    max: np.ndarray
-    count: np.ndarray
-    final: Optional[np.ndarray]
-    trajectories: np.ndarray
-    samples: Dict[str, np.ndarray]
-    status: Optional[np.ndarray]
-    status_step: Optional[np.ndarray]
-    saturated_steps: Optional[np.ndarray]
-    max_tilt: Optional[np.ndarray]
-    metrics: Dict[str, Any]
-
-    def summary(self) -> str:
-        """A readable table of the study and its metrics."""
-        c, m = self.config, self.metrics
-        d = c["dispersion"]
-        lines = [
-            f"quadrs Monte Carlo: {m['runs']:,} runs x {m['steps']:,} steps (dt = {c['dt']:g} s, "
-            f"{m['steps'] * c['dt']:g} s), {c['plant']} plant, seed {c['seed']}",
-            f"  dispersion ({d['kind']}): mass {d['mass']:g}, inertia {d['inertia']:g}, arm {d['arm']:g}, "
-            f"yaw_coeff {d['yaw_coeff']:g}, max_rotor_force {d['max_rotor_force']:g}",
-            "",
-            f"  {'metric':<34}{'value':>14}",
-            f"  {'settled (|e_pos| < 0.1 m, still)':<34}{m['settled_fraction'] * 100:>13.2f}%",
-            f"  {'diverged (left the envelope)':<34}{m['diverged']:>14,}",
-            f"  {'singular / non-finite':<34}{m['singular']:>7,} / {m['nonfinite']:<5,}",
-            f"  {'max tilt over all runs [rad]':<34}{m['max_tilt']:>14.4f}",
-            f"  {'runs with rotor saturation':<34}{m['saturated_runs']:>14,}",
-            f"  {'saturated run-steps':<34}{m['saturation_fraction'] * 100:>13.3f}%",
-            f"  {'final position RMS error [m]':<34}{m['final_position_rms']:>14.4g}",
-            f"  {'worst final position error [m]':<34}{m['final_position_error_max']:>14.4g}",
-            "",
-            f"  {'state':<10}{'final mean':>13}{'final std':>13}{'min':>13}{'max':>13}",
-        ]
-        names = ("x", "y", "z", "vx", "vy", "vz", "phi", "theta", "psi", "p", "q", "r")
-        for j, nm in enumerate(names):
-            lines.append(f"  {nm:<10}{self.mean[-1, j]:>13.4g}{self.std[-1, j]:>13.4g}{self.min[-1, j]:>13.4g}"
-                         f"{self.max[-1, j]:>13.4g}")
-        return "\n".join(lines)
-
-    # -- files ------------------------------------------------------------------------------
-
-    def save(self, path: Any) -> None:
-        """Write an ``.npz`` (no pickles) with every array, the configuration and the version."""
-        from . import __version__
-
-        arrays = dict(t=self.t, mean=self.mean, std=self.std, min=self.min, max=self.max, count=self.count,
-                      trajectories=self.trajectories)
-        for k in ("final", "status_step", "saturated_steps", "max_tilt"):
-            v = getattr(self, k)
-            if v is not None:
-                arrays[k] = v
-        if self.status is not None:
-            arrays["status"] = self.status.astype("U9")
-        for k, v in self.samples.items():
-            arrays[f"samples__{k}"] = v
-        meta = dict(config=self.config, metrics=self.metrics, quadrs_version=__version__, format=1)
-        arrays["meta"] = np.array(json.dumps(meta))
-        np.savez_compressed(path, **arrays)
-
-    @classmethod
-    def load(cls, path: Any) -> "MonteCarloResult":
-        """Read a file written by :meth:`save` (``allow_pickle=False``: a file cannot run code)."""
-        with np.load(path, allow_pickle=False) as z:
-            if "meta" not in z.files:
-                raise ValueError(f"path: {path} is not a quadrs Monte Carlo result (no 'meta')")
-            meta = json.loads(str(z["meta"]))
-            get = lambda k: z[k] if k in z.files else None  # noqa: E731
-            samples = {k[len("samples__"):]: z[k] for k in z.files if k.startswith("samples__")}
-            return cls(
-                config=meta["config"], t=z["t"], mean=z["mean"], std=z["std"], min=z["min"], max=z["max"],
-                count=z["count"], final=get("final"), trajectories=z["trajectories"], samples=samples,
-                status=get("status"), status_step=get("status_step"), saturated_steps=get("saturated_steps"),
-                max_tilt=get("max_tilt"), metrics=meta["metrics"],
-            )
-
-    def plot(self, path: Any) -> Any:
-        """Mean ± std bands and min/max envelopes of position and attitude, with the kept runs,
-        written to ``path`` (PNG). Needs matplotlib."""
-        try:
-            import matplotlib
-
-            matplotlib.use("Agg")
-            import matplotlib.pyplot as plt
-        except ImportError as exc:  # pragma: no cover - depends on the environment
-            raise ImportError("plot needs matplotlib: pip install 'quadrs[plot]'") from exc
-        names = [("x", 0, "m"), ("y", 1, "m"), ("z (down)", 2, "m"), ("roll φ", 6, "rad"), ("pitch θ", 7, "rad"),
-                 ("yaw ψ", 8, "rad")]
-        fig, axes = plt.subplots(2, 3, figsize=(13, 6.5), sharex=True)
-        for ax, (label, j, unit) in zip(axes.ravel(), names):
-            ax.fill_between(self.t, self.min[:, j], self.max[:, j], color="tab:blue", alpha=0.12, label="min/max")
-            ax.fill_between(self.t, self.mean[:, j] - self.std[:, j], self.mean[:, j] + self.std[:, j],
-                            color="tab:blue", alpha=0.3, label="mean ± std")
-            for tr in self.trajectories:
-                ax.plot(self.t, tr[:, j], color="0.35", lw=0.5, alpha=0.6)
-            ax.plot(self.t, self.mean[:, j], color="tab:blue", lw=1.5, label="mean")
-            ax.set_title(label)
-            ax.set_ylabel(unit)
-            ax.grid(alpha=0.3)
-        for ax in axes[-1]:
-            ax.set_xlabel("t [s]")
-        axes[0, 0].legend(loc="best", fontsize=8)
-        m = self.metrics
-        fig.suptitle(f"quadrs Monte Carlo: {m['runs']:,} runs, {self.config['plant']} plant; "
-                     f"settled {m['settled_fraction'] * 100:.1f}%, diverged {m['diverged']}")
-        fig.tight_layout()
-        fig.savefig(path, dpi=110)
-        plt.close(fig)
-        return path

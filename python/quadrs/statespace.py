@@ -74,6 +74,8 @@ class Trajectory:
 def _names(name: str, given: Optional[Sequence[str]], size: int, prefix: str) -> Tuple[str, ...]:
     if given is None:
         return tuple(f"{prefix}{i}" for i in range(size))
+    if isinstance(given, (str, bytes)) or not hasattr(given, "__iter__"):
+        raise TypeError(f"{name}: must be a sequence of {size} names, got {given!r}")
     names = tuple(str(s) for s in given)
     if len(names) != size:
         raise ValueError(f"{name}: expected {size} names, got {len(names)}")
@@ -129,6 +131,9 @@ class StateSpace:
             raise ValueError(f"D: must have shape ({p}, {m}), got {D.shape}")
         if dt is not None:
             dt = positive_float("dt", dt)
+        # Keep read-only copies: the caller's arrays are neither changed (flags included) nor
+        # shared, so editing them later does not change the system.
+        A, B, C, D = (np.array(mat, copy=True) for mat in (A, B, C, D))
         for mat in (A, B, C, D):
             mat.setflags(write=False)
         self._A, self._B, self._C, self._D, self._dt = A, B, C, D, dt
@@ -194,7 +199,7 @@ class StateSpace:
             raise ValueError("dt: the system is already discrete")
         dt = positive_float("dt", dt)
         method = choice("method", method, ("zoh", "euler", "tustin"))
-        Ad, Bd, Cd, Dd = _core.discretize(self._A, self._B, self._C, self._D, dt, method)
+        Ad, Bd, Cd, Dd = _step_error(dt, _core.discretize, self._A, self._B, self._C, self._D, dt, method)
         return self._with(Ad, Bd, Cd, Dd, dt)
 
     def to_scipy(self):
@@ -232,9 +237,9 @@ class StateSpace:
         key = (method, dt)
         if key not in self._rk4_cache:
             if method == "rk4":
-                self._rk4_cache[key] = _core.rk4_matrices(self._A, self._B, dt)
+                self._rk4_cache[key] = _step_error(dt, _core.rk4_matrices, self._A, self._B, dt)
             else:
-                Ad, Bd, _, _ = _core.discretize(self._A, self._B, self._C, self._D, dt, "zoh")
+                Ad, Bd, _, _ = _step_error(dt, _core.discretize, self._A, self._B, self._C, self._D, dt, "zoh")
                 self._rk4_cache[key] = (Ad, Bd)
         phi, gam = self._rk4_cache[key]
         return phi, gam, dt
@@ -269,8 +274,10 @@ class StateSpace:
         if nx is not None and nu is not None and nx != nu:
             raise ValueError(f"x0: batch of {nx} runs does not match u's batch of {nu}")
         runs = nx if nx is not None else (nu if nu is not None else 1)
-        if runs == 0:
-            raise ValueError("x0: the batch is empty (0 runs)")
+        if runs == 0:  # an empty batch is refused everywhere, naming the array that carries it
+            raise ValueError(f"{'x0' if nx == 0 else 'u'}: the batch is empty (0 runs)")
+        if isinstance(u, np.ndarray) and np.may_share_memory(u_shown, u):
+            u_shown = u_shown.copy()  # the trajectory keeps u: not the caller's array
         batch = nx is not None or nu is not None
         if batch and u_shown.ndim == 2:
             u_shown = np.broadcast_to(u_shown, (runs,) + u_shown.shape)
@@ -339,12 +346,24 @@ class StateSpace:
         return x if batch else x[0]
 
 
+def _step_error(dt: float, fn: Any, *args: Any) -> Any:
+    """``fn(*args)`` (a step-matrix computation of the core); its failure for matrices that were
+    checked finite can only come from the step, so the error names ``dt``."""
+    try:
+        out = fn(*args)
+    except ValueError as exc:
+        raise ValueError(f"dt: {dt:g} s is too large for this system ({exc})") from None
+    if not all(np.all(np.isfinite(m)) for m in out):
+        raise ValueError(f"dt: {dt:g} s is too large for this system (the step matrices overflow)")
+    return out
+
+
 def ctrb(A: Any, B: Any) -> np.ndarray:
     """Controllability matrix [B, AB, …, Aⁿ⁻¹B], shape (n, n·m)."""
     A = as_matrix("A", A)
     n = A.shape[0]
-    if A.shape[1] != n:
-        raise ValueError(f"A: must be square, got shape {A.shape}")
+    if A.shape[1] != n or n == 0:
+        raise ValueError(f"A: must be square with n >= 1, got shape {A.shape}")
     B = as_matrix("B", B, (n, None))
     blocks = [B]
     for _ in range(n - 1):
@@ -356,8 +375,8 @@ def obsv(A: Any, C: Any) -> np.ndarray:
     """Observability matrix [C; CA; …; CAⁿ⁻¹], shape (n·p, n)."""
     A = as_matrix("A", A)
     n = A.shape[0]
-    if A.shape[1] != n:
-        raise ValueError(f"A: must be square, got shape {A.shape}")
+    if A.shape[1] != n or n == 0:
+        raise ValueError(f"A: must be square with n >= 1, got shape {A.shape}")
     C = as_matrix("C", C, (None, n))
     return ctrb(A.T, C.T).T
 

@@ -1,0 +1,462 @@
+"""The result of a Monte Carlo study (:class:`MonteCarloResult`): its summary, its plot and its
+file format (``.npz``, no pickles)."""
+
+from __future__ import annotations
+
+import contextlib
+import dataclasses
+import json
+import math
+import os
+import secrets
+import zipfile
+import zlib
+from typing import Any, Callable, Dict, Optional, Tuple
+
+import numpy as np
+
+from . import _validate
+from ._validate import FileFormatError
+
+__all__ = ["MonteCarloResult", "FileFormatError", "FORMAT"]
+
+#: The file format number written by :meth:`MonteCarloResult.save`; :meth:`~MonteCarloResult.load`
+#: reads this format and refuses newer ones.
+FORMAT = 1
+
+
+@dataclasses.dataclass
+class MonteCarloResult:
+    """The result of :meth:`MonteCarlo.run`.
+
+    Attributes
+    ----------
+    config : dict — the study (so that :meth:`MonteCarlo.from_result` re-runs it).
+    t : (T+1,) — times.
+    mean, std, min, max : (T+1, 12) — over the runs still flying at each step (std: ddof = 0).
+    count : (T+1,) — runs still flying (not diverged) at each step.
+    final : (N, 12) or None — final states (a stopped run: its frozen state).
+    trajectories : (keep, T+1, 12) — the first ``keep`` runs in full.
+    samples : dict — per-run values used: mass (N,), inertia (N, 3), arm, yaw_coeff,
+        max_rotor_force (inf: none), x0 (N, 12).
+    status : (N,) str — "ok", "diverged", "singular", "nonfinite"; status_step (N,) — when.
+    saturated_steps : (N,) — steps with a rotor clipped; max_tilt (N,) — largest |φ|, |θ|.
+    metrics : dict — settled fraction, diverged counts, max tilt, saturation fraction, …
+    """
+
+    config: Dict[str, Any]
+    t: np.ndarray
+    mean: np.ndarray
+    std: np.ndarray
+    min: np.ndarray
+    max: np.ndarray
+    count: np.ndarray
+    final: Optional[np.ndarray]
+    trajectories: np.ndarray
+    samples: Dict[str, np.ndarray]
+    status: Optional[np.ndarray]
+    status_step: Optional[np.ndarray]
+    saturated_steps: Optional[np.ndarray]
+    max_tilt: Optional[np.ndarray]
+    metrics: Dict[str, Any]
+
+    def summary(self) -> str:
+        """A readable table of the study and its metrics."""
+        c, m = self.config, self.metrics
+        d = c["dispersion"]
+        lines = [
+            f"quadrs Monte Carlo: {m['runs']:,} runs x {m['steps']:,} steps (dt = {c['dt']:g} s, "
+            f"{m['steps'] * c['dt']:g} s), {c['plant']} plant, seed {c['seed']}",
+            f"  dispersion ({d['kind']}): mass {d['mass']:g}, inertia {d['inertia']:g}, arm {d['arm']:g}, "
+            f"yaw_coeff {d['yaw_coeff']:g}, max_rotor_force {d['max_rotor_force']:g}",
+            "",
+            f"  {'metric':<34}{'value':>14}",
+            f"  {'settled (|e_pos| < 0.1 m, still)':<34}{m['settled_fraction'] * 100:>13.2f}%",
+            f"  {'diverged (left the envelope)':<34}{m['diverged']:>14,}",
+            f"  {'singular / non-finite':<34}{m['singular']:>7,} / {m['nonfinite']:<5,}",
+            f"  {'max tilt over all runs [rad]':<34}{m['max_tilt']:>14.4f}",
+            f"  {'runs with rotor saturation':<34}{m['saturated_runs']:>14,}",
+            f"  {'saturated run-steps':<34}{m['saturation_fraction'] * 100:>13.3f}%",
+            f"  {'final position RMS error [m]':<34}{m['final_position_rms']:>14.4g}",
+            f"  {'worst final position error [m]':<34}{m['final_position_error_max']:>14.4g}",
+            "",
+            f"  {'state':<10}{'final mean':>13}{'final std':>13}{'min':>13}{'max':>13}",
+        ]
+        names = ("x", "y", "z", "vx", "vy", "vz", "phi", "theta", "psi", "p", "q", "r")
+        for j, nm in enumerate(names):
+            lines.append(f"  {nm:<10}{self.mean[-1, j]:>13.4g}{self.std[-1, j]:>13.4g}{self.min[-1, j]:>13.4g}"
+                         f"{self.max[-1, j]:>13.4g}")
+        return "\n".join(lines)
+
+    # -- files ------------------------------------------------------------------------------
+
+    def save(self, path: Any, overwrite: bool = False) -> str:
+        """Write the result to ``path``, an ``.npz`` archive (no pickles) with every array, the
+        configuration, the quadrs version and the file format number; return the path written.
+
+        ``path`` must end in ``.npz`` (ValueError otherwise: nothing is renamed behind your
+        back) and is written exactly. An existing file is refused (``FileExistsError``) unless
+        ``overwrite=True``. The save is atomic: the archive is written to a temporary file in
+        the same directory, flushed to disk (fsync), then renamed over ``path``, so an
+        interrupted save leaves any earlier file at ``path`` whole (a process killed during the
+        write may leave its hidden ``.NAME.*.tmp`` file beside it).
+        """
+        from . import __version__
+
+        target = _check_save_path(path, overwrite)
+        arrays: Dict[str, Any] = dict(t=self.t, mean=self.mean, std=self.std, min=self.min, max=self.max,
+                                      count=self.count, trajectories=self.trajectories)
+        for k in ("final", "status_step", "saturated_steps", "max_tilt"):
+            v = getattr(self, k)
+            if v is not None:
+                arrays[k] = v
+        if self.status is not None:
+            arrays["status"] = self.status.astype("U9")
+        for k, v in self.samples.items():
+            arrays[f"samples__{k}"] = v
+        meta = dict(config=self.config, metrics=self.metrics, quadrs_version=__version__, format=FORMAT)
+        arrays["meta"] = np.array(json.dumps(meta))
+        _atomic_write(target, lambda f: np.savez_compressed(f, **arrays), overwrite)
+        return target
+
+    @classmethod
+    def load(cls, path: Any) -> "MonteCarloResult":
+        """Read a file written by :meth:`save`.
+
+        Nothing in the file can run code (no pickles). Every problem with the file's content —
+        not a zip archive, truncated, a flipped byte (CRC), a missing or unexpected array, a
+        wrong dtype or shape for the stored configuration, a newer file format — raises
+        :class:`quadrs.FileFormatError` (a ``ValueError``) naming the file and what is wrong.
+        Array sizes are checked against the file's size before anything is read, so a small
+        file cannot make ``load`` allocate much more than deflate can expand it (about 1000×).
+        A missing file raises ``FileNotFoundError``.
+        """
+        name = _validate.path("path", path)
+        return cls(**_read(name))
+
+    def plot(self, path: Any) -> Any:
+        """Mean ± std bands and min/max envelopes of position and attitude, with the kept runs,
+        written to ``path`` (PNG, or another image type by its extension). Needs matplotlib."""
+        _validate.image_path("path", path)
+        try:
+            import matplotlib
+
+            matplotlib.use("Agg")
+            import matplotlib.pyplot as plt
+        except ImportError as exc:  # pragma: no cover - depends on the environment
+            raise ImportError("plot needs matplotlib: pip install 'quadrs[plot]'") from exc
+        names = [("x", 0, "m"), ("y", 1, "m"), ("z (down)", 2, "m"), ("roll φ", 6, "rad"), ("pitch θ", 7, "rad"),
+                 ("yaw ψ", 8, "rad")]
+        fig, axes = plt.subplots(2, 3, figsize=(13, 6.5), sharex=True)
+        for ax, (label, j, unit) in zip(axes.ravel(), names):
+            ax.fill_between(self.t, self.min[:, j], self.max[:, j], color="tab:blue", alpha=0.12, label="min/max")
+            ax.fill_between(self.t, self.mean[:, j] - self.std[:, j], self.mean[:, j] + self.std[:, j],
+                            color="tab:blue", alpha=0.3, label="mean ± std")
+            for tr in self.trajectories:
+                ax.plot(self.t, tr[:, j], color="0.35", lw=0.5, alpha=0.6)
+            ax.plot(self.t, self.mean[:, j], color="tab:blue", lw=1.5, label="mean")
+            ax.set_title(label)
+            ax.set_ylabel(unit)
+            ax.grid(alpha=0.3)
+        for ax in axes[-1]:
+            ax.set_xlabel("t [s]")
+        axes[0, 0].legend(loc="best", fontsize=8)
+        m = self.metrics
+        fig.suptitle(f"quadrs Monte Carlo: {m['runs']:,} runs, {self.config['plant']} plant; "
+                     f"settled {m['settled_fraction'] * 100:.1f}%, diverged {m['diverged']}")
+        fig.tight_layout()
+        fig.savefig(path, dpi=110)
+        plt.close(fig)
+        return path
+
+
+# -- writing --------------------------------------------------------------------------------------
+
+
+def _check_save_path(path: Any, overwrite: Any) -> str:
+    """The path to write, checked before any work: ``.npz``, an existing directory, and no
+    existing file unless ``overwrite``."""
+    target = _validate.path("path", path)
+    if not isinstance(overwrite, (bool, np.bool_)):
+        raise TypeError(f"overwrite: must be True or False, got {overwrite!r}")
+    if not target.endswith(".npz"):
+        raise ValueError(f"path: must end in .npz (the result is an .npz archive), got {target!r}")
+    directory = os.path.dirname(os.path.abspath(target))
+    if not os.path.isdir(directory):
+        raise FileNotFoundError(f"path: the directory {directory} does not exist")
+    if os.path.isdir(target):
+        raise IsADirectoryError(f"path: {target} is a directory")
+    if not overwrite and os.path.lexists(target):
+        raise FileExistsError(f"path: {target} exists; pass overwrite=True to replace it")
+    return target
+
+
+def _atomic_write(target: str, write: Callable[[Any], None], overwrite: bool) -> None:
+    """Write ``target`` through a temporary file of the same directory: write, fsync, rename."""
+    directory = os.path.dirname(os.path.abspath(target))
+    tmp = os.path.join(directory, f".{os.path.basename(target)}.{secrets.token_hex(6)}.tmp")
+    fd = os.open(tmp, os.O_WRONLY | os.O_CREAT | os.O_EXCL | getattr(os, "O_BINARY", 0), 0o666)
+    try:
+        with os.fdopen(fd, "wb") as f:
+            write(f)
+            f.flush()
+            os.fsync(f.fileno())
+        if overwrite:
+            os.replace(tmp, target)
+        else:
+            try:
+                os.link(tmp, target)  # atomic, and refuses an existing target
+            except FileExistsError:
+                raise FileExistsError(f"path: {target} exists; pass overwrite=True to replace it") from None
+            except OSError:  # a file system without hard links
+                if os.path.lexists(target):
+                    raise FileExistsError(f"path: {target} exists; pass overwrite=True to replace it") from None
+                os.replace(tmp, target)
+        _fsync_directory(directory)
+    finally:
+        with contextlib.suppress(OSError):
+            os.unlink(tmp)
+
+
+def _fsync_directory(directory: str) -> None:
+    try:
+        fd = os.open(directory, os.O_RDONLY)
+    except OSError:  # pragma: no cover - e.g. Windows
+        return
+    try:
+        os.fsync(fd)
+    except OSError:  # pragma: no cover - some file systems refuse it
+        pass
+    finally:
+        os.close(fd)
+
+
+# -- reading --------------------------------------------------------------------------------------
+
+#: Largest expansion of deflate (RFC 1951): about 1032 output bytes per input byte.
+_DEFLATE_RATIO = 1032
+_PER_RUN = ("final", "status", "status_step", "saturated_steps", "max_tilt")
+_CONFIG_KEYS = ("params", "plant", "K", "reference", "dt", "steps", "runs", "seed", "dispersion", "initial",
+                "disturbance", "envelope", "control_every", "samples")
+_METRIC_KEYS = ("runs", "steps", "settled_fraction", "diverged", "singular", "nonfinite", "stopped_fraction",
+                "max_tilt", "saturated_runs", "saturation_fraction", "final_position_rms",
+                "final_position_error_max", "active_at_end")
+
+
+def _read(name: str) -> Dict[str, Any]:
+    """The fields of a MonteCarloResult from file ``name``; FileFormatError for any bad content."""
+
+    def bad(what: str) -> FileFormatError:
+        return FileFormatError(f"path: {name}: {what}")
+
+    size = os.path.getsize(name)  # FileNotFoundError / IsADirectoryError... as the OS says
+    if os.path.isdir(name):
+        raise IsADirectoryError(f"path: {name} is a directory")
+    try:
+        with zipfile.ZipFile(name) as z:
+            infos = _members(z, size, bad)
+            meta = _read_meta(z, infos, bad)
+            return _read_arrays(z, infos, meta, bad)
+    except FileFormatError:
+        raise
+    except (zipfile.BadZipFile, zipfile.LargeZipFile, zlib.error, EOFError, NotImplementedError, ValueError,
+            KeyError, UnicodeDecodeError) as exc:
+        raise bad(f"not a readable quadrs Monte Carlo result (corrupt or truncated .npz: {exc})") from exc
+
+
+def _members(z: zipfile.ZipFile, size: int, bad: Callable[[str], FileFormatError]) -> Dict[str, zipfile.ZipInfo]:
+    infos: Dict[str, zipfile.ZipInfo] = {}
+    total = 0
+    for info in z.infolist():
+        if not info.filename.endswith(".npy"):
+            raise bad(f"unexpected member {info.filename!r} (not a quadrs Monte Carlo result)")
+        key = info.filename[:-4]
+        if key in infos:
+            raise bad(f"member {info.filename!r} appears twice")
+        total += info.compress_size
+        limit = info.compress_size if info.compress_type == zipfile.ZIP_STORED else info.compress_size * _DEFLATE_RATIO
+        if info.file_size > limit + 1024:
+            raise bad(f"member {info.filename!r} declares {info.file_size} bytes, more than its "
+                      f"{info.compress_size} compressed bytes can hold")
+        infos[key] = info
+    if total > size:
+        raise bad(f"truncated: its members declare {total} compressed bytes, the file has {size}")
+    if "meta" not in infos:
+        raise bad("not a quadrs Monte Carlo result (no 'meta')")
+    return infos
+
+
+def _header(z: zipfile.ZipFile, info: zipfile.ZipInfo, bad: Callable[[str], FileFormatError]) -> Tuple[Tuple[int, ...], np.dtype]:
+    """Shape and dtype of a member's .npy header, checked against the member's declared size."""
+    key = info.filename[:-4]
+    with z.open(info) as fp:
+        version = np.lib.format.read_magic(fp)
+        if version == (1, 0):
+            shape, fortran, dtype = np.lib.format.read_array_header_1_0(fp)
+        elif version == (2, 0):
+            shape, fortran, dtype = np.lib.format.read_array_header_2_0(fp)
+        else:
+            raise bad(f"array {key!r}: unsupported .npy version {version}")
+        offset = fp.tell()
+    if dtype.hasobject:
+        raise bad(f"array {key!r} holds Python objects (pickles are never loaded)")
+    if fortran:
+        raise bad(f"array {key!r} is in Fortran order (not written by quadrs)")
+    nbytes = math.prod(shape) * dtype.itemsize
+    if offset + nbytes != info.file_size:
+        raise bad(f"array {key!r} declares shape {shape} ({nbytes} bytes) but its member holds "
+                  f"{info.file_size - offset} bytes of data")
+    return tuple(shape), dtype
+
+
+def _load_array(z: zipfile.ZipFile, info: zipfile.ZipInfo) -> np.ndarray:
+    with z.open(info) as fp:
+        return np.lib.format.read_array(fp, allow_pickle=False)
+
+
+def _read_meta(z: zipfile.ZipFile, infos: Dict[str, zipfile.ZipInfo],
+               bad: Callable[[str], FileFormatError]) -> Dict[str, Any]:
+    shape, dtype = _header(z, infos["meta"], bad)
+    if shape != () or dtype.kind != "U":
+        raise bad(f"'meta' must be a text scalar, got dtype {dtype} shape {shape}")
+    try:
+        meta = json.loads(str(_load_array(z, infos["meta"])))
+    except json.JSONDecodeError as exc:
+        raise bad(f"'meta' is not valid JSON ({exc})") from exc
+    if not isinstance(meta, dict):
+        raise bad("'meta' must be a JSON object")
+    fmt = meta.get("format")
+    if isinstance(fmt, bool) or not isinstance(fmt, int):
+        raise bad(f"'meta.format' must be an integer file format number, got {fmt!r}")
+    version = meta.get("quadrs_version")
+    if not isinstance(version, str):
+        raise bad(f"'meta.quadrs_version' must be a version string, got {version!r}")
+    if fmt > FORMAT:
+        raise bad(f"file format {fmt} was written by a newer quadrs ({version}); this quadrs reads format "
+                  f"{FORMAT}: upgrade quadrs")
+    if fmt < 1:
+        raise bad(f"unknown file format {fmt}")
+    cfg, metrics = meta.get("config"), meta.get("metrics")
+    if not isinstance(cfg, dict) or not isinstance(metrics, dict):
+        raise bad("'meta' must hold the 'config' and 'metrics' objects")
+    missing = [k for k in _CONFIG_KEYS if k not in cfg]
+    if missing:
+        raise bad(f"'meta.config' lacks {missing}")
+    missing = [k for k in _METRIC_KEYS if k not in metrics]
+    if missing:
+        raise bad(f"'meta.metrics' lacks {missing}")
+    for k in ("runs", "steps"):
+        v = cfg[k]
+        if isinstance(v, bool) or not isinstance(v, int) or not 1 <= v <= _validate.MAX_COUNT:
+            raise bad(f"'meta.config.{k}' must be an integer >= 1, got {v!r}")
+        if metrics[k] != v:
+            raise bad(f"'meta.metrics.{k}' ({metrics[k]!r}) differs from 'meta.config.{k}' ({v})")
+    dt = cfg["dt"]
+    if isinstance(dt, bool) or not isinstance(dt, (int, float)) or not (math.isfinite(dt) and dt > 0):
+        raise bad(f"'meta.config.dt' must be a number > 0, got {dt!r}")
+    for k in _METRIC_KEYS:
+        v = metrics[k]
+        if isinstance(v, bool) or not isinstance(v, (int, float)):
+            raise bad(f"'meta.metrics.{k}' must be a number, got {v!r}")
+    given = cfg["samples"]
+    if not isinstance(given, list) or not all(isinstance(k, str) for k in given):
+        raise bad(f"'meta.config.samples' must be a list of names, got {given!r}")
+    _check_config(cfg, bad)
+    return meta
+
+
+def _is_number(v: Any) -> bool:
+    return not isinstance(v, bool) and isinstance(v, (int, float))
+
+
+def _check_config(cfg: Dict[str, Any], bad: Callable[[str], FileFormatError]) -> None:
+    """The configuration's structure and types (what summary, plot and from_result read). Its
+    values are not judged by today's rules, so a result of an older quadrs still loads."""
+    def table(key: str, fields: Tuple[str, ...], kinds: Callable[[str, Any], bool]) -> None:
+        v = cfg[key]
+        if not isinstance(v, dict) or any(f not in v or not kinds(f, v[f]) for f in fields):
+            raise bad(f"'meta.config.{key}' must be an object with {list(fields)}, got {v!r}")
+
+    def rows(key: str, width: int, counts: Tuple[int, ...]) -> None:
+        v = cfg[key]
+        ok = isinstance(v, list) and len(v) in counts and all(
+            isinstance(r, list) and len(r) == width and all(_is_number(x) for x in r) for r in v)
+        if not ok:
+            raise bad(f"'meta.config.{key}' must be {' or '.join(map(str, counts))} rows of {width} numbers")
+
+    number = lambda f, v: _is_number(v)  # noqa: E731
+    for key in ("params", "dispersion", "initial", "disturbance", "envelope"):
+        if not isinstance(cfg[key], dict):
+            raise bad(f"'meta.config.{key}' must be an object, got {cfg[key]!r}")
+    if not isinstance(cfg["plant"], str):
+        raise bad(f"'meta.config.plant' must be a name, got {cfg['plant']!r}")
+    for key in ("seed", "control_every"):
+        if isinstance(cfg[key], bool) or not isinstance(cfg[key], int):
+            raise bad(f"'meta.config.{key}' must be an integer, got {cfg[key]!r}")
+    rows("K", 12, (4,))
+    rows("reference", 12, (1, cfg["steps"]))
+    table("dispersion", ("mass", "inertia", "arm", "yaw_coeff", "max_rotor_force", "kind"),
+          lambda f, v: isinstance(v, str) if f == "kind" else _is_number(v))
+    table("initial", ("mean", "std"), lambda f, v: isinstance(v, list) and len(v) == 12 and all(map(_is_number, v)))
+    table("disturbance", ("force_std", "torque_std"), number)
+    table("envelope", ("max_tilt", "max_position"), number)
+
+
+def _read_arrays(z: zipfile.ZipFile, infos: Dict[str, zipfile.ZipInfo], meta: Dict[str, Any],
+                 bad: Callable[[str], FileFormatError]) -> Dict[str, Any]:
+    from .control import STATUS
+    from .montecarlo import _SAMPLE_KEYS
+
+    cfg = meta["config"]
+    N, T = cfg["runs"], cfg["steps"]
+    unknown = sorted(set(cfg["samples"]) - set(_SAMPLE_KEYS))
+    if unknown:
+        raise bad(f"'meta.config.samples' names unknown samples {unknown}")
+    floats, ints = "f", "iu"
+    want: Dict[str, Tuple[Tuple[Optional[int], ...], str]] = dict(
+        t=((T + 1,), floats), mean=((T + 1, 12), floats), std=((T + 1, 12), floats), min=((T + 1, 12), floats),
+        max=((T + 1, 12), floats), count=((T + 1,), ints), trajectories=((None, T + 1, 12), floats),
+        final=((N, 12), floats), status=((N,), "U"), status_step=((N,), ints), saturated_steps=((N,), ints),
+        max_tilt=((N,), floats),
+    )
+    for k, w in _SAMPLE_KEYS.items():
+        want[f"samples__{k}"] = ((N,) if w == 1 else (N, w), floats)
+    unexpected = sorted(set(infos) - set(want) - {"meta"})
+    if unexpected:
+        raise bad(f"unexpected arrays {unexpected}")
+    per_run = [k for k in _PER_RUN if k in infos]
+    if per_run and len(per_run) != len(_PER_RUN):
+        raise bad(f"per-run arrays {sorted(set(_PER_RUN) - set(per_run))} are missing")
+    samples = sorted(k[len("samples__"):] for k in infos if k.startswith("samples__"))
+    if per_run and samples != sorted(_SAMPLE_KEYS):
+        raise bad(f"samples {sorted(set(_SAMPLE_KEYS) - set(samples))} are missing")
+    missing = [k for k in ("t", "mean", "std", "min", "max", "count", "trajectories") if k not in infos]
+    if missing:
+        raise bad(f"arrays {missing} are missing")
+    out: Dict[str, Any] = {}
+    for key, info in infos.items():
+        if key == "meta":
+            continue
+        shape, dtype = _header(z, info, bad)
+        wshape, kinds = want[key]
+        if dtype.kind not in kinds or (kinds == floats and dtype.itemsize != 8):
+            raise bad(f"array {key!r} has dtype {dtype}, expected " + {"f": "float64", "iu": "integers",
+                                                                          "U": "text"}[kinds])
+        if len(shape) != len(wshape) or any(w is not None and s != w for s, w in zip(shape, wshape)):
+            shown = tuple("k" if w is None else w for w in wshape)
+            raise bad(f"array {key!r} has shape {shape}, expected {shown} for runs = {N}, steps = {T}")
+        if key == "trajectories" and shape[0] > N:
+            raise bad(f"array 'trajectories' keeps {shape[0]} runs of {N}")
+        out[key] = _load_array(z, info)
+    if np.any(out["count"] < 0) or np.any(out["count"] > N):
+        raise bad(f"array 'count' must be in [0, runs = {N}]")
+    if "status" in out and not np.all(np.isin(out["status"], STATUS)):
+        raise bad(f"array 'status' holds values other than {list(STATUS)}")
+    get = out.get
+    return dict(
+        config=cfg, t=out["t"], mean=out["mean"], std=out["std"], min=out["min"], max=out["max"],
+        count=out["count"], final=get("final"), trajectories=out["trajectories"],
+        samples={k[len("samples__"):]: v for k, v in out.items() if k.startswith("samples__")},
+        status=get("status"), status_step=get("status_step"), saturated_steps=get("saturated_steps"),
+        max_tilt=get("max_tilt"), metrics=meta["metrics"],
+    )

@@ -2,17 +2,31 @@
 //!
 //! Results never depend on the thread count: every run is computed by one thread in a fixed
 //! order, and reductions are done in a fixed block order.
+//!
+//! Resources stay bounded: at most [`MAX_THREADS`] threads per call and at most [`MAX_POOLS`]
+//! pools of different sizes alive at once (the least recently used is dropped, and its threads
+//! end). After a `fork`, the child does not inherit running threads, so a pool made before the
+//! fork is useless there: the pools belong to the process that made them, and a child makes
+//! its own on first use.
 
 use crate::error::{Error, Result};
 use rayon::{ThreadPool, ThreadPoolBuilder};
-use std::collections::HashMap;
 use std::sync::{Arc, Mutex, OnceLock};
 
 static DEFAULT_THREADS: Mutex<usize> = Mutex::new(0);
-static POOLS: OnceLock<Mutex<HashMap<usize, Arc<ThreadPool>>>> = OnceLock::new();
+static POOLS: OnceLock<Mutex<Pools>> = OnceLock::new();
 
-/// Most threads a pool may have.
-pub const MAX_THREADS: usize = 1024;
+/// Most threads a pool may have (`threads=` above it is refused).
+pub const MAX_THREADS: usize = 256;
+
+/// Most pools kept alive at once.
+pub const MAX_POOLS: usize = 4;
+
+/// The pools of this process, most recently used last.
+struct Pools {
+    pid: u32,
+    pools: Vec<(usize, Arc<ThreadPool>)>,
+}
 
 /// The number of logical cores.
 pub fn available() -> usize {
@@ -60,19 +74,45 @@ pub fn resolve(threads: Option<usize>) -> Result<usize> {
 }
 
 fn pool(n: usize) -> Result<Arc<ThreadPool>> {
-    let pools = POOLS.get_or_init(|| Mutex::new(HashMap::new()));
-    let mut map = pools.lock().unwrap_or_else(|e| e.into_inner());
-    if let Some(p) = map.get(&n) {
-        return Ok(p.clone());
+    let pid = std::process::id();
+    let cell = POOLS.get_or_init(|| {
+        Mutex::new(Pools {
+            pid,
+            pools: Vec::new(),
+        })
+    });
+    let mut all = cell.lock().unwrap_or_else(|e| e.into_inner());
+    if all.pid != pid {
+        // A forked child: the parent's pools have no threads here. Forget them without running
+        // their destructors (which would wait for threads that do not exist).
+        std::mem::forget(std::mem::take(&mut all.pools));
+        all.pid = pid;
+    }
+    if let Some(i) = all.pools.iter().position(|(k, _)| *k == n) {
+        let entry = all.pools.remove(i);
+        let p = entry.1.clone();
+        all.pools.push(entry);
+        return Ok(p);
     }
     let p = ThreadPoolBuilder::new()
         .num_threads(n)
         .thread_name(|i| format!("quadrs-{i}"))
         .build()
-        .map_err(|e| Error::Numerical(format!("cannot start {n} threads: {e}")))?;
+        .map_err(|e| Error::Numerical(format!("threads: cannot start {n} threads: {e}")))?;
     let p = Arc::new(p);
-    map.insert(n, p.clone());
+    if all.pools.len() >= MAX_POOLS {
+        all.pools.remove(0); // its threads end once no call uses it any more
+    }
+    all.pools.push((n, p.clone()));
     Ok(p)
+}
+
+/// Pools alive now (for tests of the bounds).
+pub fn pools_alive() -> usize {
+    POOLS
+        .get()
+        .map(|c| c.lock().unwrap_or_else(|e| e.into_inner()).pools.len())
+        .unwrap_or(0)
 }
 
 /// Run `f` inside a pool of `threads` threads (`None`: the default count).
@@ -93,5 +133,9 @@ mod tests {
         let s: u64 = install(Some(2), || (0..1000u64).into_par_iter().sum()).unwrap();
         assert_eq!(s, 499500);
         assert!(install(Some(MAX_THREADS + 1), || ()).is_err());
+        for k in 1..=(MAX_POOLS + 3) {
+            assert_eq!(install(Some(k), rayon::current_num_threads).unwrap(), k);
+        }
+        assert!(pools_alive() <= MAX_POOLS);
     }
 }

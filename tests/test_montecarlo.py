@@ -173,7 +173,8 @@ def test_chunks_are_block_aligned():
 
 
 def test_default_chunk_size_is_whole_blocks_shared_evenly():
-    from quadrs.montecarlo import STAT_BLOCK, _chunk_size
+    from quadrs.mc_engine import STAT_BLOCK
+    from quadrs.mc_engine import chunk_size as _chunk_size
 
     # about half a second of work, in whole blocks
     assert _chunk_size(1_000.0, 2) == STAT_BLOCK  # 0.5 block: at least one
@@ -189,7 +190,7 @@ def test_default_chunk_size_is_whole_blocks_shared_evenly():
 def test_chunks_folded_by_hand_equal_run(noisy_runs):
     """chunk() is a pure function of (start, count): chunks computed in any order (and any
     thread count) and folded in order give the run's bits."""
-    from quadrs.montecarlo import _Accumulator
+    from quadrs.mc_engine import Accumulator as _Accumulator
 
     mc, base = noisy_runs
     parts = {s: mc.chunk(s, n, threads=1 + (s // 1000) % 2, keep=5) for s, n in reversed(mc.chunks(2000))}

@@ -55,8 +55,9 @@ from typing import Any, Dict, List, NamedTuple, Optional
 
 import numpy as np
 
-from .control import STATUS
-from .montecarlo import STAT_BLOCK, MonteCarlo, MonteCarloResult, _Accumulator, _final_error, _progress, _settled
+from . import _core
+from .mc_engine import STAT_BLOCK, STATUS_NAMES, Accumulator, core_study, progress_bar
+from .mc_result import MonteCarloResult
 
 __all__ = ["run_distributed", "make_client", "DaskCluster", "default_chunk_runs"]
 
@@ -85,128 +86,57 @@ def _require_dask():
 
 # -- the task (runs on the workers) ---------------------------------------------------------------
 
-_STUDIES: Dict[str, MonteCarlo] = {}  # per worker process: configuration (JSON) -> study, no samples
+_STUDIES: Dict[str, Any] = {}  # per worker process: configuration (JSON) -> Rust study, no samples
 
 
-def _study(cfg_json: str) -> MonteCarlo:
+def _core_study(cfg_json: str, samples: Dict[str, np.ndarray], start: int) -> _core.Study:
+    if samples:  # the task carries only its chunk's rows
+        return core_study(json.loads(cfg_json), samples, first_run=start)
     st = _STUDIES.get(cfg_json)
     if st is None:
-        st = MonteCarlo.from_config(json.loads(cfg_json))
+        st = core_study(json.loads(cfg_json))
         if len(_STUDIES) >= 8:
             _STUDIES.clear()
         _STUDIES[cfg_json] = st
     return st
 
 
-class _Rows:
-    """Rows ``start …`` of a per-run sample array, indexed by absolute run numbers (as
-    :meth:`MonteCarlo.chunk` slices ``study.samples``): a task carries only its chunk's samples."""
-
-    __slots__ = ("rows", "start")
-
-    def __init__(self, rows: np.ndarray, start: int) -> None:
-        self.rows, self.start = rows, start
-
-    def __getitem__(self, sl: slice) -> np.ndarray:
-        lo, hi = sl.start - self.start, sl.stop - self.start
-        if sl.step not in (None, 1) or lo < 0 or hi > self.rows.shape[0]:
-            raise IndexError(f"samples: runs {sl.start}..{sl.stop} are not in this chunk")
-        return self.rows[lo:hi]
-
-
-def _chunk_metrics(part: Dict[str, Any], ref: np.ndarray) -> Dict[str, Any]:
-    """The chunk's contribution to the metrics, as :meth:`_Accumulator.add` computes it
-    (integer counts and maxima: combining them is exact in any grouping)."""
-    st, final, sat = part["status"], part["final"], part["sat_steps"]
-    ok = st == 0
-    n = final.shape[0]
-    return dict(
-        n=n,
-        diverged=int(np.count_nonzero(st == 1)),
-        singular=int(np.count_nonzero(st == 2)),
-        nonfinite=int(np.count_nonzero(st == 3)),
-        settled=int(np.count_nonzero(ok & _settled(final, ref))),
-        saturated_runs=int(np.count_nonzero(sat > 0)),
-        sat_steps=int(sat.sum()),
-        tilt_max=float(part["max_tilt"].max()) if n else None,
-        final_err_max=float(_final_error(final, ref)[ok].max()) if ok.any() else None,
-    )
-
-
-_STAT_KEYS = ("count", "mean", "m2", "min", "max")
-
-
 def _run_chunk(version: str, cfg_json: str, samples: Dict[str, np.ndarray], start: int, count: int,
-               threads: Optional[int], keep: int, compact: bool) -> Dict[str, Any]:
+               threads: Optional[int], keep: int, compact: bool) -> _core.Chunk:
     """One Dask task: fly runs ``start … start + count − 1`` of the study ``cfg_json``.
 
     ``version``: the client's quadrs version (bit-identity needs the same engine everywhere).
-    ``compact``: return only the block statistics, the kept runs and the metric partials
-    (no per-run arrays).
+    ``compact``: return only the fold part (block statistics, metrics) and the kept runs, no
+    per-run arrays.
     """
     from . import __version__
 
     if version != __version__:
         raise RuntimeError(f"quadrs {__version__} on this worker, {version} on the client: install the same "
                            "quadrs on the client and the workers")
-    study = _study(cfg_json)
-    if samples:
-        study = copy.copy(study)
-        study.samples = {k: _Rows(v, start) for k, v in samples.items()}
-    part = study.chunk(start, count, threads, keep)
-    if not compact:
-        return part
-    out = {k: part[k] for k in _STAT_KEYS}
-    out.update(kept=part["kept"], start=part["start"], metrics=_chunk_metrics(part, study.reference[-1]))
-    return out
+    part = _core_study(cfg_json, samples, start).chunk(start, count, threads, keep)
+    return part.compact() if compact else part
 
 
 # -- folding on the client ------------------------------------------------------------------------
 
 
-class _CompactAccumulator(_Accumulator):
-    """:class:`_Accumulator` (``keep_final=False``) fed with compact chunks: block statistics
-    and metric partials computed on the workers instead of per-run arrays."""
-
-    def __init__(self, study: MonteCarlo, keep: int) -> None:
-        super().__init__(study, keep, keep_final=False)
-
-    def add(self, part: Dict[str, Any]) -> None:
-        from . import _core
-
-        start = int(part["start"])
-        if start != self.next_start:
-            raise ValueError(f"chunk: expected the chunk starting at run {self.next_start}, got {start}")
-        m = part["metrics"]
-        self.stats = _core.mc_fold(self.stats, part)
-        k = part["kept"].shape[0]
-        if k:
-            self.kept[start:start + k] = part["kept"]
-        for key in ("diverged", "singular", "nonfinite", "settled", "saturated_runs", "sat_steps"):
-            self.counts[key] += m[key]
-        if m["tilt_max"] is not None:
-            self.tilt_max = max(self.tilt_max, m["tilt_max"])
-        if m["final_err_max"] is not None:
-            self.final_err_max = max(self.final_err_max, m["final_err_max"])
-        self.next_start = start + m["n"]
-
-
-_STORE_FILES = {  # name: (dtype, row shape, key in the chunk dict)
-    "final": (np.float64, (12,), "final"),
+_STORE_FILES = {  # name: (dtype, row shape, attribute of the chunk)
+    "final": (np.float64, (12,), "final_states"),
     "x0": (np.float64, (12,), "x0"),
     "params": (np.float64, (7,), "params"),
     "status": ("<U9", (), "status"),
     "status_step": (np.int64, (), "status_step"),
-    "saturated_steps": (np.uint64, (), "sat_steps"),
+    "saturated_steps": (np.uint64, (), "saturated_steps"),
     "max_tilt": (np.float64, (), "max_tilt"),
 }
 
 
-class _StoreAccumulator(_Accumulator):
-    """:class:`_Accumulator` that writes the per-run arrays into memory-mapped ``.npy`` files
+class _StoreAccumulator(Accumulator):
+    """:class:`Accumulator` that writes the per-run arrays into memory-mapped ``.npy`` files
     in a directory instead of holding them in memory."""
 
-    def __init__(self, study: MonteCarlo, keep: int, store: Any) -> None:
+    def __init__(self, study: Any, keep: int, store: Any) -> None:
         super().__init__(study, keep, keep_final=False)
         self.dir = Path(os.fspath(store))
         self.dir.mkdir(parents=True, exist_ok=True)
@@ -215,14 +145,14 @@ class _StoreAccumulator(_Accumulator):
             name: np.lib.format.open_memmap(self.dir / f"{name}.npy", mode="w+", dtype=dt, shape=(N,) + row)
             for name, (dt, row, _) in _STORE_FILES.items()
         }
-        self.status_names = np.array(STATUS, dtype="<U9")
+        self.status_names = np.array(STATUS_NAMES, dtype="<U9")
 
-    def add(self, part: Dict[str, Any]) -> None:
-        start = int(part["start"])
+    def add(self, part: _core.Chunk) -> None:
+        start = self.fold.next
         super().add(part)  # checks the order, folds statistics and metrics
-        sl = slice(start, self.next_start)
-        for name, (_, _, key) in _STORE_FILES.items():
-            v = part[key]
+        sl = slice(start, self.fold.next)
+        for name, (_, _, attr) in _STORE_FILES.items():
+            v = getattr(part, attr)
             self.maps[name][sl] = self.status_names[v] if name == "status" else v
 
     def result(self) -> MonteCarloResult:
@@ -269,7 +199,7 @@ def default_chunk_runs(runs: int, steps: int, worker_threads: int, sample_column
 
 
 def run_distributed(
-    study: MonteCarlo,
+    study: Any,
     client: Any,
     chunk_runs: Optional[int] = None,
     keep: int = 16,
@@ -300,7 +230,7 @@ def run_distributed(
     from ._validate import count as _count
     from ._validate import threads as _threads
 
-    if not isinstance(study, MonteCarlo):
+    if not all(hasattr(study, a) for a in ("config", "chunks", "samples", "runs", "steps")):
         raise TypeError(f"study: must be a quadrs.MonteCarlo, got {type(study).__name__}")
     if not isinstance(client, distributed.Client):
         raise TypeError(f"client: must be a dask.distributed.Client, got {type(client).__name__}")
@@ -317,12 +247,7 @@ def run_distributed(
     from . import __version__
 
     compact = not keep_final
-    if store is not None:
-        acc: _Accumulator = _StoreAccumulator(study, keep, store)
-    elif compact:
-        acc = _CompactAccumulator(study, keep)
-    else:
-        acc = _Accumulator(study, keep, keep_final=True)
+    acc = _StoreAccumulator(study, keep, store) if store is not None else Accumulator(study, keep, keep_final)
 
     # One pure task per chunk: its key is a hash of (quadrs version, configuration, the chunk's
     # samples, start, count, threads, keep, compact), so Dask can recompute a lost chunk.
@@ -338,7 +263,7 @@ def run_distributed(
         raise
     index = {f.key: i for i, f in enumerate(futures)}
 
-    bar = _progress(progress, study.runs)
+    bar = progress_bar(progress, study.runs)
     done = distributed.as_completed(futures)
     nxt = 0
     try:
@@ -364,7 +289,7 @@ def run_distributed(
     return acc.result()
 
 
-def _fold(acc: _Accumulator, futures: List[Any], i: int) -> int:
+def _fold(acc: Accumulator, futures: List[Any], i: int) -> int:
     part = futures[i].result()  # waits if the chunk is being recomputed; raises its error
     futures[i] = None  # release: the cluster may forget the chunk
     acc.add(part)

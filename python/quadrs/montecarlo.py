@@ -20,17 +20,18 @@ from . import _core
 from ._core import CancelToken
 from ._validate import as_float_array, as_matrix, check_output_size, choice, count, flag, positive_float, real
 from ._validate import threads as _threads
-from .control import STATUS, Envelope, default_weights, dlqr, lqr
+from .control import Envelope, default_weights, dlqr, lqr
+from .mc_engine import STAT_BLOCK, Accumulator, chunk_size, core_study, progress_bar
 from .mc_result import MonteCarloResult
 from .params import QuadParams
 from .statespace import model_6dof
 
 __all__ = ["Dispersion", "InitialState", "Disturbance", "LQR", "MonteCarlo", "MonteCarloResult", "STAT_BLOCK"]
 
-#: Runs per statistics block; chunks of a study start on multiples of it.
-STAT_BLOCK: int = _core.mc_block()
-
-_SAMPLE_KEYS = {"mass": 1, "inertia": 3, "arm": 1, "yaw_coeff": 1, "max_rotor_force": 1, "x0": 12}
+#: The explicit per-run values a study accepts, with their widths (read from the engine).
+_SAMPLE_KEYS: Dict[str, int] = dict(_core.SAMPLE_COLUMNS)
+#: Dispersion kinds and the exclusive upper limit of their relative widths (read from the engine).
+_KIND_LIMITS: Dict[str, float] = dict(_core.DISPERSION_LIMITS)
 
 
 def _nonneg(name: str, v: Any) -> float:
@@ -57,8 +58,8 @@ class Dispersion:
     kind: str = "uniform"
 
     def __post_init__(self) -> None:
-        choice("kind", self.kind, ("uniform", "normal"))
-        limit = 1.0 if self.kind == "uniform" else 0.5
+        choice("kind", self.kind, tuple(_KIND_LIMITS))
+        limit = _KIND_LIMITS[self.kind]
         for f in ("mass", "inertia", "arm", "yaw_coeff", "max_rotor_force"):
             v = _nonneg(f"dispersion.{f}", getattr(self, f))
             if v >= limit:
@@ -139,14 +140,7 @@ class LQR:
 
 
 def _reference(reference: Any, steps: int) -> np.ndarray:
-    r = as_float_array("reference", reference, (1, 2))
-    if r.shape[-1] not in (4, 12):
-        raise ValueError(f"reference: last axis must be 4 (x, y, z, yaw) or 12, got shape {r.shape}")
-    if r.shape[-1] == 4:
-        full = np.zeros(r.shape[:-1] + (12,))
-        full[..., 0:3] = r[..., 0:3]
-        full[..., 8] = r[..., 3]
-        r = full
+    r = _core.expand_reference(as_float_array("reference", reference, (1, 2)))
     if r.ndim == 2 and r.shape[0] != steps:
         raise ValueError(f"reference: a series must have T = {steps} rows, got {r.shape[0]}")
     return np.array(r.reshape(1, 12) if r.ndim == 1 else r, order="C", copy=True)  # a copy: we keep it
@@ -200,7 +194,7 @@ class MonteCarlo:
         if not isinstance(params, QuadParams):
             raise TypeError(f"params: must be a QuadParams, got {type(params).__name__}")
         self.params = params
-        self.plant = choice("plant", plant, ("nonlinear", "linear"))
+        self.plant = choice("plant", plant, tuple(_core.PLANTS))
         self.dt = positive_float("dt", dt)
         self.steps = count("steps", steps, 1)
         self.control_every = count("control_every", control_every, 1)
@@ -234,6 +228,9 @@ class MonteCarlo:
             self.K = controller.gain(params, self.dt * self.control_every)
         else:
             self.K = as_matrix("controller", controller, (4, 12)).copy()  # a copy: we keep it
+        cfg = self.config()
+        cfg["params"] = params
+        self._study = core_study(cfg, self.samples)  # validated once, in Rust
 
     @staticmethod
     def _check_samples(samples: Optional[Mapping[str, Any]], runs: Optional[int]) -> Dict[str, np.ndarray]:
@@ -332,9 +329,10 @@ class MonteCarlo:
     # -- running ------------------------------------------------------------------------------
 
     def chunk(self, start: int, count_: int, threads: Optional[int] = None, keep: int = 0,
-              cancel: Optional[CancelToken] = None) -> Dict[str, np.ndarray]:
+              cancel: Optional[CancelToken] = None) -> _core.Chunk:
         """Fly runs ``start … start + count_ − 1`` (``start`` a multiple of :data:`STAT_BLOCK`)
-        and return the chunk's partial results (block statistics, per-run arrays, kept runs).
+        and return the chunk (a Rust object: block statistics, metrics, per-run arrays, kept runs),
+        to be added to a ``_core.Fold`` in run order.
 
         A pure function of the study and (start, count_): this is the unit of work that the
         local and the distributed runners schedule. Ctrl-C, or ``cancel.cancel()`` from another
@@ -342,14 +340,7 @@ class MonteCarlo:
         """
         start = count("start", start, 0)
         count_ = count("count", count_, 0)
-        sl = slice(start, start + count_)
-        samples = {k: np.ascontiguousarray(v[sl].reshape(-1)) for k, v in self.samples.items()}
-        return _core.mc_chunk(
-            self.params, self.K, self.plant, self.reference, self.dt, self.steps, self.runs, self.seed,
-            self.dispersion.widths(), self.dispersion.kind, list(self.initial.mean), list(self.initial.std),
-            self.disturbance.force_std, self.disturbance.torque_std, self.envelope.max_tilt,
-            self.envelope.max_position, keep, self.control_every, samples, start, count_, threads, cancel,
-        )
+        return self._study.chunk(start, count_, threads, count("keep", keep, 0), cancel)
 
     def chunks(self, chunk_runs: int) -> List[Tuple[int, int]]:
         """The (start, count) of every chunk for a chunk size (rounded up to a multiple of STAT_BLOCK)."""
@@ -395,8 +386,8 @@ class MonteCarlo:
 
             return run_distributed(self, client, chunk_runs=chunk_runs, keep=keep, keep_final=keep_final,
                                    progress=progress, threads=threads)
-        acc = _Accumulator(self, keep, keep_final)
-        bar = _progress(progress, self.runs)
+        acc = Accumulator(self, keep, keep_final)
+        bar = progress_bar(progress, self.runs)
         try:
             token = CancelToken() if cancel is None else cancel
             start = 0
@@ -408,162 +399,8 @@ class MonteCarlo:
                 acc.add(part)
                 bar.update(n)
                 if chunk_runs is None:
-                    size = _chunk_size(n / max(time.perf_counter() - t0, 1e-6), threads)
+                    size = chunk_size(n / max(time.perf_counter() - t0, 1e-6), threads)
                 start += n
         finally:
             bar.close()
         return acc.result()
-
-
-def _chunk_size(rate: float, threads: Optional[int]) -> int:
-    """Runs per chunk for about half a second of work at ``rate`` runs/s: whole statistics blocks,
-    and a multiple of 2 blocks per thread when that many fit (each thread then flies whole blocks,
-    in equal shares)."""
-    blocks = int(min(max(rate * 0.5 // STAT_BLOCK, 1), 1000))
-    per = 2 * (threads or _core.get_num_threads())
-    if blocks >= per:
-        blocks -= blocks % per
-    return blocks * STAT_BLOCK
-
-
-class _NoBar:
-    def update(self, n: int) -> None:
-        pass
-
-    def close(self) -> None:
-        pass
-
-
-def _progress(enabled: bool, total: int):
-    if not enabled:
-        return _NoBar()
-    from tqdm.auto import tqdm
-
-    return tqdm(total=total, unit="run", unit_scale=True, desc="quadrs montecarlo")
-
-
-class _Accumulator:
-    """Folds chunk results in chunk order."""
-
-    def __init__(self, study: MonteCarlo, keep: int, keep_final: bool) -> None:
-        self.study, self.keep, self.keep_final = study, min(keep, study.runs), keep_final
-        N, T = study.runs, study.steps
-        self.stats: Optional[dict] = None
-        self.next_start = 0
-        if keep_final:
-            self.final = np.empty((N, 12))
-            self.x0 = np.empty((N, 12))
-            self.params = np.empty((N, 7))
-            self.status = np.empty(N, dtype=np.int32)
-            self.status_step = np.empty(N, dtype=np.int64)
-            self.sat_steps = np.empty(N, dtype=np.uint64)
-            self.max_tilt = np.empty(N)
-        self.kept = np.empty((self.keep, T + 1, 12))
-        self.counts = dict(diverged=0, singular=0, nonfinite=0, settled=0, saturated_runs=0, sat_steps=0)
-        self.tilt_max = 0.0
-        self.final_err_max = 0.0
-
-    def add(self, part: Dict[str, Any]) -> None:
-        start = int(part["start"])
-        if start != self.next_start:
-            raise ValueError(f"chunk: expected the chunk starting at run {self.next_start}, got {start}")
-        n = part["final"].shape[0]
-        self.stats = _core.mc_fold(self.stats, part)
-        sl = slice(start, start + n)
-        if self.keep_final:
-            self.final[sl] = part["final"]
-            self.x0[sl] = part["x0"]
-            self.params[sl] = part["params"]
-            self.status[sl] = part["status"]
-            self.status_step[sl] = part["status_step"]
-            self.sat_steps[sl] = part["sat_steps"]
-            self.max_tilt[sl] = part["max_tilt"]
-        k = part["kept"].shape[0]
-        if k:
-            self.kept[start:start + k] = part["kept"]
-        st = part["status"]
-        self.counts["diverged"] += int(np.count_nonzero(st == 1))
-        self.counts["singular"] += int(np.count_nonzero(st == 2))
-        self.counts["nonfinite"] += int(np.count_nonzero(st == 3))
-        err = _final_error(part["final"], self.study.reference[-1])
-        ok = st == 0
-        self.counts["settled"] += int(np.count_nonzero(ok & _settled(part["final"], self.study.reference[-1])))
-        self.counts["saturated_runs"] += int(np.count_nonzero(part["sat_steps"] > 0))
-        self.counts["sat_steps"] += int(part["sat_steps"].sum())
-        if n:
-            self.tilt_max = max(self.tilt_max, float(part["max_tilt"].max()))
-            if ok.any():
-                self.final_err_max = max(self.final_err_max, float(err[ok].max()))
-        self.next_start = start + n
-
-    def result(self) -> "MonteCarloResult":
-        s, study = self.stats, self.study
-        if self.next_start != study.runs:
-            raise ValueError(f"runs: only {self.next_start} of {study.runs} runs were folded")
-        cnt = s["count"].astype(np.int64)
-        with np.errstate(invalid="ignore", divide="ignore"):
-            var = s["m2"] / cnt[:, None]
-        std = np.sqrt(np.where(cnt[:, None] > 0, var, np.nan))
-        mean = np.where(cnt[:, None] > 0, s["mean"], np.nan)
-        N, T = study.runs, study.steps
-        c = self.counts
-        ref = study.reference[-1]
-        last = cnt[-1]
-        rms = float(np.sqrt(np.sum((mean[-1, 0:3] - ref[0:3]) ** 2 + std[-1, 0:3] ** 2))) if last else float("nan")
-        metrics = dict(
-            runs=N,
-            steps=T,
-            settled_fraction=c["settled"] / N,
-            diverged=c["diverged"],
-            singular=c["singular"],
-            nonfinite=c["nonfinite"],
-            stopped_fraction=(c["diverged"] + c["singular"] + c["nonfinite"]) / N,
-            max_tilt=self.tilt_max,
-            saturated_runs=c["saturated_runs"],
-            saturation_fraction=c["sat_steps"] / (N * T),
-            final_position_rms=rms,
-            final_position_error_max=self.final_err_max,
-            active_at_end=int(last),
-        )
-        # Without the per-run arrays the result still keeps the explicit samples the study was
-        # given (read-only, shared with the study): from_result needs them to re-run it.
-        samples = dict(study.samples)
-        if self.keep_final:
-            samples = dict(
-                mass=self.params[:, 0], inertia=self.params[:, 1:4], arm=self.params[:, 4],
-                yaw_coeff=self.params[:, 5], max_rotor_force=self.params[:, 6], x0=self.x0,
-            )
-        return MonteCarloResult(
-            config=study.config(),
-            t=np.arange(T + 1) * study.dt,
-            mean=mean,
-            std=std,
-            min=np.where(cnt[:, None] > 0, s["min"], np.nan),
-            max=np.where(cnt[:, None] > 0, s["max"], np.nan),
-            count=cnt,
-            final=self.final if self.keep_final else None,
-            trajectories=self.kept,
-            samples=samples,
-            status=np.array(STATUS)[self.status] if self.keep_final else None,
-            status_step=self.status_step if self.keep_final else None,
-            saturated_steps=self.sat_steps if self.keep_final else None,
-            max_tilt=self.max_tilt if self.keep_final else None,
-            metrics=metrics,
-        )
-
-
-#: A run is "settled" when its final position is within this of the setpoint (m), its speed
-#: below SETTLE_SPEED (m/s) and its tilt below SETTLE_TILT (rad).
-SETTLE_POSITION, SETTLE_SPEED, SETTLE_TILT = 0.1, 0.1, 0.05
-
-
-def _final_error(final: np.ndarray, ref: np.ndarray) -> np.ndarray:
-    return np.linalg.norm(final[:, 0:3] - ref[0:3], axis=1)
-
-
-def _settled(final: np.ndarray, ref: np.ndarray) -> np.ndarray:
-    return (
-        (_final_error(final, ref) < SETTLE_POSITION)
-        & (np.linalg.norm(final[:, 3:6], axis=1) < SETTLE_SPEED)
-        & (np.max(np.abs(final[:, 6:8]), axis=1) < SETTLE_TILT)
-    )

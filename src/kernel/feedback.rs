@@ -174,3 +174,12 @@ impl<const W: usize> Drive<W> for Feedback<'_, W> {
         self.cmd
     }
 }
+
+/// The full-state setpoint of a hover setpoint `(x, y, z, ψ)`: those four in their places
+/// (states 0, 1, 2 and 8), every other state zero (at rest, level).
+pub fn expand_setpoint(hover: &[f64; 4]) -> [f64; 12] {
+    let mut r = [0.0; 12];
+    r[..3].copy_from_slice(&hover[..3]);
+    r[8] = hover[3];
+    r
+}

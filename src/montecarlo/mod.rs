@@ -291,6 +291,27 @@ fn fly_unit(
     Ok(())
 }
 
+/// Check that runs `start .. start + count` are a chunk of a study of `runs` runs: `start` a
+/// multiple of [`STAT_BLOCK`], at least one run, all inside the study.
+pub fn check_chunk(runs: usize, start: usize, count: usize) -> Result<()> {
+    if !start.is_multiple_of(STAT_BLOCK) {
+        return Err(Error::value(
+            "start",
+            format!("a chunk must start at a multiple of {STAT_BLOCK} runs, got {start}"),
+        ));
+    }
+    if count == 0 || start.checked_add(count).is_none_or(|e| e > runs) {
+        return Err(Error::value(
+            "count",
+            format!(
+                "runs {start}..{} are outside the study of {runs} runs",
+                start.saturating_add(count)
+            ),
+        ));
+    }
+    Ok(())
+}
+
 /// Fly runs `start .. start + count` of `study`. `start` must be a multiple of [`STAT_BLOCK`]
 /// (so that block boundaries are global) unless it is 0. `samples` hold the chunk's rows.
 pub fn run_chunk(
@@ -302,22 +323,7 @@ pub fn run_chunk(
     cancel: &Cancel,
 ) -> Result<Chunk> {
     study.validate()?;
-    if !start.is_multiple_of(STAT_BLOCK) {
-        return Err(Error::value(
-            "start",
-            format!("a chunk must start at a multiple of {STAT_BLOCK} runs, got {start}"),
-        ));
-    }
-    if count == 0 || start.checked_add(count).is_none_or(|e| e > study.runs) {
-        return Err(Error::value(
-            "count",
-            format!(
-                "runs {start}..{} are outside the study of {} runs",
-                start.saturating_add(count),
-                study.runs
-            ),
-        ));
-    }
+    check_chunk(study.runs, start, count)?;
     for (name, v, w) in [
         ("samples.mass", samples.mass, 1),
         ("samples.inertia", samples.inertia, 3),

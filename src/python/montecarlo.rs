@@ -1,273 +1,671 @@
-//! Bindings of the Monte Carlo engine: one chunk of runs, and the left fold of block statistics.
+//! Bindings of the Monte Carlo engine: a study built and validated once, its chunks (Rust-owned
+//! results), and the fold that adds them up in run order.
 
 use super::convert::{matrix, shaped, PyParams};
 use super::interrupt::{detach_interruptible, CancelToken};
 use crate::closed_loop::{Controller, Envelope, PlantKind, Setpoint};
-use crate::error::Error;
-use crate::montecarlo::{self, Dispersion, Kind, Samples, Stats, Study};
-use numpy::ndarray::{Array1, Array2};
-use numpy::{
-    IntoPyArray, PyReadonlyArray1, PyReadonlyArray2, PyReadonlyArray3, PyUntypedArrayMethods,
+use crate::error::{all_finite, Error};
+use crate::montecarlo::{
+    self, Chunk, Dispersion, Fold, Kind, Metrics, Partial, Samples, Stats, Study, SAMPLE_COLUMNS,
 };
+use crate::params::QuadParams;
+use numpy::ndarray::Array1;
+use numpy::{IntoPyArray, PyArray1, PyArrayDyn, PyReadonlyArray2, PyUntypedArrayMethods};
 use pyo3::prelude::*;
-use pyo3::types::PyDict;
+use pyo3::types::{PyDict, PyTuple};
 
-fn opt_slice<'a>(
-    name: &str,
-    a: &'a Option<PyReadonlyArray1<'_, f64>>,
-) -> PyResult<Option<&'a [f64]>> {
-    match a {
-        Some(a) => Ok(Some(
-            a.as_slice()
-                .map_err(|_| Error::value(name, "must be C-contiguous"))?,
-        )),
-        None => Ok(None),
-    }
-}
-
-/// Fly runs `start .. start + count` of a study and return the chunk's partial results.
-#[pyfunction]
-#[pyo3(signature = (nominal, k, plant, reference, dt, steps, runs, seed, dispersion, kind, x0_mean, x0_std,
-                    force_std, torque_std, max_tilt, max_position, keep, control_every, samples, start, count,
-                    threads=None, cancel=None))]
-#[allow(clippy::too_many_arguments)]
-fn mc_chunk<'py>(
-    py: Python<'py>,
-    nominal: PyParams,
-    k: PyReadonlyArray2<'py, f64>,
-    plant: &str,
-    reference: PyReadonlyArray2<'py, f64>,
+/// A Monte Carlo study, validated once: everything but the runs to fly.
+#[pyclass(name = "Study", module = "quadrs._core", frozen)]
+pub struct PyStudy {
+    nominal: QuadParams,
+    ctrl: Controller,
+    model: PlantKind,
+    reference: Vec<f64>,
+    series: bool,
     dt: f64,
     steps: usize,
     runs: usize,
     seed: u64,
-    dispersion: [f64; 5],
-    kind: &str,
+    dispersion: Dispersion,
     x0_mean: [f64; 12],
     x0_std: [f64; 12],
     force_std: f64,
     torque_std: f64,
-    max_tilt: f64,
-    max_position: f64,
-    keep: usize,
-    control_every: usize,
-    samples: Bound<'py, PyDict>,
-    start: usize,
-    count: usize,
-    threads: Option<usize>,
-    cancel: Option<PyRef<'py, CancelToken>>,
-) -> PyResult<Bound<'py, PyDict>> {
-    let nominal = nominal.to_params()?;
-    let ctrl = Controller::new(&matrix(&k), &nominal, control_every)?;
-    let rs = reference
-        .as_slice()
-        .map_err(|_| Error::value("reference", "must be C-contiguous"))?;
-    let setpoint = if reference.shape()[0] == 1 {
-        Setpoint::Fixed(rs)
-    } else {
-        Setpoint::Series(rs)
-    };
-    let get = |name: &str| -> PyResult<Option<PyReadonlyArray1<'py, f64>>> {
-        match samples.get_item(name)? {
-            Some(v) if !v.is_none() => Ok(Some(v.extract()?)),
-            _ => Ok(None),
-        }
-    };
-    let (sm, si, sa, sy, sf, sx) = (
-        get("mass")?,
-        get("inertia")?,
-        get("arm")?,
-        get("yaw_coeff")?,
-        get("max_rotor_force")?,
-        get("x0")?,
-    );
-    let smp = Samples {
-        mass: opt_slice("samples.mass", &sm)?,
-        inertia: opt_slice("samples.inertia", &si)?,
-        arm: opt_slice("samples.arm", &sa)?,
-        yaw_coeff: opt_slice("samples.yaw_coeff", &sy)?,
-        max_rotor_force: opt_slice("samples.max_rotor_force", &sf)?,
-        x0: opt_slice("samples.x0", &sx)?,
-    };
-    let study = Study {
-        nominal,
-        ctrl,
-        model: PlantKind::parse(plant)?,
-        setpoint,
-        dt,
-        steps,
-        runs,
-        seed,
-        dispersion: Dispersion {
-            mass: dispersion[0],
-            inertia: dispersion[1],
-            arm: dispersion[2],
-            yaw_coeff: dispersion[3],
-            max_rotor_force: dispersion[4],
-            kind: Kind::parse(kind)?,
-        },
-        x0_mean,
-        x0_std,
-        force_std,
-        torque_std,
-        envelope: Envelope {
-            max_tilt,
-            max_position,
-        },
-        keep,
-    };
-    let token = cancel.map(|c| c.inner.clone()).unwrap_or_default();
-    let size = count as u128 * steps as u128;
-    let ch = detach_interruptible(py, size, &token, || {
-        montecarlo::run_chunk(&study, &smp, start, count, threads, &token)
-    })?;
-    let nb = ch.partial.blocks.len();
-    let len = steps + 1;
-    let d = PyDict::new(py);
-    let mut counts = Vec::with_capacity(nb * len);
-    let (mut mean, mut m2, mut mn, mut mx) = (Vec::new(), Vec::new(), Vec::new(), Vec::new());
-    for b in &ch.partial.blocks {
-        counts.extend_from_slice(&b.count);
-        mean.extend_from_slice(&b.mean);
-        m2.extend_from_slice(&b.m2);
-        mn.extend_from_slice(&b.min);
-        mx.extend_from_slice(&b.max);
-    }
-    let sh = |e: numpy::ndarray::ShapeError| Error::Numerical(e.to_string());
-    d.set_item(
-        "count",
-        Array2::from_shape_vec((nb, len), counts)
-            .map_err(sh)?
-            .into_pyarray(py),
-    )?;
-    d.set_item("mean", shaped(py, mean, &[nb, len, 12])?)?;
-    d.set_item("m2", shaped(py, m2, &[nb, len, 12])?)?;
-    d.set_item("min", shaped(py, mn, &[nb, len, 12])?)?;
-    d.set_item("max", shaped(py, mx, &[nb, len, 12])?)?;
-    d.set_item("final", shaped(py, ch.final_x, &[count, 12])?)?;
-    d.set_item("x0", shaped(py, ch.x0, &[count, 12])?)?;
-    d.set_item("params", shaped(py, ch.params, &[count, 7])?)?;
-    d.set_item(
-        "status",
-        Array1::from_iter(ch.status.iter().map(|f| f.code() as i32)).into_pyarray(py),
-    )?;
-    d.set_item(
-        "status_step",
-        Array1::from_iter(ch.status.iter().map(|f| f.step())).into_pyarray(py),
-    )?;
-    d.set_item("sat_steps", Array1::from(ch.sat_steps).into_pyarray(py))?;
-    d.set_item("max_tilt", Array1::from(ch.max_tilt).into_pyarray(py))?;
-    d.set_item("kept", shaped(py, ch.kept, &[ch.kept_runs, len, 12])?)?;
-    d.set_item("start", start)?;
-    Ok(d)
+    envelope: Envelope,
+    /// Explicit per-run values (name, width, rows × width values) of runs `samples_start ..`.
+    samples: Vec<(&'static str, usize, Vec<f64>)>,
+    /// The run of the first sample row.
+    samples_start: usize,
+    /// Sample rows (0 without samples).
+    sample_rows: usize,
 }
 
-/// Fold the block statistics of a chunk (arrays `count` (B, T+1), `mean`, `m2`, `min`, `max`
-/// (B, T+1, 12)) into the running totals (`None` to start), left to right. Returns the new totals
-/// as a dict of (T+1,) / (T+1, 12) arrays.
-#[pyfunction]
-fn mc_fold<'py>(
-    py: Python<'py>,
-    total: Option<Bound<'py, PyDict>>,
-    chunk: Bound<'py, PyDict>,
-) -> PyResult<Bound<'py, PyDict>> {
-    let get3 = |d: &Bound<'py, PyDict>, k: &str| -> PyResult<PyReadonlyArray3<'py, f64>> {
-        d.get_item(k)?
-            .ok_or_else(|| Error::value("chunk", format!("missing {k:?}")))?
-            .extract()
-            .map_err(Into::into)
-    };
-    let cnt: PyReadonlyArray2<'py, u64> = chunk
-        .get_item("count")?
-        .ok_or_else(|| Error::value("chunk", "missing \"count\""))?
-        .extract()?;
-    let (mean, m2, mn, mx) = (
-        get3(&chunk, "mean")?,
-        get3(&chunk, "m2")?,
-        get3(&chunk, "min")?,
-        get3(&chunk, "max")?,
-    );
-    let (nb, len) = (cnt.shape()[0], cnt.shape()[1]);
-    for a in [&mean, &m2, &mn, &mx] {
-        if a.shape() != [nb, len, 12] {
-            return Err(Error::value("chunk", "block statistics have inconsistent shapes").into());
+impl PyStudy {
+    fn study(&self, keep: usize) -> Study<'_> {
+        Study {
+            nominal: self.nominal,
+            ctrl: self.ctrl,
+            model: self.model,
+            setpoint: if self.series {
+                Setpoint::Series(&self.reference)
+            } else {
+                Setpoint::Fixed(&self.reference)
+            },
+            dt: self.dt,
+            steps: self.steps,
+            runs: self.runs,
+            seed: self.seed,
+            dispersion: self.dispersion,
+            x0_mean: self.x0_mean,
+            x0_std: self.x0_std,
+            force_std: self.force_std,
+            torque_std: self.torque_std,
+            envelope: self.envelope,
+            keep,
         }
     }
-    let mut acc = match &total {
-        None => Stats::new(len)?,
-        Some(t) => {
-            let c: PyReadonlyArray1<'py, u64> = t
-                .get_item("count")?
-                .ok_or_else(|| Error::value("total", "missing \"count\""))?
-                .extract()?;
-            let g = |k: &str| -> PyResult<Vec<f64>> {
-                let a: PyReadonlyArray2<'py, f64> = t
-                    .get_item(k)?
-                    .ok_or_else(|| Error::value("total", format!("missing {k:?}")))?
-                    .extract()?;
-                if a.shape() != [len, 12] {
-                    return Err(
-                        Error::value("total", "statistics of a different number of steps").into(),
-                    );
-                }
-                Ok(a.as_array().iter().copied().collect())
-            };
-            Stats {
-                len,
-                count: c.as_array().to_vec(),
-                mean: g("mean")?,
-                m2: g("m2")?,
-                min: g("min")?,
-                max: g("max")?,
+
+    fn samples(&self, start: usize, count: usize) -> Samples<'_> {
+        let mut s = Samples::default();
+        let at = start - self.samples_start;
+        for (name, w, v) in &self.samples {
+            let rows = Some(&v[at * w..(at + count) * w]);
+            match *name {
+                "mass" => s.mass = rows,
+                "inertia" => s.inertia = rows,
+                "arm" => s.arm = rows,
+                "yaw_coeff" => s.yaw_coeff = rows,
+                "max_rotor_force" => s.max_rotor_force = rows,
+                _ => s.x0 = rows,
             }
         }
-    };
-    let (c, mean, m2, mn, mx) = (
-        cnt.as_array(),
-        mean.as_array(),
-        m2.as_array(),
-        mn.as_array(),
-        mx.as_array(),
-    );
-    for b in 0..nb {
-        let flat = |a: &numpy::ndarray::ArrayView3<'_, f64>| {
-            a.slice(numpy::ndarray::s![b, .., ..])
-                .iter()
-                .copied()
-                .collect::<Vec<f64>>()
-        };
-        let block = Stats {
-            len,
-            count: c.row(b).to_vec(),
-            mean: flat(&mean),
-            m2: flat(&m2),
-            min: flat(&mn),
-            max: flat(&mx),
-        };
-        acc.merge(&block)?;
+        s
     }
-    let d = PyDict::new(py);
-    d.set_item("count", Array1::from(acc.count).into_pyarray(py))?;
-    let to2 = |v: Vec<f64>| {
-        Array2::from_shape_vec((len, 12), v).map_err(|e| Error::Numerical(e.to_string()))
+}
+
+/// Explicit per-run values from a dict of arrays: known keys, shapes (n,) or (n, w), finite
+/// (max_rotor_force may be inf), physical parameters > 0, all with `runs` rows.
+fn sample_columns(
+    samples: Option<&Bound<'_, PyDict>>,
+    runs: usize,
+) -> PyResult<Vec<(&'static str, usize, Vec<f64>)>> {
+    let mut out = Vec::new();
+    let Some(d) = samples else {
+        return Ok(out);
     };
-    d.set_item("mean", to2(acc.mean)?.into_pyarray(py))?;
-    d.set_item("m2", to2(acc.m2)?.into_pyarray(py))?;
-    d.set_item("min", to2(acc.min)?.into_pyarray(py))?;
-    d.set_item("max", to2(acc.max)?.into_pyarray(py))?;
+    for (k, _) in d.iter() {
+        let k: String = k.extract()?;
+        if !SAMPLE_COLUMNS.iter().any(|(n, _)| *n == k) {
+            let names: Vec<&str> = SAMPLE_COLUMNS.iter().map(|(n, _)| *n).collect();
+            return Err(Error::value(
+                "samples",
+                format!("unknown key {k:?}; expected some of {names:?}"),
+            )
+            .into());
+        }
+    }
+    for (name, w) in SAMPLE_COLUMNS {
+        let Some(v) = d.get_item(name)? else {
+            continue;
+        };
+        let arg = format!("samples['{name}']");
+        let a: numpy::PyReadonlyArrayDyn<'_, f64> = v
+            .extract()
+            .map_err(|_| Error::value(&arg, "must be an array of float64 (convert it first)"))?;
+        let shape = a.shape().to_vec();
+        let ok = if w == 1 {
+            shape.len() == 1
+        } else {
+            shape.len() == 2 && shape[1] == w
+        };
+        if !ok {
+            let want = if w == 1 {
+                "(N,)".to_string()
+            } else {
+                format!("(N, {w})")
+            };
+            return Err(
+                Error::value(&arg, format!("must have shape {want}, got {shape:?}")).into(),
+            );
+        }
+        if shape[0] != runs {
+            return Err(
+                Error::value(&arg, format!("has {} rows for {runs} runs", shape[0])).into(),
+            );
+        }
+        let vals: Vec<f64> = a.as_array().iter().copied().collect();
+        if name == "max_rotor_force" {
+            if vals.iter().any(|x| x.is_nan()) {
+                return Err(Error::value(&arg, "must not be NaN (inf: no limit)").into());
+            }
+        } else {
+            all_finite(&arg, &vals)?;
+        }
+        if name != "x0" && vals.iter().any(|x| !(*x > 0.0)) {
+            return Err(Error::value(&arg, "physical parameters must be > 0").into());
+        }
+        out.push((name, w, vals));
+    }
+    Ok(out)
+}
+
+#[pymethods]
+impl PyStudy {
+    /// Build and validate a study. ``reference``: (1, 12) or (T, 12); ``dispersion``: the
+    /// relative widths of mass, inertia, arm, yaw_coeff, max_rotor_force.
+    #[new]
+    #[pyo3(signature = (*, params, gain, plant, reference, dt, steps, runs, seed, dispersion, kind,
+                        initial_mean, initial_std, force_std, torque_std, max_tilt, max_position,
+                        control_every, samples=None, samples_start=0))]
+    #[allow(clippy::too_many_arguments)]
+    fn new(
+        params: PyParams,
+        gain: PyReadonlyArray2<'_, f64>,
+        plant: &str,
+        reference: PyReadonlyArray2<'_, f64>,
+        dt: f64,
+        steps: usize,
+        runs: usize,
+        seed: u64,
+        dispersion: [f64; 5],
+        kind: &str,
+        initial_mean: [f64; 12],
+        initial_std: [f64; 12],
+        force_std: f64,
+        torque_std: f64,
+        max_tilt: f64,
+        max_position: f64,
+        control_every: usize,
+        samples: Option<Bound<'_, PyDict>>,
+        samples_start: usize,
+    ) -> PyResult<Self> {
+        let sample_rows = match &samples {
+            Some(d) if !d.is_empty() => {
+                let (_, v) = d.iter().next().expect("not empty");
+                let shape: Vec<usize> = v.getattr("shape")?.extract()?;
+                shape.first().copied().unwrap_or(0)
+            }
+            _ => 0,
+        };
+        if sample_rows > 0
+            && samples_start
+                .checked_add(sample_rows)
+                .is_none_or(|e| e > runs)
+        {
+            return Err(Error::value(
+                "samples",
+                format!(
+                    "rows of runs {samples_start}..{} for a study of {runs} runs",
+                    samples_start.saturating_add(sample_rows)
+                ),
+            )
+            .into());
+        }
+        let nominal = params.to_params()?;
+        let ctrl = Controller::new(&matrix(&gain), &nominal, control_every)?;
+        let rows = reference.shape()[0];
+        if reference.shape()[1] != 12 || (rows != 1 && rows != steps) {
+            return Err(Error::value(
+                "reference",
+                format!(
+                    "must be (1, 12) or (T = {steps}, 12), got {:?}",
+                    reference.shape()
+                ),
+            )
+            .into());
+        }
+        let me = PyStudy {
+            nominal,
+            ctrl,
+            model: PlantKind::parse(plant)?,
+            reference: reference.as_array().iter().copied().collect(),
+            series: rows != 1,
+            dt,
+            steps,
+            runs,
+            seed,
+            dispersion: Dispersion {
+                mass: dispersion[0],
+                inertia: dispersion[1],
+                arm: dispersion[2],
+                yaw_coeff: dispersion[3],
+                max_rotor_force: dispersion[4],
+                kind: Kind::parse(kind)?,
+            },
+            x0_mean: initial_mean,
+            x0_std: initial_std,
+            force_std,
+            torque_std,
+            envelope: Envelope {
+                max_tilt,
+                max_position,
+            },
+            samples: sample_columns(samples.as_ref(), sample_rows)?,
+            samples_start,
+            sample_rows,
+        };
+        me.study(0).validate()?;
+        Ok(me)
+    }
+
+    /// Number of runs N.
+    #[getter]
+    fn runs(&self) -> usize {
+        self.runs
+    }
+
+    /// Number of steps T.
+    #[getter]
+    fn steps(&self) -> usize {
+        self.steps
+    }
+
+    /// Fly runs ``start .. start + count`` (``start`` a multiple of STAT_BLOCK); keep the
+    /// trajectories of runs below ``keep``. Ctrl-C, or ``cancel.cancel()`` from another thread,
+    /// stops it with KeyboardInterrupt.
+    #[pyo3(signature = (start, count, threads=None, keep=0, cancel=None))]
+    fn chunk(
+        &self,
+        py: Python<'_>,
+        start: usize,
+        count: usize,
+        threads: Option<usize>,
+        keep: usize,
+        cancel: Option<PyRef<'_, CancelToken>>,
+    ) -> PyResult<PyChunk> {
+        montecarlo::check_chunk(self.runs, start, count)?;
+        if self.sample_rows > 0
+            && (start < self.samples_start || start + count > self.samples_start + self.sample_rows)
+        {
+            return Err(Error::value(
+                "start",
+                format!(
+                    "this study holds the samples of runs {}..{} only",
+                    self.samples_start,
+                    self.samples_start + self.sample_rows
+                ),
+            )
+            .into());
+        }
+        let token = cancel.map(|c| c.inner.clone()).unwrap_or_default();
+        let study = self.study(keep);
+        let samples = self.samples(start, count);
+        let size = count as u128 * self.steps as u128;
+        let ch = detach_interruptible(py, size, &token, || {
+            montecarlo::run_chunk(&study, &samples, start, count, threads, &token)
+        })?;
+        Ok(PyChunk {
+            len: self.steps + 1,
+            chunk: ch,
+            compact: false,
+        })
+    }
+}
+
+/// The result of one chunk: its fold part (block statistics, metrics) and per-run arrays.
+#[pyclass(name = "Chunk", module = "quadrs._core", frozen)]
+pub struct PyChunk {
+    len: usize,
+    chunk: Chunk,
+    /// True when the per-run arrays were dropped (only the fold part and kept runs remain).
+    compact: bool,
+}
+
+fn f64s<'py>(py: Python<'py>, v: &[f64], shape: &[usize]) -> PyResult<Bound<'py, PyArrayDyn<f64>>> {
+    shaped(py, v.to_vec(), shape)
+}
+
+fn stats_arrays<'py>(py: Python<'py>, s: &Stats) -> PyResult<Bound<'py, PyDict>> {
+    let d = PyDict::new(py);
+    d.set_item("count", Array1::from(s.count.clone()).into_pyarray(py))?;
+    for (k, v) in [
+        ("mean", &s.mean),
+        ("m2", &s.m2),
+        ("min", &s.min),
+        ("max", &s.max),
+    ] {
+        d.set_item(k, f64s(py, v, &[s.len, 12])?)?;
+    }
     Ok(d)
 }
 
-/// Runs per statistics block (chunks must start on multiples of it).
+fn metrics_dict<'py>(py: Python<'py>, m: &Metrics) -> PyResult<Bound<'py, PyDict>> {
+    let d = PyDict::new(py);
+    d.set_item("runs", m.runs)?;
+    d.set_item("diverged", m.diverged)?;
+    d.set_item("singular", m.singular)?;
+    d.set_item("nonfinite", m.nonfinite)?;
+    d.set_item("settled", m.settled)?;
+    d.set_item("saturated_runs", m.saturated_runs)?;
+    d.set_item("sat_steps", m.sat_steps)?;
+    d.set_item("tilt_max", m.tilt_max)?;
+    d.set_item("final_error_max", m.final_error_max)?;
+    Ok(d)
+}
+
+fn no_runs() -> PyErr {
+    Error::value("chunk", "this compact chunk has no per-run arrays").into()
+}
+
+#[pymethods]
+impl PyChunk {
+    /// First run of the chunk.
+    #[getter]
+    fn start(&self) -> usize {
+        self.chunk.partial.start
+    }
+
+    /// Runs in the chunk.
+    #[getter]
+    fn count(&self) -> usize {
+        self.chunk.partial.runs
+    }
+
+    /// The chunk's metrics (counts and maxima) as a dict.
+    #[getter]
+    fn metrics<'py>(&self, py: Python<'py>) -> PyResult<Bound<'py, PyDict>> {
+        metrics_dict(py, &self.chunk.partial.metrics)
+    }
+
+    /// Final states (n, 12).
+    #[getter]
+    fn final_states<'py>(&self, py: Python<'py>) -> PyResult<Bound<'py, PyArrayDyn<f64>>> {
+        if self.compact {
+            return Err(no_runs());
+        }
+        f64s(py, &self.chunk.final_x, &[self.count(), 12])
+    }
+
+    /// Initial states flown (n, 12).
+    #[getter]
+    fn x0<'py>(&self, py: Python<'py>) -> PyResult<Bound<'py, PyArrayDyn<f64>>> {
+        if self.compact {
+            return Err(no_runs());
+        }
+        f64s(py, &self.chunk.x0, &[self.count(), 12])
+    }
+
+    /// Vehicle parameters flown (n, 7): mass, Ix, Iy, Iz, arm, yaw_coeff, max_rotor_force.
+    #[getter]
+    fn params<'py>(&self, py: Python<'py>) -> PyResult<Bound<'py, PyArrayDyn<f64>>> {
+        if self.compact {
+            return Err(no_runs());
+        }
+        f64s(py, &self.chunk.params, &[self.count(), 7])
+    }
+
+    /// Status codes (n,) (see STATUS_NAMES).
+    #[getter]
+    fn status<'py>(&self, py: Python<'py>) -> PyResult<Bound<'py, PyArray1<i32>>> {
+        if self.compact {
+            return Err(no_runs());
+        }
+        Ok(Array1::from_iter(self.chunk.status.iter().map(|s| s.code() as i32)).into_pyarray(py))
+    }
+
+    /// The step at which each run stopped, −1 if it did not (n,).
+    #[getter]
+    fn status_step<'py>(&self, py: Python<'py>) -> PyResult<Bound<'py, PyArray1<i64>>> {
+        if self.compact {
+            return Err(no_runs());
+        }
+        Ok(Array1::from_iter(self.chunk.status.iter().map(|s| s.step())).into_pyarray(py))
+    }
+
+    /// Saturated steps per run (n,).
+    #[getter]
+    fn saturated_steps<'py>(&self, py: Python<'py>) -> PyResult<Bound<'py, PyArray1<u64>>> {
+        if self.compact {
+            return Err(no_runs());
+        }
+        Ok(Array1::from(self.chunk.sat_steps.clone()).into_pyarray(py))
+    }
+
+    /// Largest max(|φ|, |θ|) per run (n,).
+    #[getter]
+    fn max_tilt<'py>(&self, py: Python<'py>) -> PyResult<Bound<'py, PyArrayDyn<f64>>> {
+        if self.compact {
+            return Err(no_runs());
+        }
+        f64s(py, &self.chunk.max_tilt, &[self.count()])
+    }
+
+    /// Kept trajectories (k, T+1, 12).
+    #[getter]
+    fn kept<'py>(&self, py: Python<'py>) -> PyResult<Bound<'py, PyArrayDyn<f64>>> {
+        f64s(py, &self.chunk.kept, &[self.chunk.kept_runs, self.len, 12])
+    }
+
+    /// True when the per-run arrays were dropped ([`PyChunk::compact`]).
+    #[getter]
+    fn is_compact(&self) -> bool {
+        self.compact
+    }
+
+    /// The same chunk without its per-run arrays (what a cluster sends back with
+    /// ``keep_final=False``): the fold part and the kept runs.
+    fn compact(&self) -> PyChunk {
+        let mut c = self.chunk.clone();
+        c.final_x = Vec::new();
+        c.status = Vec::new();
+        c.sat_steps = Vec::new();
+        c.max_tilt = Vec::new();
+        c.params = Vec::new();
+        c.x0 = Vec::new();
+        PyChunk {
+            len: self.len,
+            chunk: c,
+            compact: true,
+        }
+    }
+
+    /// Pickling (a chunk travels from a Dask worker to the client): the state as plain arrays.
+    fn __reduce__<'py>(slf: &Bound<'py, Self>) -> PyResult<Bound<'py, PyTuple>> {
+        let py = slf.py();
+        let me = slf.get();
+        let ch = &me.chunk;
+        let p = &ch.partial;
+        let nb = p.blocks.len();
+        let mut cat: [Vec<f64>; 4] = Default::default();
+        let mut counts = Vec::with_capacity(nb * me.len);
+        for b in &p.blocks {
+            counts.extend_from_slice(&b.count);
+            cat[0].extend_from_slice(&b.mean);
+            cat[1].extend_from_slice(&b.m2);
+            cat[2].extend_from_slice(&b.min);
+            cat[3].extend_from_slice(&b.max);
+        }
+        let m = &p.metrics;
+        let state = PyDict::new(py);
+        state.set_item("len", me.len)?;
+        state.set_item("start", p.start)?;
+        state.set_item("runs", p.runs)?;
+        state.set_item("compact", me.compact)?;
+        state.set_item("counts", Array1::from(counts).into_pyarray(py))?;
+        for (k, v) in ["mean", "m2", "min", "max"].iter().zip(cat) {
+            state.set_item(*k, Array1::from(v).into_pyarray(py))?;
+        }
+        let mi = [
+            m.runs,
+            m.diverged,
+            m.singular,
+            m.nonfinite,
+            m.settled,
+            m.saturated_runs,
+            m.sat_steps,
+        ];
+        state.set_item("metric_counts", Array1::from(mi.to_vec()).into_pyarray(py))?;
+        state.set_item("metric_max", (m.tilt_max, m.final_error_max))?;
+        for (k, v) in [
+            ("final_x", &ch.final_x),
+            ("max_tilt", &ch.max_tilt),
+            ("params", &ch.params),
+            ("x0", &ch.x0),
+            ("kept", &ch.kept),
+        ] {
+            state.set_item(k, Array1::from(v.clone()).into_pyarray(py))?;
+        }
+        state.set_item("kept_runs", ch.kept_runs)?;
+        state.set_item(
+            "status",
+            Array1::from_iter(ch.status.iter().map(|s| s.code() as i32)).into_pyarray(py),
+        )?;
+        state.set_item(
+            "status_step",
+            Array1::from_iter(ch.status.iter().map(|s| s.step())).into_pyarray(py),
+        )?;
+        state.set_item(
+            "sat_steps",
+            Array1::from(ch.sat_steps.clone()).into_pyarray(py),
+        )?;
+        let ctor = py.import("quadrs._core")?.getattr("_chunk_from_state")?;
+        PyTuple::new(py, [ctor, PyTuple::new(py, [state])?.into_any()])
+    }
+}
+
+/// Rebuild a chunk pickled by `Chunk.__reduce__`.
+#[pyfunction]
+fn _chunk_from_state(state: &Bound<'_, PyDict>) -> PyResult<PyChunk> {
+    let get = |k: &str| -> PyResult<Bound<'_, PyAny>> {
+        state
+            .get_item(k)?
+            .ok_or_else(|| Error::value("state", format!("missing {k:?}")).into())
+    };
+    let v = |k: &str| -> PyResult<Vec<f64>> { get(k)?.extract::<Vec<f64>>() };
+    let len: usize = get("len")?.extract()?;
+    let counts: Vec<u64> = get("counts")?.extract()?;
+    let (mean, m2, mn, mx) = (v("mean")?, v("m2")?, v("min")?, v("max")?);
+    let stride = len * 12;
+    if len == 0 || !counts.len().is_multiple_of(len) || mean.len() != counts.len() / len * stride {
+        return Err(Error::value("state", "inconsistent block statistics").into());
+    }
+    let nb = counts.len() / len;
+    let blocks = (0..nb)
+        .map(|b| Stats {
+            len,
+            count: counts[b * len..(b + 1) * len].to_vec(),
+            mean: mean[b * stride..(b + 1) * stride].to_vec(),
+            m2: m2[b * stride..(b + 1) * stride].to_vec(),
+            min: mn[b * stride..(b + 1) * stride].to_vec(),
+            max: mx[b * stride..(b + 1) * stride].to_vec(),
+        })
+        .collect();
+    let mc: Vec<u64> = get("metric_counts")?.extract()?;
+    let (tilt_max, final_error_max): (f64, f64) = get("metric_max")?.extract()?;
+    if mc.len() != 7 {
+        return Err(Error::value("state", "inconsistent metrics").into());
+    }
+    let codes: Vec<i32> = get("status")?.extract()?;
+    let steps: Vec<i64> = get("status_step")?.extract()?;
+    let status = codes
+        .iter()
+        .zip(&steps)
+        .map(|(&c, &s)| {
+            let step = s.max(0) as usize;
+            match c {
+                0 => crate::kernel::status::RunStatus::Ok,
+                1 => crate::kernel::status::RunStatus::LeftEnvelope { step },
+                2 => crate::kernel::status::RunStatus::Singular { step },
+                _ => crate::kernel::status::RunStatus::NonFinite { step },
+            }
+        })
+        .collect();
+    Ok(PyChunk {
+        len,
+        compact: get("compact")?.extract()?,
+        chunk: Chunk {
+            partial: Partial {
+                start: get("start")?.extract()?,
+                runs: get("runs")?.extract()?,
+                blocks,
+                metrics: Metrics {
+                    runs: mc[0],
+                    diverged: mc[1],
+                    singular: mc[2],
+                    nonfinite: mc[3],
+                    settled: mc[4],
+                    saturated_runs: mc[5],
+                    sat_steps: mc[6],
+                    tilt_max,
+                    final_error_max,
+                },
+            },
+            final_x: v("final_x")?,
+            status,
+            sat_steps: get("sat_steps")?.extract()?,
+            max_tilt: v("max_tilt")?,
+            params: v("params")?,
+            x0: v("x0")?,
+            kept: v("kept")?,
+            kept_runs: get("kept_runs")?.extract()?,
+        },
+    })
+}
+
+/// Running totals of a study's chunks, added in run order: statistics and metrics.
+#[pyclass(name = "Fold", module = "quadrs._core")]
+pub struct PyFold {
+    fold: Fold,
+}
+
+#[pymethods]
+impl PyFold {
+    /// An empty fold for a study of ``steps`` steps.
+    #[new]
+    fn new(steps: usize) -> PyResult<Self> {
+        let len = steps
+            .checked_add(1)
+            .ok_or_else(|| Error::value("steps", format!("{steps} is too large")))?;
+        Ok(PyFold {
+            fold: Fold::new(len)?,
+        })
+    }
+
+    /// Add the next chunk (it must start where the previous one ended).
+    fn add(&mut self, chunk: PyRef<'_, PyChunk>) -> PyResult<()> {
+        if chunk.len != self.fold.stats.len {
+            return Err(Error::value(
+                "chunk",
+                format!(
+                    "a chunk of {} steps cannot be added to a fold of {}",
+                    chunk.len - 1,
+                    self.fold.stats.len - 1
+                ),
+            )
+            .into());
+        }
+        self.fold.add(&chunk.chunk.partial).map_err(Into::into)
+    }
+
+    /// The run the next chunk must start at (= the runs folded so far).
+    #[getter]
+    fn next(&self) -> usize {
+        self.fold.next
+    }
+
+    /// Statistics so far: count (T+1,), mean, m2, min, max (T+1, 12).
+    fn stats<'py>(&self, py: Python<'py>) -> PyResult<Bound<'py, PyDict>> {
+        stats_arrays(py, &self.fold.stats)
+    }
+
+    /// Metrics so far (counts and maxima).
+    fn metrics<'py>(&self, py: Python<'py>) -> PyResult<Bound<'py, PyDict>> {
+        metrics_dict(py, &self.fold.metrics)
+    }
+}
+
+/// Runs per statistics block (chunks start on multiples of it).
 #[pyfunction]
 fn mc_block() -> usize {
     montecarlo::STAT_BLOCK
 }
 
 pub fn register(m: &Bound<'_, PyModule>) -> PyResult<()> {
-    m.add_function(wrap_pyfunction!(mc_chunk, m)?)?;
-    m.add_function(wrap_pyfunction!(mc_fold, m)?)?;
-    m.add_function(wrap_pyfunction!(mc_block, m)?)?;
+    m.add_class::<PyStudy>()?;
+    m.add_class::<PyChunk>()?;
+    m.add_class::<PyFold>()?;
     m.add_class::<CancelToken>()?;
+    m.add_function(wrap_pyfunction!(_chunk_from_state, m)?)?;
+    m.add_function(wrap_pyfunction!(mc_block, m)?)?;
     Ok(())
 }

@@ -1,0 +1,189 @@
+"""The Monte Carlo engine's Python side: the Rust study built from a configuration, the fold of
+its chunks into a result, the progress bar and the chunk sizing.
+
+Shared by the local runner (:mod:`quadrs.montecarlo`) and the distributed one
+(:mod:`quadrs.distributed`), which import it and not each other's internals. The study and its
+chunks are Rust objects (``_core.Study``, ``_core.Chunk``); the statistics and metrics are folded
+in Rust (``_core.Fold``), in run order, so that every runner gets the same bits.
+"""
+
+from __future__ import annotations
+
+from typing import Any, Dict, Mapping, Optional, Protocol
+
+import numpy as np
+
+from . import _core
+from .mc_result import MonteCarloResult
+from .params import QuadParams
+
+#: Runs per statistics block; chunks of a study start on multiples of it.
+STAT_BLOCK: int = _core.mc_block()
+
+#: Names of the run statuses, indexed by their codes.
+STATUS_NAMES = tuple(_core.STATUS_NAMES)
+
+
+class StudyLike(Protocol):
+    """What the fold needs of a study (a :class:`quadrs.MonteCarlo`)."""
+
+    runs: int
+    steps: int
+    dt: float
+    reference: np.ndarray
+    samples: Dict[str, np.ndarray]
+
+    def config(self) -> Dict[str, Any]: ...
+
+
+def core_study(cfg: Mapping[str, Any], samples: Optional[Mapping[str, np.ndarray]] = None,
+               first_run: int = 0) -> _core.Study:
+    """The Rust study of a configuration (:meth:`quadrs.MonteCarlo.config`), validated once.
+
+    ``samples`` hold the explicit per-run rows of runs ``first_run …`` (all N rows, or only a
+    chunk's, as a cluster task carries them).
+    """
+    d, ini, dist, env = cfg["dispersion"], cfg["initial"], cfg["disturbance"], cfg["envelope"]
+    params = cfg["params"] if isinstance(cfg["params"], QuadParams) else QuadParams.from_dict(cfg["params"])
+    return _core.Study(
+        params=params,
+        gain=np.ascontiguousarray(cfg["K"], dtype=np.float64),
+        plant=cfg["plant"],
+        reference=np.ascontiguousarray(cfg["reference"], dtype=np.float64),
+        dt=cfg["dt"],
+        steps=cfg["steps"],
+        runs=cfg["runs"],
+        seed=cfg["seed"],
+        dispersion=[d["mass"], d["inertia"], d["arm"], d["yaw_coeff"], d["max_rotor_force"]],
+        kind=d["kind"],
+        initial_mean=list(ini["mean"]),
+        initial_std=list(ini["std"]),
+        force_std=dist["force_std"],
+        torque_std=dist["torque_std"],
+        max_tilt=env["max_tilt"],
+        max_position=env["max_position"],
+        control_every=cfg["control_every"],
+        samples=dict(samples) if samples else None,
+        samples_start=first_run,
+    )
+
+
+class _NoBar:
+    def update(self, n: int) -> None:
+        pass
+
+    def close(self) -> None:
+        pass
+
+
+def progress_bar(enabled: bool, total: int) -> Any:
+    """A tqdm bar over ``total`` runs, or one that shows nothing."""
+    if not enabled:
+        return _NoBar()
+    from tqdm.auto import tqdm
+
+    return tqdm(total=total, unit="run", unit_scale=True, desc="quadrs montecarlo")
+
+
+def chunk_size(rate: float, threads: Optional[int]) -> int:
+    """Runs per chunk for about half a second of work at ``rate`` runs/s: whole statistics blocks,
+    and a multiple of 2 blocks per thread when that many fit (each thread then flies whole blocks,
+    in equal shares)."""
+    blocks = int(min(max(rate * 0.5 // STAT_BLOCK, 1), 1000))
+    per = 2 * (threads or _core.get_num_threads())
+    if blocks >= per:
+        blocks -= blocks % per
+    return blocks * STAT_BLOCK
+
+
+class Accumulator:
+    """Folds a study's chunks in run order: statistics and metrics in Rust (``_core.Fold``), the
+    kept trajectories, and (``keep_final``) the per-run arrays."""
+
+    def __init__(self, study: StudyLike, keep: int, keep_final: bool) -> None:
+        self.study, self.keep, self.keep_final = study, min(keep, study.runs), keep_final
+        N, T = study.runs, study.steps
+        self.fold = _core.Fold(T)
+        if keep_final:
+            self.final = np.empty((N, 12))
+            self.x0 = np.empty((N, 12))
+            self.params = np.empty((N, 7))
+            self.status = np.empty(N, dtype=np.int32)
+            self.status_step = np.empty(N, dtype=np.int64)
+            self.sat_steps = np.empty(N, dtype=np.uint64)
+            self.max_tilt = np.empty(N)
+        self.kept = np.empty((self.keep, T + 1, 12))
+
+    def add(self, part: _core.Chunk) -> None:
+        """Add the next chunk (it must start where the previous one ended)."""
+        start = self.fold.next
+        self.fold.add(part)
+        sl = slice(start, self.fold.next)
+        if self.keep_final:
+            self.final[sl] = part.final_states
+            self.x0[sl] = part.x0
+            self.params[sl] = part.params
+            self.status[sl] = part.status
+            self.status_step[sl] = part.status_step
+            self.sat_steps[sl] = part.saturated_steps
+            self.max_tilt[sl] = part.max_tilt
+        kept = part.kept
+        if kept.shape[0]:
+            self.kept[start:start + kept.shape[0]] = kept
+
+    def result(self) -> MonteCarloResult:
+        """The result once every run is folded."""
+        study = self.study
+        if self.fold.next != study.runs:
+            raise ValueError(f"runs: only {self.fold.next} of {study.runs} runs were folded")
+        s, m = self.fold.stats(), self.fold.metrics()
+        cnt = s["count"].astype(np.int64)
+        with np.errstate(invalid="ignore", divide="ignore"):
+            var = s["m2"] / cnt[:, None]
+        std = np.sqrt(np.where(cnt[:, None] > 0, var, np.nan))
+        mean = np.where(cnt[:, None] > 0, s["mean"], np.nan)
+        N, T = study.runs, study.steps
+        ref = study.reference[-1]
+        last = cnt[-1]
+        rms = float(np.sqrt(np.sum((mean[-1, 0:3] - ref[0:3]) ** 2 + std[-1, 0:3] ** 2))) if last else float("nan")
+        stopped = m["diverged"] + m["singular"] + m["nonfinite"]
+        metrics = dict(
+            runs=N,
+            steps=T,
+            settled_fraction=m["settled"] / N,
+            diverged=m["diverged"],
+            singular=m["singular"],
+            nonfinite=m["nonfinite"],
+            stopped_fraction=stopped / N,
+            max_tilt=m["tilt_max"],
+            saturated_runs=m["saturated_runs"],
+            saturation_fraction=m["sat_steps"] / (N * T),
+            final_position_rms=rms,
+            final_position_error_max=m["final_error_max"],
+            active_at_end=int(last),
+        )
+        # Without the per-run arrays the result still keeps the explicit samples the study was
+        # given (read-only, shared with the study): from_result needs them to re-run it.
+        samples = dict(study.samples)
+        if self.keep_final:
+            samples = dict(
+                mass=self.params[:, 0], inertia=self.params[:, 1:4], arm=self.params[:, 4],
+                yaw_coeff=self.params[:, 5], max_rotor_force=self.params[:, 6], x0=self.x0,
+            )
+        return MonteCarloResult(
+            config=study.config(),
+            t=np.arange(T + 1) * study.dt,
+            mean=mean,
+            std=std,
+            min=np.where(cnt[:, None] > 0, s["min"], np.nan),
+            max=np.where(cnt[:, None] > 0, s["max"], np.nan),
+            count=cnt,
+            final=self.final if self.keep_final else None,
+            trajectories=self.kept,
+            samples=samples,
+            status=np.array(STATUS_NAMES)[self.status] if self.keep_final else None,
+            status_step=self.status_step if self.keep_final else None,
+            saturated_steps=self.sat_steps if self.keep_final else None,
+            max_tilt=self.max_tilt if self.keep_final else None,
+            metrics=metrics,
+        )

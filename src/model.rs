@@ -140,7 +140,7 @@ pub fn model_3dof(p: &QuadParams) -> StateSpace {
     }
 }
 
-/// The corrected 6DOF model (CONVENTIONS.md): x = [x, y, z, x', y', z', φ, θ, ψ, φ', θ', ψ'],
+/// The corrected 6DOF model (README, "Conventions"): x = [x, y, z, x', y', z', φ, θ, ψ, φ', θ', ψ'],
 /// y = [x, y, z, φ, θ, ψ]; inputs per [`Inputs`].
 pub fn model_6dof(p: &QuadParams, inputs: Inputs) -> StateSpace {
     let mut a = DMatrix::zeros(12, 12);

@@ -1,4 +1,4 @@
-//! Physical parameters of a quadcopter, the presets of CONVENTIONS.md, validation and the mixer.
+//! Physical parameters of a quadcopter, the presets (README, "Presets"), validation and the mixer.
 
 use crate::error::{positive, Error, Result};
 use nalgebra::Matrix4;
@@ -81,7 +81,7 @@ impl QuadParams {
         Ok(p)
     }
 
-    /// A preset of CONVENTIONS.md: `"f450"` (Luukkonen 2011) or `"crazyflie"` (Förster 2015).
+    /// A preset (README, "Presets"): `"f450"` (Luukkonen 2011) or `"crazyflie"` (Förster 2015).
     pub fn preset(name: &str) -> Result<Self> {
         match name {
             "f450" => Ok(QuadParams {

@@ -1,4 +1,4 @@
-"""Tests of the plain NumPy reference (python/quadrs/reference.py) against CONVENTIONS.md,
+"""Tests of the plain NumPy reference (python/quadrs/reference.py) against the conventions of the README,
 scipy and physics. They do not import quadrs: the reference is loaded straight from its path,
 so they pass without the Rust extension."""
 

@@ -20,7 +20,7 @@ from typing import Any, Callable, Dict, List, Mapping, Optional, Sequence
 
 import numpy as np
 
-from . import _validate
+from . import _core, _validate
 from .params import QuadParams, presets
 
 
@@ -293,7 +293,7 @@ MC_DEFAULTS: Dict[str, Any] = dict(
     mass_dispersion=0.1, inertia_dispersion=0.1, arm_dispersion=0.0, yaw_dispersion=0.0,
     max_force_dispersion=0.0, dispersion_kind="uniform", position_std=0.5, velocity_std=0.0,
     attitude_std=0.2, rate_std=0.0, force_std=0.0, torque_std=0.0, reference=[0.0, 0.0, 0.0, 0.0],
-    max_tilt=1.4, max_position=1000.0, control_every=1, keep=16, threads=None, chunk_runs=None,
+    max_tilt=_core.ENVELOPE_DEFAULT[0], max_position=_core.ENVELOPE_DEFAULT[1], control_every=1, keep=16, threads=None, chunk_runs=None,
     out="mc.npz", plot="mc.png", no_plot=False, no_progress=False, json=False, scheduler=None, workers=None,
     force=False,
 )
@@ -601,7 +601,7 @@ def build_parser() -> argparse.ArgumentParser:
     a("--force-std", type=float, help="white force disturbance std per axis, N (default 0)")
     a("--torque-std", type=float, help="white torque disturbance std per axis, N m (default 0)")
     a("--reference", type=_floats, help="hover setpoint x,y,z,yaw (default 0,0,0,0)")
-    a("--max-tilt", type=float, help="envelope: largest |roll|, |pitch| (default 1.4 rad)")
+    a("--max-tilt", type=float, help=f"envelope: largest |roll|, |pitch| (default {_core.ENVELOPE_DEFAULT[0]:g} rad)")
     a("--max-position", type=float, help="envelope: largest |x|, |y|, |z| (default 1000 m)")
     a("--control-every", type=int, help="control period in plant steps (default 1)")
     a("--keep", type=int, help="runs kept in full for the plot (default 16)")

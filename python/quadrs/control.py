@@ -44,7 +44,7 @@ __all__ = [
 ]
 
 #: Run status codes of closed-loop and Monte Carlo results.
-STATUS = ("ok", "diverged", "singular", "nonfinite")
+STATUS = tuple(_core.STATUS_NAMES)  # indexed by the status codes of the Rust core
 
 
 def bryson(max_state: Sequence[float], max_input: Sequence[float]) -> Tuple[np.ndarray, np.ndarray]:
@@ -91,17 +91,16 @@ class Envelope:
     """Flight envelope: a run with |φ| or |θ| > ``max_tilt`` (rad) or a position coordinate
     beyond ``max_position`` (m) is marked diverged and frozen. ``inf`` switches a bound off."""
 
-    max_tilt: float = 1.4
-    max_position: float = 1000.0
+    max_tilt: float = _core.ENVELOPE_DEFAULT[0]
+    max_position: float = _core.ENVELOPE_DEFAULT[1]
 
     def __post_init__(self) -> None:
         for name in ("max_tilt", "max_position"):
             v = getattr(self, name)
             if isinstance(v, bool) or not isinstance(v, (int, float, np.floating, np.integer)):
                 raise TypeError(f"{name}: must be a number, got {v!r}")
-            if not float(v) > 0:
-                raise ValueError(f"{name}: must be > 0 (or inf), got {v}")
             object.__setattr__(self, name, float(v))
+        _core.check_envelope(self.max_tilt, self.max_position)  # the Rust core's rule
 
 
 @dataclasses.dataclass(frozen=True)
@@ -139,14 +138,7 @@ def _setpoint(reference: Any, steps: int, runs: Optional[int]) -> Tuple[np.ndarr
     """(array to pass, per_run) from a reference of shape (4,), (12,), (T,4), (T,12), (N,1,4), (N,1,12)."""
     if reference is None:
         return np.zeros((1, 12)), False
-    r = as_float_array("reference", reference, (1, 2, 3))
-    if r.shape[-1] not in (4, 12):
-        raise ValueError(f"reference: last axis must be 4 (x, y, z, yaw) or 12 (full state), got {r.shape}")
-    if r.shape[-1] == 4:
-        full = np.zeros(r.shape[:-1] + (12,))
-        full[..., 0:3] = r[..., 0:3]
-        full[..., 8] = r[..., 3]
-        r = full
+    r = _core.expand_reference(as_float_array("reference", reference, (1, 2, 3)))
     if r.ndim == 1:
         return r.reshape(1, 12), False
     if r.ndim == 2:
@@ -160,7 +152,8 @@ def _setpoint(reference: Any, steps: int, runs: Optional[int]) -> Tuple[np.ndarr
     return np.ascontiguousarray(r[:, 0, :]), True
 
 
-_FLEET_WIDTH = {"mass": 1, "inertia": 3, "arm": 1, "yaw_coeff": 1, "g": 1, "max_rotor_force": 1}
+# Fields of a per-run vehicle table and their widths, in the Rust core's column order.
+_FLEET_WIDTH = {"inertia" if c == "Ix" else c: (3 if c == "Ix" else 1) for c in _core.FLEET_COLUMNS if c not in ("Iy", "Iz")}
 
 
 def _fleet_size(p_true: Any) -> Optional[int]:

@@ -30,7 +30,7 @@ from .statespace import DELTA_ROTOR_INPUTS, OUTPUTS_6DOF, STATES_6DOF, StateSpac
 __all__ = ["NonlinearQuad", "NonlinearTrajectory", "QuadrsWarning", "linearize", "STATES_NONLINEAR"]
 
 STATES_NONLINEAR = ("x", "y", "z", "vx", "vy", "vz", "phi", "theta", "psi", "p", "q", "r")
-_STATUS = {0: "ok", 2: "singular", 3: "nonfinite"}
+_STATUS = dict(enumerate(_core.STATUS_NAMES))  # the Rust core's status codes and names
 
 
 class QuadrsWarning(RuntimeWarning):

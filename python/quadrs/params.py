@@ -20,27 +20,9 @@ else:  # pragma: no cover - exercised only on Python < 3.11
 
 __all__ = ["QuadParams", "presets", "PRESETS"]
 
-#: Presets (SI units) with their sources; see the README's conventions.
-PRESETS: Dict[str, Dict[str, Any]] = {
-    "f450": dict(
-        mass=0.468,
-        arm=0.225,
-        inertia=(4.856e-3, 4.856e-3, 8.801e-3),
-        yaw_coeff=1.140e-7 / 2.980e-6,
-        g=9.81,
-        max_rotor_force=None,
-        layout="plus",
-    ),
-    "crazyflie": dict(
-        mass=0.027,
-        arm=0.046,
-        inertia=(16.571710e-6, 16.655602e-6, 29.261652e-6),
-        yaw_coeff=0.005964552,
-        g=9.81,
-        max_rotor_force=0.1125,
-        layout="plus",
-    ),
-}
+#: Presets (SI units), as the Rust core defines them; their sources are in PRESET_SOURCES and
+#: the README's "Presets" table.
+PRESETS: Dict[str, Dict[str, Any]] = {name: dict(d) for name, d in _core.presets().items()}
 
 PRESET_SOURCES: Dict[str, str] = {
     "f450": 'T. Luukkonen, "Modelling and control of quadcopter", Aalto University, 2011, table 1 '

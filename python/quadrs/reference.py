@@ -8,7 +8,7 @@ They are the "vectorized NumPy" baselines of the benchmarks.
 It depends on NumPy and ``scipy.linalg.expm`` only and imports nothing else from ``quadrs``,
 so it works when the Rust extension is not built (tests load it straight from its path).
 
-Conventions (``shared/CONVENTIONS.md``)
+Conventions (the README's "Conventions" section)
 ---------------------------------------
 * NED frame (z down), ZYX Euler angles, body-to-world rotation ``R = Rz(psi) Ry(theta) Rx(phi)``,
   thrust along body ``-z``.

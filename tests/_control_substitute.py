@@ -6,11 +6,10 @@ import collections
 import functools
 
 import control
-import control.matlab
 import control.mateqn
+import control.matlab
 import control.statefbk
 import control.stochsys
-
 import quadrs
 
 NAMES = ("care", "dare", "lqr", "dlqr", "lqe", "dlqe")

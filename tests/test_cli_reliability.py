@@ -9,7 +9,6 @@ import subprocess
 import sys
 
 import pytest
-
 import quadrs as qr
 from quadrs import montecarlo
 from quadrs.cli import main

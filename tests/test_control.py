@@ -4,11 +4,10 @@ nonlinear plant, mixer, rotor saturation) vs the NumPy reference and vs StateSpa
 import control
 import numpy as np
 import pytest
+import quadrs as qr
 import scipy.linalg as sla
 from hypothesis import assume, given, settings
 from hypothesis import strategies as st
-
-import quadrs as qr
 from quadrs import reference as ref
 
 

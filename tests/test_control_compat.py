@@ -15,13 +15,12 @@ import importlib.util
 import control as ct
 import numpy as np
 import pytest
+import quadrs as qr
 import scipy.linalg as sla
 from numpy import array, zeros
 from numpy.testing import assert_array_almost_equal, assert_array_less
-from scipy.linalg import eigvals, solve
-
-import quadrs as qr
 from quadrs import care, dare, dlqe, dlqr, lqe, lqr
+from scipy.linalg import eigvals, solve
 
 HAVE_SLYCOT = importlib.util.find_spec("slycot") is not None
 METHODS = [None, "scipy"] + (["slycot"] if HAVE_SLYCOT else [])

@@ -10,7 +10,6 @@ import control as ct
 import numpy as np
 import pytest
 import scipy.linalg as sla
-
 from quadrs import dlqe, dlqr, lqe, lqr
 
 HAVE_SLYCOT = importlib.util.find_spec("slycot") is not None

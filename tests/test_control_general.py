@@ -4,13 +4,12 @@ argument; the old call forms keep their bits."""
 
 import numpy as np
 import pytest
+import quadrs as qr
 import scipy.linalg as sla
 from hypothesis import assume, given, settings
 from hypothesis import strategies as st
-from scipy.linalg import solve
-
-import quadrs as qr
 from quadrs import care, dare, dlqe, dlqr, lqe, lqr
+from scipy.linalg import solve
 
 
 @st.composite

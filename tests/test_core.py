@@ -3,11 +3,10 @@ reference, scipy and python-control."""
 
 import numpy as np
 import pytest
+import quadrs as qr
 import scipy.signal
 from hypothesis import given
 from hypothesis import strategies as st
-
-import quadrs as qr
 from quadrs import reference as ref
 
 G = 9.81
@@ -145,7 +144,6 @@ def test_poles_controllability(preset):
 
 
 def test_to_scipy_and_control(preset):
-    import control
 
     s = qr.model_6dof(preset)
     ss = s.to_scipy()

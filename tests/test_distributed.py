@@ -10,7 +10,6 @@ import time
 
 import numpy as np
 import pytest
-
 import quadrs as qr
 from quadrs.distributed import DaskCluster, default_chunk_runs, make_client, run_distributed
 

@@ -15,7 +15,6 @@ import time
 
 import numpy as np
 import pytest
-
 import quadrs as qr
 from quadrs import _core
 

@@ -13,7 +13,6 @@ import time
 
 import numpy as np
 import pytest
-
 import quadrs as qr
 from quadrs import reference as ref
 

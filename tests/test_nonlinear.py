@@ -3,10 +3,9 @@ linearization, the Euler-angle singularity, determinism and bad input."""
 
 import numpy as np
 import pytest
+import quadrs as qr
 from hypothesis import given
 from hypothesis import strategies as st
-
-import quadrs as qr
 from quadrs import reference as ref
 
 

@@ -11,7 +11,6 @@ import zipfile
 
 import numpy as np
 import pytest
-
 import quadrs as qr
 from quadrs import mc_result
 

@@ -2,7 +2,6 @@
 
 import numpy as np
 import pytest
-
 import quadrs as qr
 
 F450 = dict(mass=0.468, arm=0.225, inertia=(4.856e-3, 4.856e-3, 8.801e-3), yaw_coeff=0.038)

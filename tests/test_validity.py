@@ -7,7 +7,6 @@ import sys
 
 import numpy as np
 import pytest
-
 import quadrs as qr
 from quadrs.validity import DEFAULT_AMPLITUDES, ValidityResult, configure_parser, main, validity
 

@@ -8,10 +8,13 @@ from __future__ import annotations
 
 from . import _core, paper
 from ._core import CancelToken, get_num_threads
+from ._validate import FileFormatError
 from .control import (
     ArgumentError,
     ClosedLoopResult,
+    DimensionError,
     Envelope,
+    SlycotError,
     bryson,
     care,
     closed_loop,
@@ -23,8 +26,6 @@ from .control import (
     lqe,
     lqr,
 )
-from .control import DimensionError, SlycotError
-from ._validate import FileFormatError
 from .mc_result import MonteCarloResult
 from .montecarlo import LQR, Dispersion, Disturbance, InitialState, MonteCarlo
 from .nonlinear import NonlinearQuad, NonlinearTrajectory, QuadrsWarning, linearize

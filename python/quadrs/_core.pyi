@@ -1,6 +1,6 @@
 """Type stubs of the Rust extension ``quadrs._core`` (PyO3). Use the wrappers in ``quadrs``."""
 
-from typing import Dict, List, Optional, Protocol, Sequence, Tuple, TypedDict, Union
+from typing import Dict, List, Optional, Protocol, Tuple, TypedDict, Union
 
 import numpy as np
 from numpy.typing import NDArray

@@ -13,16 +13,16 @@ Closed loop, per control period (zero-order hold, every ``control_every`` plant 
 from __future__ import annotations
 
 import dataclasses
-from typing import Any, Optional, Sequence, Tuple, Union
+from typing import Any, Optional, Sequence, Tuple
 
 import numpy as np
 
 from . import _core
-from ._validate import as_float_array, as_matrix, check_output_size, choice, count, flag, positive_float, real
+from ._validate import as_float_array, as_matrix, check_output_size, choice, count, flag, positive_float
 from ._validate import threads as _threads
 from .params import QuadParams
 from .riccati import ArgumentError, DimensionError, SlycotError, care, dare, dlqe, dlqr, lqe, lqr
-from .statespace import StateSpace, model_6dof
+from .statespace import StateSpace
 
 __all__ = [
     "ArgumentError",

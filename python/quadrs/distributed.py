@@ -46,7 +46,6 @@ client at any moment. What the client keeps is the folded statistics, O(steps), 
 
 from __future__ import annotations
 
-import copy
 import json
 import math
 import os

@@ -11,7 +11,7 @@ import numpy as np
 
 from . import _core
 from ._validate import path as _path
-from ._validate import positive_float, real
+from ._validate import real
 
 if sys.version_info >= (3, 11):
     import tomllib

@@ -20,8 +20,8 @@ from ._validate import (
     choice,
     count,
     positive_float,
-    threads as _threads,
 )
+from ._validate import threads as _threads
 from .params import QuadParams
 
 __all__ = ["StateSpace", "Trajectory", "model_3dof", "model_6dof", "ctrb", "obsv"]

@@ -14,7 +14,6 @@ from pathlib import Path
 from typing import Any, Callable, Dict
 
 import numpy as np
-
 import quadrs as qr
 
 OUT = Path(__file__).with_name("fixture.npz")

@@ -29,6 +29,7 @@ pub mod params;
 pub mod propagate;
 pub mod riccati;
 pub mod simd;
+pub mod stepper;
 pub mod threads;
 
 #[cfg(feature = "python")]

@@ -30,6 +30,7 @@ from .mc_result import MonteCarloResult
 from .montecarlo import LQR, Dispersion, Disturbance, InitialState, MonteCarlo
 from .nonlinear import NonlinearQuad, NonlinearTrajectory, QuadrsWarning, linearize
 from .params import PRESETS, QuadParams, presets
+from .stepper import Stepper
 from .statespace import StateSpace, Trajectory, ctrb, model_3dof, model_6dof, obsv
 from .validity import ValidityResult, validity
 
@@ -66,6 +67,7 @@ __all__ = [
     "QuadrsWarning",
     "SlycotError",
     "StateSpace",
+    "Stepper",
     "Trajectory",
     "ValidityResult",
     "__version__",

@@ -173,7 +173,7 @@ def _fleet_size(p_true: Any) -> Optional[int]:
         return None
 
 
-def _fleet(p_true: Any, nominal: QuadParams, runs: int) -> Optional[np.ndarray]:
+def _fleet(p_true: Any, nominal: QuadParams, runs: int, arg: str = "p_true") -> Optional[np.ndarray]:
     """Per-run parameter table (N, 8) [m, Ix, Iy, Iz, d, c, g, Fmax] or None (nominal)."""
     if p_true is None:
         return None
@@ -182,25 +182,25 @@ def _fleet(p_true: Any, nominal: QuadParams, runs: int) -> Optional[np.ndarray]:
     elif isinstance(p_true, dict):
         unknown = set(p_true) - {"mass", "inertia", "arm", "yaw_coeff", "g", "max_rotor_force"}
         if unknown:
-            raise ValueError(f"p_true: unknown key(s) {sorted(unknown)}")
+            raise ValueError(f"{arg}: unknown key(s) {sorted(unknown)}")
         base = np.array([[nominal.mass, *nominal.inertia, nominal.arm, nominal.yaw_coeff, nominal.g,
                           np.inf if nominal.max_rotor_force is None else nominal.max_rotor_force]] * runs)
         cols = {"mass": [0], "inertia": [1, 2, 3], "arm": [4], "yaw_coeff": [5], "g": [6], "max_rotor_force": [7]}
         for key, idx in cols.items():
             if key in p_true:
-                v = as_float_array(f"p_true[{key!r}]", p_true[key], (0, 1, 2), finite=False)
+                v = as_float_array(f"{arg}[{key!r}]", p_true[key], (0, 1, 2), finite=False)
                 v = v.reshape(runs, len(idx)) if v.size == runs * len(idx) else None
                 if v is None:
-                    raise ValueError(f"p_true: {key!r} must have {runs} x {len(idx)} values")
+                    raise ValueError(f"{arg}: {key!r} must have {runs} x {len(idx)} values")
                 base[:, idx] = np.where(np.isnan(v), np.inf, v) if key == "max_rotor_force" else v
         return np.ascontiguousarray(base)
     else:
         plist = list(p_true)
         if len(plist) != runs:
-            raise ValueError(f"p_true: {len(plist)} vehicles for {runs} runs")
+            raise ValueError(f"{arg}: {len(plist)} vehicles for {runs} runs")
         for i, q in enumerate(plist):
             if not isinstance(q, QuadParams):
-                raise TypeError(f"p_true[{i}]: must be a QuadParams, got {type(q).__name__}")
+                raise TypeError(f"{arg}[{i}]: must be a QuadParams, got {type(q).__name__}")
     return np.array([[q.mass, *q.inertia, q.arm, q.yaw_coeff, q.g,
                       np.inf if q.max_rotor_force is None else q.max_rotor_force] for q in plist])
 

@@ -11,6 +11,7 @@ mod linear;
 mod montecarlo;
 mod nonlinear;
 mod rules;
+mod stepper;
 
 use pyo3::prelude::*;
 
@@ -23,5 +24,6 @@ fn _core(m: &Bound<'_, PyModule>) -> PyResult<()> {
     montecarlo::register(m)?;
     nonlinear::register(m)?;
     rules::register(m)?;
+    stepper::register(m)?;
     Ok(())
 }

@@ -1,0 +1,234 @@
+//! Binding of the stepper: a fleet advanced one step per call, its states in a NumPy array that
+//! the stepper owns and returns (the same array, updated in place, no copy).
+
+use super::convert::{matrix, PyParams};
+use crate::error::Error;
+use crate::kernel::fleet::fleet_from_table;
+use crate::kernel::open_loop::InputKind;
+use crate::kernel::vehicle::Vehicle;
+use crate::stepper::Stepper;
+use numpy::ndarray::Array1;
+use numpy::{
+    IntoPyArray, PyArray1, PyArray2, PyArrayDyn, PyArrayMethods, PyReadonlyArray2,
+    PyUntypedArrayMethods,
+};
+use pyo3::prelude::*;
+
+/// A fleet of vehicles stepped one step per call (see ``quadrs.Stepper``).
+#[pyclass(name = "Stepper", module = "quadrs._core")]
+pub struct PyStepper {
+    inner: Stepper,
+    x: Py<PyArray2<f64>>,
+    /// What `step` returns (the states, or a view of them); default the states.
+    ret: Option<Py<PyAny>>,
+    /// Worker threads for large fleets.
+    threads: Option<usize>,
+}
+
+fn states(x0: &PyReadonlyArray2<'_, f64>, n: usize) -> PyResult<Vec<f64>> {
+    if x0.shape()[1] != n {
+        return Err(Error::value("x0", format!("must be (N, {n}), got {:?}", x0.shape())).into());
+    }
+    let v: Vec<f64> = x0.as_array().iter().copied().collect();
+    crate::error::all_finite("x0", &v)?;
+    Ok(v)
+}
+
+fn owned<'py>(py: Python<'py>, v: Vec<f64>, n: usize) -> PyResult<Bound<'py, PyArray2<f64>>> {
+    let rows = v.len() / n;
+    numpy::ndarray::Array2::from_shape_vec((rows, n), v)
+        .map(|a| a.into_pyarray(py))
+        .map_err(|e| Error::Numerical(e.to_string()).into())
+}
+
+#[pymethods]
+impl PyStepper {
+    /// A linear fleet: x⁺ = Φ x + Γ u from Φ (n, n), Γ (n, m) and the states x0 (N, n).
+    #[staticmethod]
+    fn linear(
+        py: Python<'_>,
+        phi: PyReadonlyArray2<'_, f64>,
+        gamma: PyReadonlyArray2<'_, f64>,
+        x0: PyReadonlyArray2<'_, f64>,
+    ) -> PyResult<Self> {
+        let inner = Stepper::linear(&matrix(&phi), &matrix(&gamma), x0.shape()[0])?;
+        let x = owned(py, states(&x0, inner.n_states())?, inner.n_states())?;
+        Ok(PyStepper {
+            inner,
+            x: x.unbind(),
+            ret: None,
+            threads: None,
+        })
+    }
+
+    /// A nonlinear fleet: one vehicle for all (``params``) or one per run (``table`` (N, 8) in
+    /// the columns of FLEET_COLUMNS), states x0 (N, 12), step dt; ``wrench``: inputs are
+    /// [T, τx, τy, τz] (else rotor forces, clipped and counted).
+    #[staticmethod]
+    #[pyo3(signature = (params, x0, dt, wrench, table=None))]
+    fn nonlinear(
+        py: Python<'_>,
+        params: PyParams,
+        x0: PyReadonlyArray2<'_, f64>,
+        dt: f64,
+        wrench: bool,
+        table: Option<PyReadonlyArray2<'_, f64>>,
+    ) -> PyResult<Self> {
+        let nominal = params.to_params()?;
+        let runs = x0.shape()[0];
+        let vehicles = match &table {
+            Some(t) => {
+                let vs = fleet_from_table(
+                    "params",
+                    t.as_slice()
+                        .map_err(|_| Error::value("params", "must be C-contiguous"))?,
+                    nominal.layout,
+                )?;
+                if vs.len() != runs {
+                    return Err(Error::value(
+                        "params",
+                        format!("{} vehicles for {runs} initial states", vs.len()),
+                    )
+                    .into());
+                }
+                vs
+            }
+            None => vec![Vehicle::new(&nominal)?; runs],
+        };
+        let kind = if wrench {
+            InputKind::Wrench
+        } else {
+            InputKind::RotorForces
+        };
+        let inner = Stepper::nonlinear(&vehicles, kind, dt)?;
+        let x = owned(py, states(&x0, 12)?, 12)?;
+        Ok(PyStepper {
+            inner,
+            x: x.unbind(),
+            ret: None,
+            threads: None,
+        })
+    }
+
+    /// Advance one step with the inputs ``u`` ((m,) for every vehicle, or (N, m)) and return
+    /// the states: the stepper's own array, updated in place.
+    fn step<'py>(&mut self, py: Python<'py>, u: &Bound<'py, PyAny>) -> PyResult<Py<PyAny>> {
+        let arr: Bound<'py, PyArrayDyn<f64>> = match u.cast::<PyArrayDyn<f64>>() {
+            Ok(a) if a.is_c_contiguous() => a.clone(),
+            _ => {
+                let np = py.import("numpy")?;
+                let kind: String = np
+                    .call_method1("asarray", (u,))?
+                    .getattr("dtype")?
+                    .getattr("kind")?
+                    .extract()?;
+                if !"biuf".contains(kind.as_str()) || kind.is_empty() {
+                    return Err(pyo3::exceptions::PyTypeError::new_err(format!(
+                        "u: must be real numbers, got dtype kind {kind:?}"
+                    )));
+                }
+                np.call_method1("ascontiguousarray", (u, "float64"))?
+                    .cast_into::<PyArrayDyn<f64>>()?
+            }
+        };
+        let ro = arr.readonly();
+        let per_run = match ro.ndim() {
+            1 => false,
+            2 => true,
+            k => {
+                return Err(Error::value(
+                    "u",
+                    format!("must be (m,) or (N, m), got {k} dimensions"),
+                )
+                .into())
+            }
+        };
+        let us = ro
+            .as_slice()
+            .map_err(|_| Error::value("u", "must be C-contiguous"))?;
+        let x = self.x.bind(py).clone();
+        {
+            let mut xw = x.readwrite();
+            let xs = xw
+                .as_slice_mut()
+                .map_err(|_| Error::value("x", "the state array must stay C-contiguous"))?;
+            let (inner, threads) = (&mut self.inner, self.threads);
+            if inner.runs() >= crate::stepper::PARALLEL_FROM {
+                py.detach(|| inner.step(xs, us, per_run, threads))?;
+            } else {
+                inner.step(xs, us, per_run, threads)?;
+            }
+        }
+        Ok(match &self.ret {
+            Some(r) => r.clone_ref(py),
+            None => x.into_any().unbind(),
+        })
+    }
+
+    /// Set what ``step`` returns (a view of the states) and the worker threads of large fleets.
+    #[pyo3(signature = (returned, threads=None))]
+    fn configure(&mut self, returned: Py<PyAny>, threads: Option<usize>) -> PyResult<()> {
+        crate::threads::resolve(threads)?;
+        self.ret = Some(returned);
+        self.threads = threads;
+        Ok(())
+    }
+
+    /// Back to step 0 from the states ``x0`` (N, n), written into the same array.
+    fn reset(&mut self, py: Python<'_>, x0: PyReadonlyArray2<'_, f64>) -> PyResult<()> {
+        let v = states(&x0, self.inner.n_states())?;
+        if v.len() != self.inner.runs() * self.inner.n_states() {
+            return Err(Error::value(
+                "x0",
+                format!(
+                    "must have {} vehicles, got {}",
+                    self.inner.runs(),
+                    x0.shape()[0]
+                ),
+            )
+            .into());
+        }
+        let x = self.x.bind(py);
+        let mut xw = x.readwrite();
+        xw.as_slice_mut()
+            .map_err(|_| Error::value("x", "the state array must stay C-contiguous"))?
+            .copy_from_slice(&v);
+        self.inner.reset();
+        Ok(())
+    }
+
+    /// The states (N, n), updated in place by every step.
+    #[getter]
+    fn x<'py>(&self, py: Python<'py>) -> Bound<'py, PyArray2<f64>> {
+        self.x.bind(py).clone()
+    }
+
+    /// Steps taken since the start (or the last reset).
+    #[getter]
+    fn steps(&self) -> usize {
+        self.inner.steps
+    }
+
+    /// Status codes per vehicle (see STATUS_NAMES).
+    #[getter]
+    fn status<'py>(&self, py: Python<'py>) -> Bound<'py, PyArray1<i32>> {
+        Array1::from_iter(self.inner.status.iter().map(|s| s.code() as i32)).into_pyarray(py)
+    }
+
+    /// The step at which each vehicle stopped, −1 if it did not.
+    #[getter]
+    fn status_step<'py>(&self, py: Python<'py>) -> Bound<'py, PyArray1<i64>> {
+        Array1::from_iter(self.inner.status.iter().map(|s| s.step())).into_pyarray(py)
+    }
+
+    /// Steps per vehicle with a rotor force clipped.
+    #[getter]
+    fn saturated_steps<'py>(&self, py: Python<'py>) -> Bound<'py, PyArray1<u64>> {
+        Array1::from(self.inner.saturated_steps.clone()).into_pyarray(py)
+    }
+}
+
+pub fn register(m: &Bound<'_, PyModule>) -> PyResult<()> {
+    m.add_class::<PyStepper>()?;
+    Ok(())
+}

@@ -21,6 +21,9 @@ use crate::threads;
 use nalgebra::DMatrix;
 use rayon::prelude::*;
 
+/// One block of a nonlinear step: its index, states, statuses and saturation counts.
+type BlockOut<'a> = (usize, (&'a mut [f64], (&'a mut [RunStatus], &'a mut [u64])));
+
 /// Below this many vehicles a step runs on the calling thread (no pool dispatch).
 pub const PARALLEL_FROM: usize = 512;
 
@@ -196,10 +199,7 @@ impl Stepper {
                     InputLayout::Constant
                 };
                 let status = &self.status;
-                let fly = |(b, (xb, (st, sat))): (
-                    usize,
-                    (&mut [f64], (&mut [RunStatus], &mut [u64])),
-                )| {
+                let fly = |(b, (xb, (st, sat))): BlockOut<'_>| {
                     let first = b * LANES;
                     let lanes = st.len();
                     let v = &blocks[b];

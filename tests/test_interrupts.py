@@ -142,3 +142,21 @@ def test_thread_pools_are_bounded() -> None:
     with pytest.raises(ValueError, match=r"^threads: "):
         qr.NonlinearQuad(F450).propagate(np.full(4, F450.hover_force), dt=1e-3, steps=2,
                                          threads=_core.MAX_THREADS + 1)
+
+
+def test_a_dispersion_that_cannot_hover_is_refused_naming_the_dispersion() -> None:
+    cf = qr.QuadParams.preset("crazyflie")
+    # Uniform: refused up front (the heaviest vehicle cannot hover on the weakest rotors).
+    with pytest.raises(ValueError, match=r"^dispersion\.mass: some runs could not hover"):
+        qr.MonteCarlo(cf, runs=100, steps=5, dispersion=qr.Dispersion(mass=0.9))
+    with pytest.raises(ValueError, match=r"^dispersion\.max_rotor_force: "):
+        qr.MonteCarlo(cf, runs=100, steps=5, dispersion=qr.Dispersion(max_rotor_force=0.5))
+    # Normal: unbounded draws, so a run that draws such a vehicle is refused when it is drawn,
+    # naming the dispersion (no samples were given).
+    mc = qr.MonteCarlo(cf, runs=3000, steps=5, dispersion=qr.Dispersion(mass=0.45, kind="normal"))
+    with pytest.raises(ValueError, match=r"^dispersion: run \d+ draws a vehicle that cannot fly"):
+        mc.run(keep=0)
+    # Explicit samples that cannot hover still name the samples.
+    heavy = np.full(4, 2.0)
+    with pytest.raises(ValueError, match=r"^samples\[0\]\.max_rotor_force: "):
+        qr.MonteCarlo(cf, steps=5, samples={"mass": heavy}).run(keep=0)

@@ -78,6 +78,27 @@ impl Dispersion {
                 ));
             }
         }
+        if let (Kind::Uniform, Some(f)) = (self.kind, nominal.max_rotor_force) {
+            // Up front: the heaviest vehicle the uniform draws can make must hover on the
+            // weakest rotors they can make.
+            let heaviest = nominal.mass * (1.0 + self.mass) * nominal.g;
+            let weakest = 4.0 * f * (1.0 - self.max_rotor_force);
+            if weakest < heaviest {
+                return Err(Error::value(
+                    if self.mass > 0.0 {
+                        "dispersion.mass"
+                    } else {
+                        "dispersion.max_rotor_force"
+                    },
+                    format!(
+                        "some runs could not hover: the heaviest vehicle ({:.4} kg) weighs more \
+                         than the weakest rotors lift (4 x {:.4} N); narrow the dispersion",
+                        nominal.mass * (1.0 + self.mass),
+                        f * (1.0 - self.max_rotor_force)
+                    ),
+                ));
+            }
+        }
         if self.max_rotor_force > 0.0 && nominal.max_rotor_force.is_none() {
             return Err(Error::value(
                 "dispersion.max_rotor_force",
@@ -193,10 +214,36 @@ pub fn draw_run(
         x0.copy_from_slice(&v[local * 12..local * 12 + 12]);
     }
     p.validate().map_err(|e| match e {
-        Error::Value { arg, msg } => Error::value(
-            format!("samples[{run}].{arg}"),
-            format!("{msg} (run {run})"),
-        ),
+        Error::Value { arg, msg } => {
+            // Blame what made the value: the samples the user gave, or else the dispersion.
+            let given = match arg.as_str() {
+                "mass" => samples.mass.is_some(),
+                "inertia" => samples.inertia.is_some(),
+                "arm" => samples.arm.is_some(),
+                "yaw_coeff" => samples.yaw_coeff.is_some(),
+                // 4 F_max < m g: blame the samples only when neither value was drawn
+                "max_rotor_force" => {
+                    (samples.max_rotor_force.is_some() || d.max_rotor_force == 0.0)
+                        && (samples.mass.is_some() || d.mass == 0.0)
+                }
+                _ => false,
+            };
+            if given {
+                Error::value(
+                    format!("samples[{run}].{arg}"),
+                    format!("{msg} (run {run})"),
+                )
+            } else {
+                Error::value(
+                    "dispersion",
+                    format!(
+                        "run {run} draws a vehicle that cannot fly ({arg}: {msg}); \
+                         narrow the dispersion (mass {}, max_rotor_force {}, kind {:?})",
+                        d.mass, d.max_rotor_force, d.kind
+                    ),
+                )
+            }
+        }
         other => other,
     })?;
     Ok((p, x0, rng))

@@ -160,3 +160,14 @@ def test_a_dispersion_that_cannot_hover_is_refused_naming_the_dispersion() -> No
     heavy = np.full(4, 2.0)
     with pytest.raises(ValueError, match=r"^samples\[0\]\.max_rotor_force: "):
         qr.MonteCarlo(cf, steps=5, samples={"mass": heavy}).run(keep=0)
+
+
+def test_a_pitch_rate_that_leaps_across_the_singularity_is_singular() -> None:
+    # 3000 rad/s of pitch rate: θ moves ≈ 6 rad in one 2 ms step, past ±π/2 and back to the
+    # same sign of cos θ at every check; the step is flagged singular, not taken.
+    x0 = np.zeros(12)
+    x0[10] = 3000.0
+    nl = qr.NonlinearQuad(F450)
+    x, status, step, _ = nl.propagate(np.full(4, F450.hover_force), x0, dt=2e-3, steps=3, return_status=True)
+    assert status == "singular" and step == 0
+    assert x.tobytes() == x0.tobytes()

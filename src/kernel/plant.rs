@@ -31,6 +31,13 @@ pub trait Plant<const W: usize>: Copy {
 
     /// The regularity of a new state (checked with those of the four stages).
     fn regularity(&self, x: &State<W>) -> Lanes<W>;
+
+    /// Per lane: did the step from `x` to `xn` move too far to be checked (the rigid body: the
+    /// pitch moved by more than π/2, so it may have crossed ±π/2 with every check on one side)?
+    #[inline(always)]
+    fn leaps(&self, _x: &State<W>, _xn: &State<W>) -> [bool; W] {
+        [false; W]
+    }
 }
 
 /// The Newton–Euler rigid body:
@@ -65,6 +72,15 @@ impl<const W: usize> Plant<W> for RigidBody {
     #[inline(always)]
     fn regularity(&self, x: &State<W>) -> Lanes<W> {
         sincos_lanes(x[7]).1
+    }
+
+    #[inline(always)]
+    fn leaps(&self, x: &State<W>, xn: &State<W>) -> [bool; W] {
+        let mut out = [false; W];
+        for i in 0..W {
+            out[i] = !((xn[7].0[i] - x[7].0[i]).abs() <= std::f64::consts::FRAC_PI_2);
+        }
+        out
     }
 }
 

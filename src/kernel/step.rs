@@ -3,7 +3,9 @@
 //!
 //! A step is *singular* when, in any of the four RK4 stage states or in the new state, the
 //! plant's regularity (cos θ for the rigid body) is below [`SINGULAR_COS`] in magnitude or
-//! changes sign (θ crossed ±π/2 within the step). A step is *non-finite* when the new state has
+//! changes sign (θ crossed ±π/2 within the step), or when the step leaps too far to tell (the
+//! rigid body's pitch moved by more than π/2: it may have crossed ±π/2 and come back to the same
+//! sign of cos θ). A step is *non-finite* when the new state has
 //! a NaN or an infinity. In both cases the step is not taken.
 
 use super::lanes::Lanes;
@@ -77,7 +79,14 @@ pub fn rk4<const W: usize, P: Plant<W>>(
         }
     }
     cos[4] = plant.regularity(&xn);
-    (xn, step_status(&cos, &fin))
+    let mut status = step_status(&cos, &fin);
+    let leaps = plant.leaps(x, &xn);
+    for i in 0..W {
+        if leaps[i] && status[i] == StepStatus::Ok {
+            status[i] = StepStatus::Singular;
+        }
+    }
+    (xn, status)
 }
 
 /// Take the new state `xn` in the lanes that are active and whose step is `Ok`; the others keep

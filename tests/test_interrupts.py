@@ -163,10 +163,11 @@ def test_a_dispersion_that_cannot_hover_is_refused_naming_the_dispersion() -> No
 
 
 def test_a_pitch_rate_that_leaps_across_the_singularity_is_singular() -> None:
-    # 3000 rad/s of pitch rate: θ moves ≈ 6 rad in one 2 ms step, past ±π/2 and back to the
-    # same sign of cos θ at every check; the step is flagged singular, not taken.
+    # A pitch rate that moves θ by 4π + 0.02 rad in one 2 ms step: the RK4 stages see θ = 0,
+    # 2π + 0.01, 2π + 0.01 and 4π + 0.02, all with cos θ > 0, although θ crossed ±π/2 four
+    # times. The step is flagged singular, not taken.
     x0 = np.zeros(12)
-    x0[10] = 3000.0
+    x0[10] = 4 * np.pi / 2e-3 + 10.0
     nl = qr.NonlinearQuad(F450)
     x, status, step, _ = nl.propagate(np.full(4, F450.hover_force), x0, dt=2e-3, steps=3, return_status=True)
     assert status == "singular" and step == 0

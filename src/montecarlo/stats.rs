@@ -96,13 +96,20 @@ impl Stats {
         let o = k * 12;
         let prior = self.count[k];
         let w = ChanWeights::new(prior, na as u64);
-        for j in 0..12 {
-            let (m, q) = w.apply(self.mean[o + j], self.m2[o + j], mean[j], m2[j]);
-            self.mean[o + j] = m;
-            self.m2[o + j] = q;
-            self.min[o + j] = self.min[o + j].min(lo[j]);
-            self.max[o + j] = self.max[o + j].max(hi[j]);
+        fn row(v: &mut [f64], o: usize) -> &mut [f64; 12] {
+            (&mut v[o..o + 12]).try_into().expect("a row of 12")
         }
+        merge_row(
+            &w,
+            row(&mut self.mean, o),
+            row(&mut self.m2, o),
+            row(&mut self.min, o),
+            row(&mut self.max, o),
+            &mean,
+            &m2,
+            &lo,
+            &hi,
+        );
         self.count[k] = prior + na as u64;
     }
 
@@ -141,6 +148,30 @@ impl Stats {
 
 /// Chan et al.: mean and M2 of the union of a set of `na` values and a later one of `nb`; the
 /// weights depend on the counts only, so they are computed once for all twelve states.
+/// One step's row of the running statistics updated with a group's (Chan et al.); the rows are
+/// separate arguments so that the compiler knows they do not overlap and vectorizes the update.
+#[allow(clippy::too_many_arguments)]
+#[inline(always)]
+fn merge_row(
+    w: &ChanWeights,
+    mean: &mut [f64; 12],
+    m2: &mut [f64; 12],
+    min: &mut [f64; 12],
+    max: &mut [f64; 12],
+    g_mean: &[f64; 16],
+    g_m2: &[f64; 16],
+    g_lo: &[f64; 16],
+    g_hi: &[f64; 16],
+) {
+    for j in 0..12 {
+        let (m, q) = w.apply(mean[j], m2[j], g_mean[j], g_m2[j]);
+        mean[j] = m;
+        m2[j] = q;
+        min[j] = min[j].min(g_lo[j]);
+        max[j] = max[j].max(g_hi[j]);
+    }
+}
+
 #[derive(Clone, Copy)]
 struct ChanWeights {
     /// None when the first set is empty (the union is the second set).

@@ -87,6 +87,9 @@ impl Study<'_> {
         if self.runs == 0 {
             return Err(Error::value("runs", "must be >= 1"));
         }
+        if self.steps == 0 {
+            return Err(Error::value("steps", "must be >= 1"));
+        }
         all_finite("initial.mean", &self.x0_mean)?;
         all_finite("initial.std", &self.x0_std)?;
         if self.x0_std.iter().any(|s| *s < 0.0) {

@@ -146,8 +146,6 @@ impl Stats {
     }
 }
 
-/// Chan et al.: mean and M2 of the union of a set of `na` values and a later one of `nb`; the
-/// weights depend on the counts only, so they are computed once for all twelve states.
 /// One step's row of the running statistics updated with a group's (Chan et al.); the rows are
 /// separate arguments so that the compiler knows they do not overlap and vectorizes the update.
 #[allow(clippy::too_many_arguments)]
@@ -172,6 +170,8 @@ fn merge_row(
     }
 }
 
+/// Chan et al.: mean and M2 of the union of a set of `na` values and a later one of `nb`; the
+/// weights depend on the counts only, so they are computed once for all twelve states.
 #[derive(Clone, Copy)]
 struct ChanWeights {
     /// None when the first set is empty (the union is the second set).

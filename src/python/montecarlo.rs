@@ -65,11 +65,12 @@ impl PyStudy {
         }
     }
 
+    /// The sample rows of runs `start .. start + count` (the caller checked they are held).
     fn samples(&self, start: usize, count: usize) -> Samples<'_> {
         let mut s = Samples::default();
-        let at = start - self.samples_start;
+        let at = start.saturating_sub(self.samples_start);
         for (name, w, v) in &self.samples {
-            let rows = Some(&v[at * w..(at + count) * w]);
+            let rows = v.get(at * w..(at + count) * w);
             match *name {
                 "mass" => s.mass = rows,
                 "inertia" => s.inertia = rows,
@@ -181,9 +182,18 @@ impl PyStudy {
     ) -> PyResult<Self> {
         let sample_rows = match &samples {
             Some(d) if !d.is_empty() => {
-                let (_, v) = d.iter().next().expect("not empty");
-                let shape: Vec<usize> = v.getattr("shape")?.extract()?;
-                shape.first().copied().unwrap_or(0)
+                let (k, v) = d.iter().next().expect("not empty");
+                let rows = v.len().map_err(|_| {
+                    Error::value(format!("samples[{k}]"), "must be an array of float64")
+                })?;
+                if rows == 0 {
+                    return Err(Error::value(
+                        format!("samples[{k}]"),
+                        "the batch is empty (0 runs)",
+                    )
+                    .into());
+                }
+                rows
             }
             _ => 0,
         };
@@ -274,7 +284,7 @@ impl PyStudy {
         cancel: Option<PyRef<'_, CancelToken>>,
     ) -> PyResult<PyChunk> {
         montecarlo::check_chunk(self.runs, start, count)?;
-        if self.sample_rows > 0
+        if !self.samples.is_empty()
             && (start < self.samples_start || start + count > self.samples_start + self.sample_rows)
         {
             return Err(Error::value(
@@ -445,16 +455,20 @@ impl PyChunk {
     /// The same chunk without its per-run arrays (what a cluster sends back with
     /// ``keep_final=False``): the fold part and the kept runs.
     fn compact(&self) -> PyChunk {
-        let mut c = self.chunk.clone();
-        c.final_x = Vec::new();
-        c.status = Vec::new();
-        c.sat_steps = Vec::new();
-        c.max_tilt = Vec::new();
-        c.params = Vec::new();
-        c.x0 = Vec::new();
+        let c = &self.chunk;
         PyChunk {
             len: self.len,
-            chunk: c,
+            chunk: Chunk {
+                partial: c.partial.clone(),
+                final_x: Vec::new(),
+                status: Vec::new(),
+                sat_steps: Vec::new(),
+                max_tilt: Vec::new(),
+                params: Vec::new(),
+                x0: Vec::new(),
+                kept: c.kept.clone(),
+                kept_runs: c.kept_runs,
+            },
             compact: true,
         }
     }

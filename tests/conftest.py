@@ -21,3 +21,11 @@ def preset(request):
 @pytest.fixture
 def rng():
     return np.random.default_rng(12345)
+
+
+def names_first(message, arg):
+    """Whether an error message starts with the argument it is about: ``"arg: ..."``, or for an
+    indexed name such as ``inertia[1]`` or ``samples['mass']`` also ``"inertia[1] (Iy): ..."``."""
+    if message.startswith(f"{arg}: "):
+        return True
+    return arg.endswith("]") and message.startswith(f"{arg} (") and "): " in message

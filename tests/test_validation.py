@@ -3,6 +3,7 @@
 import numpy as np
 import pytest
 import quadrs as qr
+from conftest import names_first
 
 F450 = dict(mass=0.468, arm=0.225, inertia=(4.856e-3, 4.856e-3, 8.801e-3), yaw_coeff=0.038)
 
@@ -19,14 +20,14 @@ U = np.zeros((10, 4))
 X0 = np.zeros(12)
 
 CASES = [
-    # (name, callable, exception, word the message must contain)
+    # (name, callable, exception, the argument the message starts with: "<argument>: ...")
     ("mass zero", lambda: qr.QuadParams(**{**F450, "mass": 0.0}), ValueError, "mass"),
     ("mass negative", lambda: qr.QuadParams(**{**F450, "mass": -1.0}), ValueError, "mass"),
     ("mass nan", lambda: qr.QuadParams(**{**F450, "mass": float("nan")}), ValueError, "mass"),
     ("mass string", lambda: qr.QuadParams(**{**F450, "mass": "heavy"}), TypeError, "mass"),
     ("arm zero", lambda: qr.QuadParams(**{**F450, "arm": 0.0}), ValueError, "arm"),
-    ("inertia negative", lambda: qr.QuadParams(**{**F450, "inertia": (1e-3, -1e-3, 1e-3)}), ValueError, "inertia"),
-    ("inertia inf", lambda: qr.QuadParams(**{**F450, "inertia": (1e-3, np.inf, 1e-3)}), ValueError, "inertia"),
+    ("inertia negative", lambda: qr.QuadParams(**{**F450, "inertia": (1e-3, -1e-3, 1e-3)}), ValueError, "inertia[1]"),
+    ("inertia inf", lambda: qr.QuadParams(**{**F450, "inertia": (1e-3, np.inf, 1e-3)}), ValueError, "inertia[1]"),
     ("inertia length", lambda: qr.QuadParams(**{**F450, "inertia": (1e-3, 1e-3)}), ValueError, "inertia"),
     ("inertia scalar", lambda: qr.QuadParams(**{**F450, "inertia": 1e-3}), TypeError, "inertia"),
     ("yaw_coeff zero", lambda: qr.QuadParams(**{**F450, "yaw_coeff": 0.0}), ValueError, "yaw_coeff"),
@@ -34,12 +35,13 @@ CASES = [
     ("max force too small", lambda: qr.QuadParams(**F450, max_rotor_force=0.1), ValueError, "max_rotor_force"),
     ("max force negative", lambda: qr.QuadParams(**F450, max_rotor_force=-1.0), ValueError, "max_rotor_force"),
     ("unknown layout", lambda: qr.QuadParams(**F450, layout="h"), ValueError, "layout"),
-    ("unknown preset", lambda: qr.QuadParams.preset("dji"), ValueError, "preset"),
+    ("unknown preset", lambda: qr.QuadParams.preset("dji"), ValueError, "name"),
     ("unknown preset override", lambda: qr.QuadParams.preset("f450", colour="red"), ValueError, "colour"),
     ("from_dict unknown key", lambda: qr.QuadParams.from_dict({**F450, "wings": 2}), ValueError, "wings"),
     ("from_dict missing key", lambda: qr.QuadParams.from_dict({"mass": 1.0}), ValueError, "arm"),
     ("model wrong type", lambda: qr.model_6dof({"mass": 1}), TypeError, "p"),
-    ("model unknown inputs", lambda: qr.model_6dof(qr.QuadParams.preset("f450"), inputs="thrust"), ValueError, "inputs"),
+    ("model unknown inputs", lambda: qr.model_6dof(qr.QuadParams.preset("f450"), inputs="thrust"), ValueError,
+     "inputs"),
     ("A not square", lambda: qr.StateSpace(np.zeros((2, 3)), np.zeros((2, 1))), ValueError, "A"),
     ("A 3-D", lambda: qr.StateSpace(np.zeros((2, 2, 2)), np.zeros((2, 1))), ValueError, "A"),
     ("B wrong rows", lambda: qr.StateSpace(np.eye(2), np.zeros((3, 1))), ValueError, "B"),
@@ -52,7 +54,7 @@ CASES = [
     ("discretize dt negative", lambda: s6().discretize(-0.01), ValueError, "dt"),
     ("discretize dt nan", lambda: s6().discretize(float("nan")), ValueError, "dt"),
     ("discretize unknown method", lambda: s6().discretize(0.01, method="magic"), ValueError, "method"),
-    ("discretize discrete", lambda: d6().discretize(0.01), ValueError, "discrete"),
+    ("discretize discrete", lambda: d6().discretize(0.01), ValueError, "dt"),
     ("continuous simulate without dt", lambda: s6().simulate(U, X0), ValueError, "dt"),
     ("continuous simulate dt zero", lambda: s6().simulate(U, X0, dt=0.0), ValueError, "dt"),
     ("unknown sim method", lambda: s6().simulate(U, X0, dt=0.01, method="euler"), ValueError, "method"),
@@ -82,15 +84,11 @@ CASES = [
 ]
 
 
-@pytest.mark.parametrize("name,call,exc,word", CASES, ids=[c[0] for c in CASES])
-def test_bad_input(name, call, exc, word):
+@pytest.mark.parametrize("name,call,exc,arg", CASES, ids=[c[0] for c in CASES])
+def test_bad_input(name, call, exc, arg):
     with pytest.raises(exc) as info:
         call()
-    assert word in str(info.value), f"{name}: message {info.value!s} does not name {word!r}"
-
-
-def test_at_least_twenty_cases():
-    assert len(CASES) >= 20
+    assert names_first(str(info.value), arg), f"{name}: message {info.value!s} does not start with {arg!r}"
 
 
 def test_rust_side_checks_reach_python_as_errors():
@@ -99,18 +97,18 @@ def test_rust_side_checks_reach_python_as_errors():
     from quadrs import _core
 
     phi, gam = np.eye(3), np.zeros((3, 1))
-    with pytest.raises(ValueError, match="x0"):
+    with pytest.raises(ValueError, match=r"^x0: "):
         _core.propagate_linear(phi, gam, np.zeros(2), None, 5, 1, True)
-    with pytest.raises(ValueError, match="u"):
+    with pytest.raises(ValueError, match=r"^u: "):
         _core.propagate_linear(phi, gam, np.zeros(3), np.zeros((4, 1)), 5, 1, True)
-    with pytest.raises(ValueError, match="u"):
+    with pytest.raises(ValueError, match=r"^u: "):
         _core.propagate_linear(phi, gam, np.zeros(3), np.full((5, 1), np.nan), 5, 1, False)
-    with pytest.raises(ValueError, match="x0"):
+    with pytest.raises(ValueError, match=r"^x0: "):
         _core.propagate_linear(phi, gam, np.zeros((2, 3)), None, 5, 3, False)
-    with pytest.raises(MemoryError):
+    with pytest.raises(MemoryError, match=r"^x: "):
         _core.propagate_linear(phi, gam, np.zeros(3), None, 2**40, 2**20, True)
-    with pytest.raises(ValueError, match="A"):
+    with pytest.raises(ValueError, match=r"^A: "):
         _core.propagate_linear(np.zeros((2, 3)), gam, np.zeros(3), None, 5, 1, True)
-    with pytest.raises(ValueError, match="mass"):
+    with pytest.raises(ValueError, match=r"^mass: "):
         _core.check_params(type("P", (), dict(mass=-1.0, arm=1.0, inertia=(1.0, 1.0, 1.0), yaw_coeff=1.0, g=9.81,
                                                 max_rotor_force=None, layout="plus"))())

@@ -417,7 +417,7 @@ def cmd_montecarlo(args: argparse.Namespace) -> int:
     except (ValueError, TypeError) as exc:
         if isinstance(exc, UsageError):
             raise
-        raise _relabel(exc, {"preset": lab["preset"], "layout": lab["layout"]}) from None
+        raise _relabel(exc, {"name": lab["preset"], "layout": lab["layout"]}) from None
     std = [s["position_std"]] * 3 + [s["velocity_std"]] * 3 + [s["attitude_std"]] * 3 + [s["rate_std"]] * 3
     names = {
         "dt": lab["dt"], "steps": lab["steps"], "runs": lab["runs"], "seed": lab["seed"], "plant": lab["plant"],

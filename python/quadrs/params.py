@@ -96,10 +96,10 @@ class QuadParams:
         """A built-in preset (``"f450"`` or ``"crazyflie"``), optionally with fields overridden,
         e.g. ``QuadParams.preset("crazyflie", layout="x")``."""
         if not isinstance(name, str) or name not in PRESETS:
-            raise ValueError(f"preset: unknown preset {name!r}; known presets: {', '.join(PRESETS)}")
-        unknown = set(overrides) - set(_FIELDS)
+            raise ValueError(f"name: unknown preset {name!r}; known presets: {', '.join(PRESETS)}")
+        unknown = sorted(set(overrides) - set(_FIELDS))
         if unknown:
-            raise ValueError(f"preset: unknown parameter(s) {sorted(unknown)}; fields are {_FIELDS}")
+            raise ValueError(f"{unknown[0]}: unknown parameter (unknown: {unknown}); fields are {_FIELDS}")
         return cls(**{**PRESETS[name], **overrides})
 
     @classmethod
@@ -115,13 +115,13 @@ class QuadParams:
             if not isinstance(name, str) or name not in PRESETS:
                 raise ValueError(f"preset: unknown preset {name!r}; known presets: {', '.join(PRESETS)}")
             base = dict(PRESETS[name])
-        unknown = set(d) - set(_FIELDS)
+        unknown = sorted(set(d) - set(_FIELDS), key=str)
         if unknown:
-            raise ValueError(f"params: unknown key(s) {sorted(unknown)}; fields are {_FIELDS}")
+            raise ValueError(f"{unknown[0]}: unknown key (unknown: {unknown}); fields are {_FIELDS}")
         merged = {**base, **d}
         missing = [k for k in ("mass", "arm", "inertia", "yaw_coeff") if k not in merged]
         if missing:
-            raise ValueError(f"params: missing key(s) {missing}")
+            raise ValueError(f"{missing[0]}: missing (missing keys: {missing})")
         if isinstance(merged.get("max_rotor_force"), str) and merged["max_rotor_force"].lower() == "none":
             merged["max_rotor_force"] = None  # TOML has no null: "none" stands for it
         return cls(**merged)

@@ -6,6 +6,7 @@ import numpy as np
 import pytest
 import quadrs as qr
 import scipy.linalg as sla
+from conftest import names_first
 from hypothesis import assume, given, settings
 from hypothesis import strategies as st
 from quadrs import reference as ref
@@ -127,9 +128,9 @@ def test_closed_loop_poles_continuous_and_open_loop(preset):
     rel_close(poles, sorted_eigs(E), 1e-9)
     # no feedback: the paper's open loop, all twelve poles at zero
     np.testing.assert_array_equal(qr.closed_loop_poles(s6, np.zeros((4, 12))), np.zeros(12))
-    with pytest.raises(ValueError, match="K"):
+    with pytest.raises(ValueError, match=r"^K: "):
         qr.closed_loop_poles(s6, np.zeros((12, 4)))
-    with pytest.raises(TypeError, match="sys"):
+    with pytest.raises(TypeError, match=r"^sys: "):
         qr.closed_loop_poles(s6.A, K)
 
 
@@ -235,15 +236,16 @@ S6 = qr.model_6dof(qr.QuadParams.preset("f450"))
 D6 = S6.discretize(0.01)
 
 ARE_BAD = [
-    ("care B zero", lambda: qr.care(I2, np.zeros((2, 1)), I2, I1), ValueError, "stabilizable"),
+    ("care B zero", lambda: qr.care(I2, np.zeros((2, 1)), I2, I1), ValueError, "B"),
     ("lqr B zero", lambda: qr.lqr(I2, np.zeros((2, 1)), I2, I1), ValueError, "B"),
-    ("dare B zero", lambda: qr.dare(1.5 * I2, np.zeros((2, 1)), I2, I1), ValueError, "stabilizable"),
+    ("dare B zero", lambda: qr.dare(1.5 * I2, np.zeros((2, 1)), I2, I1), ValueError, "B"),
     ("dlqr B zero", lambda: qr.dlqr(1.5 * I2, np.zeros((2, 1)), I2, I1), ValueError, "B"),
     ("6dof no thrust input", lambda: qr.lqr(S6.A, S6.B[:, 1:], np.eye(12), np.eye(3)), ValueError, "B"),
-    ("Q indefinite, no stabilizing solution", lambda: qr.care([[1.0]], [[1.0]], [[-2.0]], [[1.0]]), ValueError, "Q:"),
-    ("lqr Q negative, no stabilizing solution", lambda: qr.lqr(I2, I2, -2 * I2, I2), ValueError, "Q:"),
+    ("Q indefinite, no stabilizing solution", lambda: qr.care([[1.0]], [[1.0]], [[-2.0]], [[1.0]]), ValueError, "Q"),
+    ("lqr Q negative, no stabilizing solution", lambda: qr.lqr(I2, I2, -2 * I2, I2), ValueError, "Q"),
     ("Q not symmetric", lambda: qr.care(I2, B2, np.array([[1.0, 2.0], [0.0, 1.0]]), I1), ValueError, "Q"),
-    ("dare Q indefinite, no stabilizing solution", lambda: qr.dare([[1.0]], [[1.0]], [[-0.25]], [[1.0]]), ValueError, "Q:"),
+    ("dare Q indefinite, no stabilizing solution", lambda: qr.dare([[1.0]], [[1.0]], [[-0.25]], [[1.0]]), ValueError,
+     "Q"),
     ("R singular", lambda: qr.care(I2, B2, I2, np.zeros((1, 1))), ValueError, "R"),
     ("R negative", lambda: qr.lqr(I2, B2, I2, -I1), ValueError, "R"),
     ("dlqr R negative", lambda: qr.dlqr(I2, B2, I2, -I1), ValueError, "R"),
@@ -255,9 +257,9 @@ ARE_BAD = [
     ("R shape", lambda: qr.dare(I2, B2, I2, np.eye(2)), ValueError, "R"),
     ("A nan", lambda: qr.care(np.full((2, 2), np.nan), B2, I2, I1), ValueError, "A"),
     ("Q complex", lambda: qr.care(I2, B2, I2 * 1j, I1), TypeError, "Q"),
-    ("dlqr on continuous system", lambda: qr.dlqr(S6, np.eye(12), np.eye(4)), ValueError, "sys"),
-    ("lqr wrong arity", lambda: qr.lqr(I2, B2, I2), TypeError, "lqr"),
-    ("dlqr wrong arity", lambda: qr.dlqr(D6), TypeError, "dlqr"),
+    ("dlqr on continuous system", lambda: qr.dlqr(S6, np.eye(12), np.eye(4)), ValueError, "dsys"),
+    ("lqr wrong arity", lambda: qr.lqr(I2, B2, I2), TypeError, "R"),
+    ("dlqr wrong arity", lambda: qr.dlqr(D6), TypeError, "Q"),
     ("bryson zero tolerance", lambda: qr.bryson([0.1, 0.0], [1.0]), ValueError, "max_state"),
     ("bryson negative input", lambda: qr.bryson([0.1], [-1.0]), ValueError, "max_input"),
     ("bryson nan", lambda: qr.bryson([np.nan], [1.0]), ValueError, "max_state"),
@@ -265,11 +267,11 @@ ARE_BAD = [
 ]
 
 
-@pytest.mark.parametrize("name,call,exc,word", ARE_BAD, ids=[c[0] for c in ARE_BAD])
-def test_are_bad_input(name, call, exc, word):
+@pytest.mark.parametrize("name,call,exc,arg", ARE_BAD, ids=[c[0] for c in ARE_BAD])
+def test_are_bad_input(name, call, exc, arg):
     with pytest.raises(exc) as info:
         call()
-    assert word in str(info.value), f"{name}: message {info.value!s} does not name {word!r}"
+    assert names_first(str(info.value), arg), f"{name}: message {info.value!s} does not start with {arg!r}"
 
 
 # ---- weights -------------------------------------------------------------------------------
@@ -688,7 +690,7 @@ CL_BAD = [
     ("p_true list length", lambda: qr.closed_loop(PF, KZ, x0=np.zeros((3, 12)), steps=5, p_true=[PF, PF]),
      ValueError, "p_true"),
     ("p_true list item", lambda: qr.closed_loop(PF, KZ, x0=np.zeros((2, 12)), steps=5, p_true=[PF, "f450"]),
-     TypeError, "p_true"),
+     TypeError, "p_true[1]"),
     ("p_true dict key", lambda: qr.closed_loop(PF, KZ, x0=np.zeros((2, 12)), steps=5, p_true={"wings": [1, 2]}),
      ValueError, "p_true"),
     ("p_true dict length", lambda: qr.closed_loop(PF, KZ, x0=np.zeros((2, 12)), steps=5,
@@ -702,8 +704,8 @@ CL_BAD = [
 ]
 
 
-@pytest.mark.parametrize("name,call,exc,word", CL_BAD, ids=[c[0] for c in CL_BAD])
-def test_closed_loop_bad_input(name, call, exc, word):
+@pytest.mark.parametrize("name,call,exc,arg", CL_BAD, ids=[c[0] for c in CL_BAD])
+def test_closed_loop_bad_input(name, call, exc, arg):
     with pytest.raises(exc) as info:
         call()
-    assert word in str(info.value), f"{name}: message {info.value!s} does not name {word!r}"
+    assert names_first(str(info.value), arg), f"{name}: message {info.value!s} does not start with {arg!r}"

@@ -501,10 +501,10 @@ def test_save_load_round_trip_and_rerun(tmp_path, with_samples):
 
 def test_load_rejects_other_files(tmp_path):
     np.savez(tmp_path / "x.npz", a=np.zeros(3))
-    with pytest.raises(ValueError, match="not a quadrs Monte Carlo result"):
+    with pytest.raises(ValueError, match=r"^path: .*x\.npz: not a quadrs Monte Carlo result"):
         qr.MonteCarloResult.load(tmp_path / "x.npz")
     np.savez(tmp_path / "obj.npz", meta=np.array([{"a": 1}], dtype=object))
-    with pytest.raises(ValueError, match="pickle"):
+    with pytest.raises(ValueError, match=r"^path: .*obj\.npz: .*pickles are never loaded"):
         qr.MonteCarloResult.load(tmp_path / "obj.npz")
 
 
@@ -624,6 +624,7 @@ def _samples(**over):
     return s
 
 
+# (call, exception, the argument the message starts with, as a regular expression)
 BAD = [
     (lambda: _mc(runs=-1), ValueError, "runs"),
     (lambda: _mc(runs=0), ValueError, "runs"),
@@ -644,8 +645,8 @@ BAD = [
     (lambda: _mc(samples={"inertia": np.ones(12)}, runs=None), ValueError, r"samples\['inertia'\]"),
     (lambda: _mc(samples={"x0": np.zeros((4, 11))}, runs=None), ValueError, r"samples\['x0'\]"),
     (lambda: _mc(samples={"x0": np.zeros(12)}, runs=None), ValueError, r"samples\['x0'\]"),
-    (lambda: _mc(samples={"masses": np.ones(4)}, runs=None), ValueError, "masses"),
-    (lambda: _mc(samples={"g": np.ones(4)}, runs=None), ValueError, "'g'"),
+    (lambda: _mc(samples={"masses": np.ones(4)}, runs=None), ValueError, r"samples\['masses'\]"),
+    (lambda: _mc(samples={"g": np.ones(4)}, runs=None), ValueError, r"samples\['g'\]"),
     (lambda: _mc(samples=_samples(mass=np.array([0.5, np.nan, 0.5, 0.5])), runs=None), ValueError, r"samples\['mass'\]"),
     (lambda: _mc(samples=_samples(x0=np.full((4, 12), np.inf)), runs=None), ValueError, r"samples\['x0'\]"),
     (lambda: _mc(samples={"max_rotor_force": np.array([1.0, np.nan, 1, 1])}, runs=None), ValueError,
@@ -691,9 +692,9 @@ BAD = [
 ]
 
 
-@pytest.mark.parametrize("make, exc, match", BAD, ids=[f"bad{i}" for i in range(len(BAD))])
-def test_bad_inputs_give_clear_errors(make, exc, match):
-    with pytest.raises(exc, match=match):
+@pytest.mark.parametrize("make, exc, arg", BAD, ids=[f"bad{i}" for i in range(len(BAD))])
+def test_bad_inputs_give_clear_errors(make, exc, arg):
+    with pytest.raises(exc, match=rf"^{arg}: "):
         make()
 
 

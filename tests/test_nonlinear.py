@@ -4,6 +4,7 @@ linearization, the Euler-angle singularity, determinism and bad input."""
 import numpy as np
 import pytest
 import quadrs as qr
+from conftest import names_first
 from hypothesis import given
 from hypothesis import strategies as st
 from quadrs import reference as ref
@@ -132,7 +133,7 @@ def test_rk4_wrench_inputs_vs_reference(preset, rng):
     # the reference's wrench RK4: the same RK4 step on nl_derivative_wrench, input held
     want = [x0]
     for k in range(50):
-        f = lambda s: ref.nl_derivative_wrench(preset, s, W[k])  # noqa: E731
+        f = lambda s, w=W[k]: ref.nl_derivative_wrench(preset, s, w)  # noqa: E731
         want.append(ref._rk4_step(f, want[-1], 1e-3))
     rel_close(nl.simulate(W, x0, dt=1e-3).x, np.array(want))
 
@@ -485,7 +486,7 @@ BAD = [
     ("empty batch", lambda: NL.propagate(F10, np.zeros((0, 12)), dt=1e-3), ValueError, "x0"),
     ("threads zero", lambda: NL.propagate(F10, None, dt=1e-3, threads=0), ValueError, "threads"),
     ("output too large", lambda: NL.simulate(np.zeros(4), np.zeros((10**6, 12)), dt=1e-3, steps=10**9),
-     MemoryError, "GiB"),
+     MemoryError, "trajectories"),
     ("linearize p", lambda: qr.linearize("f450"), TypeError, "p"),
     ("linearize x_eq length", lambda: qr.linearize(P, np.zeros(11)), ValueError, "x_eq"),
     ("linearize x_eq 2-D", lambda: qr.linearize(P, np.zeros((1, 12))), ValueError, "x_eq"),
@@ -495,23 +496,23 @@ BAD = [
 ]
 
 
-@pytest.mark.parametrize("name,call,exc,word", BAD, ids=[c[0] for c in BAD])
-def test_bad_input(name, call, exc, word):
+@pytest.mark.parametrize("name,call,exc,arg", BAD, ids=[c[0] for c in BAD])
+def test_bad_input(name, call, exc, arg):
     with pytest.raises(exc) as info:
         call()
-    assert word in str(info.value), f"{name}: message {info.value!s} does not name {word!r}"
+    assert names_first(str(info.value), arg), f"{name}: message {info.value!s} does not start with {arg!r}"
 
 
 def test_linearize_at_singular_attitude_is_an_error():
     # θ = π/2: the Euler kinematics are singular; a clear error, never inf/nan entries
     x = np.zeros(12)
     x[7] = np.pi / 2
-    with pytest.raises(ValueError, match="x_eq"):
+    with pytest.raises(ValueError, match=r"^x_eq: pitch θ = .* is at the Euler-angle singularity"):
         qr.linearize(P, x)
 
 
 def test_bad_params_rejected_before_simulation():
-    with pytest.raises(ValueError, match="mass"):
+    with pytest.raises(ValueError, match=r"^mass: "):
         qr.QuadParams(mass=0.0, arm=0.2, inertia=(1e-3, 1e-3, 2e-3), yaw_coeff=0.03)
-    with pytest.raises(ValueError, match="inertia"):
+    with pytest.raises(ValueError, match=r"^inertia\[1\] \(Iy\): "):
         qr.QuadParams(mass=1.0, arm=0.2, inertia=(1e-3, -1e-3, 2e-3), yaw_coeff=0.03)

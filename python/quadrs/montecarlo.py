@@ -241,7 +241,7 @@ class MonteCarlo:
         out = {}
         for k, v in samples.items():
             if k not in _SAMPLE_KEYS:
-                raise ValueError(f"samples: unknown key {k!r}; expected some of {sorted(_SAMPLE_KEYS)}")
+                raise ValueError(f"samples[{k!r}]: unknown key; expected some of {sorted(_SAMPLE_KEYS)}")
             w = _SAMPLE_KEYS[k]
             a = np.asarray(v)
             if a.dtype.kind not in "biuf":

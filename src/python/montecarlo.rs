@@ -98,8 +98,8 @@ fn sample_columns(
         if !SAMPLE_COLUMNS.iter().any(|(n, _)| *n == k) {
             let names: Vec<&str> = SAMPLE_COLUMNS.iter().map(|(n, _)| *n).collect();
             return Err(Error::value(
-                "samples",
-                format!("unknown key {k:?}; expected some of {names:?}"),
+                format!("samples['{k}']"),
+                format!("unknown key; expected some of {names:?}"),
             )
             .into());
         }

@@ -118,7 +118,7 @@ def test_store_memory_mapped(client, tmp_path):
     assert meta["config"] == ref.config and meta["metrics"] == ref.metrics
     res.save(tmp_path / "mc.npz")  # a store-backed result saves like any other
     assert_identical(qr.MonteCarloResult.load(tmp_path / "mc.npz"), ref)
-    with pytest.raises(ValueError, match="keep_final"):
+    with pytest.raises(ValueError, match=r"^store: .*keep_final=True"):
         run_distributed(study(), client, keep_final=False, store=tmp_path / "x")
 
 
@@ -162,11 +162,11 @@ def test_connect_to_scheduler_address(client):
 
 
 def test_bad_arguments(client):
-    with pytest.raises(TypeError, match="client"):
+    with pytest.raises(TypeError, match=r"^client: must be a dask\.distributed\.Client"):
         run_distributed(study(), object())
-    with pytest.raises(ValueError, match="either scheduler"):
+    with pytest.raises(ValueError, match=r"^workers: give either scheduler"):
         make_client(scheduler="tcp://127.0.0.1:1", workers=2)
-    with pytest.raises(ValueError, match="workers"):
+    with pytest.raises(ValueError, match=r"^workers: "):
         make_client(workers=0)
 
 

@@ -208,11 +208,11 @@ def test_models_random_params(p):
 
 
 def test_bad_names():
-    with pytest.raises(ValueError):
+    with pytest.raises(ValueError, match=r"^layout: "):
         ref.mixer(f450(layout="h"))
-    with pytest.raises(ValueError):
+    with pytest.raises(ValueError, match=r"^inputs: "):
         ref.model_6dof(f450(), inputs="forces")
-    with pytest.raises(ValueError):
+    with pytest.raises(ValueError, match=r"^method: "):
         ref.discretize(*ref.model_6dof(f450()), 0.01, method="foh")
 
 

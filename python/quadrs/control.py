@@ -153,7 +153,8 @@ def _setpoint(reference: Any, steps: int, runs: Optional[int]) -> Tuple[np.ndarr
 
 
 # Fields of a per-run vehicle table and their widths, in the Rust core's column order.
-_FLEET_WIDTH = {"inertia" if c == "Ix" else c: (3 if c == "Ix" else 1) for c in _core.FLEET_COLUMNS if c not in ("Iy", "Iz")}
+_FLEET_WIDTH = {"inertia" if c == "Ix" else c: (3 if c == "Ix" else 1)
+                for c in _core.FLEET_COLUMNS if c not in ("Iy", "Iz")}
 
 
 def _fleet_size(p_true: Any) -> Optional[int]:
@@ -180,18 +181,18 @@ def _fleet(p_true: Any, nominal: QuadParams, runs: int) -> Optional[np.ndarray]:
     if isinstance(p_true, QuadParams):
         plist = [p_true] * runs
     elif isinstance(p_true, dict):
-        unknown = set(p_true) - {"mass", "inertia", "arm", "yaw_coeff", "g", "max_rotor_force"}
+        unknown = sorted(set(p_true) - {"mass", "inertia", "arm", "yaw_coeff", "g", "max_rotor_force"}, key=str)
         if unknown:
-            raise ValueError(f"p_true: unknown key(s) {sorted(unknown)}")
+            raise ValueError(f"p_true[{unknown[0]!r}]: unknown key (unknown: {unknown})")
         base = np.array([[nominal.mass, *nominal.inertia, nominal.arm, nominal.yaw_coeff, nominal.g,
                           np.inf if nominal.max_rotor_force is None else nominal.max_rotor_force]] * runs)
         cols = {"mass": [0], "inertia": [1, 2, 3], "arm": [4], "yaw_coeff": [5], "g": [6], "max_rotor_force": [7]}
         for key, idx in cols.items():
             if key in p_true:
-                v = as_float_array(f"p_true[{key!r}]", p_true[key], (0, 1, 2), finite=False)
-                v = v.reshape(runs, len(idx)) if v.size == runs * len(idx) else None
-                if v is None:
-                    raise ValueError(f"p_true: {key!r} must have {runs} x {len(idx)} values")
+                given = as_float_array(f"p_true[{key!r}]", p_true[key], (0, 1, 2), finite=False)
+                if given.size != runs * len(idx):
+                    raise ValueError(f"p_true[{key!r}]: must have {runs} x {len(idx)} values")
+                v = given.reshape(runs, len(idx))
                 base[:, idx] = np.where(np.isnan(v), np.inf, v) if key == "max_rotor_force" else v
         return np.ascontiguousarray(base)
     else:

@@ -218,9 +218,9 @@ class MonteCarlo:
                 raise ValueError("runs: give the number of runs (or samples)")
             runs = len(next(iter(self.samples.values())))
         self.runs = count("runs", runs, 1)
-        for k, v in self.samples.items():
-            if v.shape[0] != self.runs:
-                raise ValueError(f"samples: {k!r} has {v.shape[0]} rows for {self.runs} runs")
+        for k, column in self.samples.items():
+            if column.shape[0] != self.runs:
+                raise ValueError(f"samples[{k!r}]: {column.shape[0]} rows for {self.runs} runs")
         if controller is None:
             controller = LQR()
         self.controller = controller

@@ -117,7 +117,7 @@ def _mixer_from(arm, yaw_coeff, layout):
                 [-c, c, -c, c],
             ]
         )
-    raise ValueError(f"layout must be 'plus' or 'x', got {layout!r}")
+    raise ValueError(f"layout: must be 'plus' or 'x', got {layout!r}")
 
 
 def mixer(p):
@@ -233,7 +233,7 @@ def model_6dof(p, inputs="wrench"):
     if inputs == "rotor":
         B = B @ mixer(p)
     elif inputs != "wrench":
-        raise ValueError(f"inputs must be 'wrench' or 'rotor', got {inputs!r}")
+        raise ValueError(f"inputs: must be 'wrench' or 'rotor', got {inputs!r}")
     C = np.zeros((6, 12))
     for row, col in enumerate((0, 1, 2, 6, 7, 8)):
         C[row, col] = 1.0
@@ -285,7 +285,7 @@ def discretize(A, B, C, D, dt, method="zoh"):
         Cd = np.linalg.solve(ima.T, C.T).T
         Dd = D + alpha * (C @ Bd)
         return Ad, Bd, Cd, Dd
-    raise ValueError(f"method must be 'zoh', 'euler' or 'tustin', got {method!r}")
+    raise ValueError(f"method: must be 'zoh', 'euler' or 'tustin', got {method!r}")
 
 
 def rk4_transition(A, B, dt):
@@ -404,10 +404,10 @@ def _batch_inputs(U, steps):
     U = np.asarray(U, dtype=float)
     if U.ndim == 1:
         if steps is None:
-            raise ValueError("a constant (m,) input needs steps=T")
+            raise ValueError("steps: a constant (m,) input needs steps=T")
         U = np.broadcast_to(U, (int(steps), U.shape[0]))
     elif steps is not None and U.shape[-2] != steps:
-        raise ValueError("steps does not match the input length")
+        raise ValueError("steps: does not match the input length")
     return U, U.shape[-2]
 
 
@@ -500,9 +500,14 @@ class VehicleArrays:
         self.g = g
         self.fmax = fmax
         self.layout = layout
-        sizes = {a.shape[0] for a in (mass, arm, inertia, yaw_coeff, g, fmax) if a.shape[0] != 1}
+        named = dict(mass=mass, arm=arm, inertia=inertia, yaw_coeff=yaw_coeff, g=g, max_rotor_force=fmax)
+        runs = {k: a.shape[0] for k, a in named.items() if a.shape[0] != 1}
+        sizes = set(runs.values())
         if len(sizes) > 1:
-            raise ValueError(f"per-run parameter arrays have different lengths {sorted(sizes)}")
+            first = next(iter(runs))
+            odd = next(k for k, n in runs.items() if n != runs[first])
+            raise ValueError(f"{odd}: {runs[odd]} runs, but {first} has {runs[first]} (per-run parameter arrays "
+                             f"have different lengths {sorted(sizes)})")
         self.n = sizes.pop() if sizes else None
 
     def mixers(self):
@@ -531,7 +536,7 @@ class VehicleArrays:
                 [-c, c, -c, c],
             ]
         else:
-            raise ValueError(f"layout must be 'plus' or 'x', got {self.layout!r}")
+            raise ValueError(f"layout: must be 'plus' or 'x', got {self.layout!r}")
         return np.stack([np.stack(r, axis=-1) for r in rows], axis=-2)
 
 
@@ -825,7 +830,7 @@ def _nl_steps(v, F, T, X, n, h, out=None):
     for k in range(T):
         F_c, _ = _clip_columns(v, _forces_at(F, k, n))
         W = _apply_mixer(v, F_c)
-        X = _rk4_step(lambda s: _wrench_derivative(v, s, W), X, h)
+        X = _rk4_step(lambda s, W=W: _wrench_derivative(v, s, W), X, h)
         if out is not None:
             out[:, k + 1] = X.T
     return X
@@ -964,11 +969,11 @@ class _ClosedLoop:
         self.h = float(dt)
         self.every = int(control_every)
         if self.every < 1:
-            raise ValueError("control_every must be >= 1")
+            raise ValueError("control_every: must be >= 1")
         if plant not in ("nonlinear", "linear"):
-            raise ValueError(f"plant must be 'nonlinear' or 'linear', got {plant!r}")
+            raise ValueError(f"plant: must be 'nonlinear' or 'linear', got {plant!r}")
         if linear_method not in ("rk4", "zoh"):
-            raise ValueError(f"linear_method must be 'rk4' or 'zoh', got {linear_method!r}")
+            raise ValueError(f"linear_method: must be 'rk4' or 'zoh', got {linear_method!r}")
         self.plant = plant
         self.linear_method = linear_method
         self.K = np.asarray(K, dtype=float).reshape(4, 12)
@@ -993,7 +998,7 @@ class _ClosedLoop:
             cands.append(self.ff.shape[0])
         n = max(cands)
         if any(c not in (1, n) for c in cands):
-            raise ValueError(f"inconsistent numbers of runs {cands}")
+            raise ValueError(f"x0: inconsistent numbers of runs {cands} (x0, x_ref, p_true[, feedforward])")
         self.n = n
         self.batch = x0.ndim == 2 or n > 1 or self.v.n is not None
         self.x0 = np.broadcast_to(np.atleast_2d(x0), (n, 12)).copy()
@@ -1235,11 +1240,11 @@ def montecarlo(p_nom, K, samples, x_ref, dt, steps, plant="nonlinear", control_e
     """
     unknown = set(samples) - set(_SAMPLE_KEYS)
     if unknown:
-        raise ValueError(f"unknown sample keys {sorted(unknown)}")
+        raise ValueError(f"samples[{sorted(unknown)[0]!r}]: unknown key (unknown: {sorted(unknown)})")
     p_true = {k: np.asarray(val, dtype=float) for k, val in samples.items() if k != "x0"}
     sizes = {np.asarray(val).shape[0] for val in samples.values()}
     if len(sizes) != 1:
-        raise ValueError(f"samples have different numbers of runs {sorted(sizes)}")
+        raise ValueError(f"samples: arrays have different numbers of runs {sorted(sizes)}")
     N = sizes.pop()
     x0 = np.asarray(samples["x0"], dtype=float) if "x0" in samples else np.zeros((N, 12))
     if p_true:

@@ -38,6 +38,7 @@ def test_model_params_file(tmp_path, capsys):
     assert out["B"][5][0] == -1.0
 
 
+@pytest.mark.slow
 def test_demo_subprocess(tmp_path):
     r = run("demo", cwd=tmp_path)
     assert r.returncode == 0, r.stderr
@@ -45,8 +46,14 @@ def test_demo_subprocess(tmp_path):
     assert (tmp_path / "demo.png").read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
 
 
-@pytest.mark.parametrize("args", [["model", "--dof", "5"], ["fly"], ["model", "--dt", "-1"], ["model", "--preset", "dji"]])
-def test_usage_errors(args):
+@pytest.mark.slow
+@pytest.mark.parametrize("args,prefix", [
+    (["model", "--dof", "5"], "quadrs model: error: --dof: "),
+    (["fly"], "quadrs: error: command: "),
+    (["model", "--dt", "-1"], "quadrs model: error: --dt: "),
+    (["model", "--preset", "dji"], "quadrs model: error: --preset: "),
+])
+def test_usage_errors(args, prefix):
     r = run(*args)
     assert r.returncode == 2
-    assert "usage" in r.stderr or "error" in r.stderr
+    assert r.stderr.startswith(prefix) and r.stderr.count("\n") == 1, r.stderr

@@ -183,7 +183,7 @@ def test_bad_flags_give_usage_errors(args, word, capsys):
         main(["montecarlo", "--no-progress", "--out", "", "--no-plot", *args])
     assert e.value.code == 2
     err = capsys.readouterr().err
-    assert err.startswith(f"quadrs montecarlo: error: {word}") and err.count("\n") == 1, err  # one line
+    assert err.startswith(f"quadrs montecarlo: error: {word}: ") and err.count("\n") == 1, err  # one line
 
 
 @pytest.mark.parametrize("args, word", [
@@ -209,16 +209,20 @@ def test_bad_values_give_clear_errors(args, word, capsys):
 
 def test_bad_config_files(tmp_path, capsys):
     bad = tmp_path / "bad.toml"
-    for text, word in [("runs = 10\nbogus_key = 1\n", "bogus_key"), ("runs = = 3\n", "cannot read"),
-                       ('runs = "ten"\n', "runs")]:
+    for text, prefix in [("runs = 10\nbogus_key = 1\n", f"{bad}: bogus_key: unknown key"),
+                         ("runs = = 3\n", f"--config: cannot read {bad}: not valid TOML"),
+                         ('runs = "ten"\n', f"{bad}: runs: must be an integer")]:
         bad.write_text(text)
         with pytest.raises(SystemExit) as e:
             main(["montecarlo", "--config", str(bad), "--steps", "5", "--no-progress", "--out", "", "--no-plot"])
         assert e.value.code == 2
-        assert word in capsys.readouterr().err
+        err = capsys.readouterr().err
+        assert err.startswith(f"quadrs montecarlo: error: {prefix}"), err
     with pytest.raises(SystemExit) as e:
         main(["montecarlo", "--config", str(tmp_path / "missing.toml")])
-    assert e.value.code == 2 and "missing.toml" in capsys.readouterr().err
+    err = capsys.readouterr().err
+    assert e.value.code == 2 and err.startswith(f"quadrs montecarlo: error: --config: cannot read {tmp_path}"), err
+    assert "missing.toml" in err
 
 
 def test_usage_error_subprocess():

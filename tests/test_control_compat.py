@@ -253,7 +253,7 @@ def test_DLQR_4args():
 @pytest.mark.parametrize("cdlqr", [lqr, dlqr])
 def test_lqr_badmethod(cdlqr):
     A, B, Q, R = 0, 1, 10, 2
-    with pytest.raises(ct.ControlArgument, match="Unknown method"):
+    with pytest.raises(ct.ControlArgument, match=r"^method: Unknown method"):
         cdlqr(A, B, Q, R, method="nosuchmethod")
     with pytest.raises(ValueError, match="^method: "):
         cdlqr(A, B, Q, R, method="nosuchmethod")
@@ -263,7 +263,7 @@ def test_lqr_badmethod(cdlqr):
 @pytest.mark.parametrize("cdlqr", [lqr, dlqr, care, dare, lqe, dlqe])
 def test_lqr_slycot_not_installed(cdlqr):
     args = (0, 1, 10, 2) if cdlqr in (lqr, dlqr, care, dare) else (0, 1, 1, 10, 2)
-    with pytest.raises(ct.ControlSlycot, match="Can't find slycot"):
+    with pytest.raises(ct.ControlSlycot, match=r"^method: Can't find slycot"):
         cdlqr(*args, method="slycot")
     with pytest.raises(qr.SlycotError, match="^method: "):
         cdlqr(*args, method="slycot")
@@ -316,15 +316,15 @@ def test_lqr_call_format(cdlqr):
     np.testing.assert_array_almost_equal(Kc, K)
     np.testing.assert_array_almost_equal(Sc, S)
     np.testing.assert_array_almost_equal(np.sort_complex(Ec), E)
-    with pytest.raises(ct.ControlDimension, match="Incompatible dimen"):
+    with pytest.raises(ct.ControlDimension, match=r"^B: Incompatible dimen"):
         cdlqr(sys.A, sys.C, Q, R)
-    with pytest.raises(ct.ControlDimension, match="Q must be a square"):
+    with pytest.raises(ct.ControlDimension, match=r"^Q: Q must be a square"):
         cdlqr(sys.A, sys.B, sys.C, R, Q)
-    with pytest.raises(ct.ControlArgument, match="not enough input"):
+    with pytest.raises(ct.ControlArgument, match=r"^Q: not enough input"):
         cdlqr(sys.A, sys.B)
     sys_tf = ct.tf(ct.rss(3, 1, 1))
     sys_tf.dt = None
-    with pytest.raises(ct.ControlArgument, match="LTI system must be"):
+    with pytest.raises(ct.ControlArgument, match=r"^sys: LTI system must be"):
         cdlqr(sys_tf, Q, R)
 
 
@@ -346,7 +346,7 @@ def test_care_stabilizing(method):
         np.testing.assert_array_almost_equal(A.T @ X + X @ A - X @ X + Q, zeros((2, 2)))
         np.testing.assert_array_almost_equal(X, np.diag([1 - np.sqrt(2), -1 - np.sqrt(2)]))
     else:
-        with pytest.raises(ct.ControlArgument, match="'scipy' not valid"):
+        with pytest.raises(ct.ControlArgument, match=r"^stabilizing: method='scipy' not valid"):
             care(A, B, Q, R, S, E, stabilizing=False, method=method)
 
 
@@ -387,7 +387,7 @@ def test_lqr_discrete():
     np.testing.assert_almost_equal(K_asys, K_expl)
     np.testing.assert_almost_equal(S_asys, S_expl)
     np.testing.assert_almost_equal(E_asys, E_expl)
-    with pytest.raises(ct.ControlArgument, match="dsys must be discrete"):
+    with pytest.raises(ct.ControlArgument, match=r"^dsys: dsys must be discrete"):
         dlqr(csys, Q, R)
 
 
@@ -430,11 +430,11 @@ def test_lqr_integral(discrete):
 def test_lqr_errors(rss_fun, lqr_fun):
     np.random.seed(3)
     sys = rss_fun(4, 4, 2, strictly_proper=True)
-    with pytest.raises(ct.ControlArgument, match="must pass an array"):
+    with pytest.raises(ct.ControlArgument, match=r"^integral_action: Integral action must pass an array"):
         lqr_fun(sys, np.eye(sys.nstates), np.eye(sys.ninputs), integral_action="invalid argument")
-    with pytest.raises(ct.ControlArgument, match="gain size must match"):
+    with pytest.raises(ct.ControlArgument, match=r"^integral_action: Integral gain size must match"):
         lqr_fun(sys, np.eye(sys.nstates), np.eye(sys.ninputs), integral_action=np.eye(2, 3))
-    with pytest.raises(TypeError, match="unrecognized keywords"):
+    with pytest.raises(TypeError, match=r"^integrator: unrecognized keywords"):
         lqr_fun(sys, np.eye(sys.nstates), np.eye(sys.ninputs), integrator=None)
 
 

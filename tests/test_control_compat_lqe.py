@@ -70,15 +70,15 @@ def test_lqe_call_format(cdlqe):
     L, P, E = cdlqe(sys, Q, R, N)
     np.testing.assert_almost_equal(Lref, L)
     np.testing.assert_almost_equal(Pref, P)
-    with pytest.raises(ct.ControlDimension, match="Incompatible"):
+    with pytest.raises(ct.ControlDimension, match=r"^G: Incompatible"):
         cdlqe(sys.A, sys.C, sys.B, Q, R)
-    with pytest.raises(ct.ControlDimension, match="Incompatible"):
+    with pytest.raises(ct.ControlDimension, match=r"^QN: Incompatible"):
         cdlqe(sys.A, sys.B, sys.C, R, Q)
-    with pytest.raises(ct.ControlArgument, match="not enough input"):
+    with pytest.raises(ct.ControlArgument, match=r"^C: not enough input"):
         cdlqe(sys.A, sys.C)
     sys_tf = ct.tf(ct.rss(3, 1, 1))
     sys_tf.dt = None
-    with pytest.raises(ct.ControlArgument, match="LTI system must be"):
+    with pytest.raises(ct.ControlArgument, match=r"^sys: LTI system must be"):
         cdlqe(sys_tf, Q, R)
 
 
@@ -116,7 +116,7 @@ def test_lqe_discrete():
     np.testing.assert_almost_equal(K_asys, K_expl)
     np.testing.assert_almost_equal(S_asys, S_expl)
     np.testing.assert_almost_equal(E_asys, E_expl)
-    with pytest.raises(ct.ControlArgument, match="called with a continuous"):
+    with pytest.raises(ct.ControlArgument, match=r"^sys: dlqe\(\) called with a continuous"):
         dlqe(csys, Q, R)
 
 
@@ -130,5 +130,5 @@ def test_unrecognized_kwargs(function, moreargs):
     sys = ct.rss(2, 1, 1)
     sys.dt = None
     function(sys, *moreargs)
-    with pytest.raises(TypeError, match="unrecognized keyword"):
+    with pytest.raises(TypeError, match=r"^unknown: unrecognized keyword"):
         function(sys, *moreargs, unknown=None)

@@ -132,8 +132,6 @@ def test_thread_pools_are_bounded() -> None:
     for k in range(1, 3 * _core.MAX_POOLS):
         qr.NonlinearQuad(F450).propagate(np.full(4, F450.hover_force), np.zeros((8, 12)), dt=1e-3, steps=2,
                                          threads=k)
-    alive = [t for t in threading.enumerate()]  # Python threads only; the OS count is below
-    assert alive  # (sanity)
     if os.path.exists("/proc/self/status"):
         with open("/proc/self/status") as f:
             n = int(next(line for line in f if line.startswith("Threads:")).split()[1])

@@ -218,15 +218,15 @@ def test_plot_without_matplotlib(tmp_path, monkeypatch):
     ],
 )
 def test_bad_arguments(kwargs, exc, name):
-    with pytest.raises(exc, match=rf"^{name}:"):
+    with pytest.raises(exc, match=rf"^{name}: "):
         validity(F450, **{"amplitudes": [0.1], **kwargs})
 
 
 def test_bad_params_and_cli_amplitudes(capsys):
-    with pytest.raises(TypeError, match="^p:"):
+    with pytest.raises(TypeError, match=r"^p: "):
         validity("f450")
     with pytest.raises(SystemExit):
         parse("--amplitudes", "0.1,abc")
     assert "--amplitudes" in capsys.readouterr().err
-    with pytest.raises(ValueError, match="^--amplitudes:"):  # the CLI names its flags
+    with pytest.raises(ValueError, match=r"^--amplitudes: "):  # the CLI names its flags
         main(parse("--amplitudes", "0.1,2.0"))

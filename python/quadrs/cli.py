@@ -379,7 +379,8 @@ def _mc_settings(args: argparse.Namespace) -> Dict[str, Any]:
         cfg = {k.replace("-", "_"): v for k, v in cfg.items()}
         unknown = sorted(set(cfg) - set(MC_DEFAULTS))
         if unknown:
-            raise UsageError(f"--config: {name}: unknown key(s) {unknown}; known: {sorted(MC_DEFAULTS)}")
+            raise UsageError(f"{args.config}: {unknown[0]}: unknown key (unknown: {unknown}); "
+                             f"known: {sorted(MC_DEFAULTS)}")
     for key, v in cfg.items():  # every value of the file is checked, also those a flag overrides
         _MC_CHECKS[key](f"{args.config}: {key}", v)
     out: Dict[str, Any] = {}

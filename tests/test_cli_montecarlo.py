@@ -7,6 +7,7 @@ import sys
 import numpy as np
 import pytest
 import quadrs as qr
+from conftest import STATISTICS, assert_same_result
 from quadrs.cli import main
 
 PNG = b"\x89PNG\r\n\x1a\n"
@@ -27,10 +28,10 @@ def api_study(**kw):
 
 
 def assert_same(a, b):
-    for k in ("final", "mean", "std", "min", "max", "count", "trajectories"):
-        np.testing.assert_array_equal(getattr(a, k), getattr(b, k), err_msg=k)
+    assert_same_result(a, b, fields=("final", *STATISTICS), samples=False)
 
 
+@pytest.mark.slow
 def test_default_run_writes_files_and_prints_summary(tmp_path):
     out, plot = tmp_path / "r.npz", tmp_path / "r.png"
     r = run("--runs", "2000", "--steps", "200", "--out", str(out), "--plot", str(plot))
@@ -52,6 +53,7 @@ def test_default_run_writes_files_and_prints_summary(tmp_path):
     assert res.summary().splitlines()[0] in r.stdout
 
 
+@pytest.mark.slow
 def test_default_paths_in_working_directory(tmp_path):
     r = run("--runs", "1000", "--steps", "20", "--no-progress", cwd=tmp_path)
     assert r.returncode == 0, r.stderr
@@ -115,9 +117,11 @@ def test_config_toml_equals_flags(tmp_path, capsys):
     assert main(["montecarlo", *FLAGS, "--out", str(b), "--no-plot"]) == 0
     ra, rb = qr.MonteCarloResult.load(a), qr.MonteCarloResult.load(b)
     c = ra.config
-    assert (c["runs"], c["steps"], c["dt"], c["seed"], c["plant"], c["control_every"]) == (1500, 120, 0.004, 5, "linear", 2)
+    assert (c["runs"], c["steps"], c["dt"], c["seed"], c["plant"], c["control_every"]) == (
+        1500, 120, 0.004, 5, "linear", 2)
     assert qr.QuadParams.from_dict(c["params"]) == qr.QuadParams.preset("crazyflie")
-    assert c["dispersion"] == dict(mass=0.05, inertia=0.2, arm=0.02, yaw_coeff=0.03, max_rotor_force=0.04, kind="normal")
+    assert c["dispersion"] == dict(mass=0.05, inertia=0.2, arm=0.02, yaw_coeff=0.03, max_rotor_force=0.04,
+                                   kind="normal")
     assert c["initial"]["std"] == [0.3] * 3 + [0.1] * 3 + [0.05] * 3 + [0.2] * 3
     assert c["disturbance"] == dict(force_std=0.001, torque_std=1e-6)
     assert c["envelope"] == dict(max_tilt=1.2, max_position=50.0)
@@ -128,6 +132,7 @@ def test_config_toml_equals_flags(tmp_path, capsys):
     np.testing.assert_array_equal(ra.samples["x0"], rb.samples["x0"])
 
 
+@pytest.mark.slow
 def test_flags_override_config(tmp_path):
     cfg = tmp_path / "study.toml"
     cfg.write_text('runs = 1000\nsteps = 30\nseed = 5\nplant = "linear"\nout = "from_file.npz"\nno_plot = true\n'
@@ -150,6 +155,7 @@ def test_params_file(tmp_path):
     assert np.all(np.abs(res.samples["max_rotor_force"] / 2.5 - 1) <= 0.1)
 
 
+@pytest.mark.slow
 def test_python_dash_m_and_console_script(tmp_path):
     import shutil
 
@@ -225,6 +231,8 @@ def test_bad_config_files(tmp_path, capsys):
     assert "missing.toml" in err
 
 
+@pytest.mark.slow
 def test_usage_error_subprocess():
     r = run("--runs", "many")
-    assert r.returncode == 2 and r.stderr.startswith("quadrs montecarlo: error: --runs: ") and "Traceback" not in r.stderr
+    assert r.returncode == 2 and r.stderr.count("\n") == 1, r.stderr
+    assert r.stderr.startswith("quadrs montecarlo: error: --runs: ") and "Traceback" not in r.stderr

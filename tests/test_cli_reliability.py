@@ -253,6 +253,7 @@ def test_interrupt_is_exit_130_without_traceback(capsys, monkeypatch):
     assert e.value.code == 130 and capsys.readouterr().err == "quadrs montecarlo: interrupted\n"
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("argv,prefix", [
     (["demo", "--dt", "0"], "quadrs demo: error: --dt: "),
     (["demo", "--dt", "nan"], "quadrs demo: error: --dt: "),

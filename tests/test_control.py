@@ -6,17 +6,10 @@ import numpy as np
 import pytest
 import quadrs as qr
 import scipy.linalg as sla
-from conftest import names_first
+from conftest import F450, lqr_gain, names_first, rel_close
 from hypothesis import assume, given, settings
 from hypothesis import strategies as st
 from quadrs import reference as ref
-
-
-def rel_close(a, b, rtol=1e-12):
-    a, b = np.asarray(a), np.asarray(b)
-    assert a.shape == b.shape, (a.shape, b.shape)
-    scale = max(np.max(np.abs(b)), 1e-300)
-    np.testing.assert_allclose(a, b, rtol=0, atol=rtol * scale)
 
 
 def care_residual(A, B, Q, R, S):
@@ -232,7 +225,7 @@ def test_stabilizable_but_not_controllable():
 # ---- Riccati / LQR errors ------------------------------------------------------------------
 
 I2, B2, I1 = np.eye(2), np.ones((2, 1)), np.eye(1)
-S6 = qr.model_6dof(qr.QuadParams.preset("f450"))
+S6 = qr.model_6dof(F450)
 D6 = S6.discretize(0.01)
 
 ARE_BAD = [
@@ -301,13 +294,9 @@ def test_default_weights(preset):
 
 # ---- closed loop ---------------------------------------------------------------------------
 
-def design(p):
-    return qr.lqr(qr.model_6dof(p), *qr.default_weights(p))[0]
-
-
 @pytest.fixture(scope="module")
 def gains():
-    return {name: design(qr.QuadParams.preset(name)) for name in ("f450", "crazyflie")}
+    return {name: lqr_gain(qr.QuadParams.preset(name)) for name in ("f450", "crazyflie")}
 
 
 def K_of(gains, p):
@@ -663,44 +652,43 @@ def test_closed_loop_threads_and_batch_bitwise(plant, gains):
 
 # ---- closed-loop bad input -----------------------------------------------------------------
 
-PF = qr.QuadParams.preset("f450")
 KZ = np.zeros((4, 12))
 
 CL_BAD = [
     ("p not QuadParams", lambda: qr.closed_loop("f450", KZ), TypeError, "p"),
-    ("K wrong shape", lambda: qr.closed_loop(PF, np.zeros((12, 4))), ValueError, "K"),
-    ("K nan", lambda: qr.closed_loop(PF, np.full((4, 12), np.nan)), ValueError, "K"),
-    ("K 1-D", lambda: qr.closed_loop(PF, np.zeros(48)), ValueError, "K"),
-    ("x0 nan", lambda: qr.closed_loop(PF, KZ, x0=np.full(12, np.nan), steps=5), ValueError, "x0"),
-    ("x0 length", lambda: qr.closed_loop(PF, KZ, x0=np.zeros(6), steps=5), ValueError, "x0"),
-    ("x0 empty batch", lambda: qr.closed_loop(PF, KZ, x0=np.zeros((0, 12)), steps=5), ValueError, "x0"),
-    ("unknown plant", lambda: qr.closed_loop(PF, KZ, plant="hybrid", steps=5), ValueError, "plant"),
-    ("control_every zero", lambda: qr.closed_loop(PF, KZ, steps=5, control_every=0), ValueError, "control_every"),
-    ("control_every float", lambda: qr.closed_loop(PF, KZ, steps=5, control_every=1.5), TypeError, "control_every"),
-    ("dt zero", lambda: qr.closed_loop(PF, KZ, dt=0.0, steps=5), ValueError, "dt"),
-    ("steps negative", lambda: qr.closed_loop(PF, KZ, steps=-1), ValueError, "steps"),
-    ("reference series length", lambda: qr.closed_loop(PF, KZ, steps=5, reference=np.zeros((4, 4))), ValueError,
+    ("K wrong shape", lambda: qr.closed_loop(F450, np.zeros((12, 4))), ValueError, "K"),
+    ("K nan", lambda: qr.closed_loop(F450, np.full((4, 12), np.nan)), ValueError, "K"),
+    ("K 1-D", lambda: qr.closed_loop(F450, np.zeros(48)), ValueError, "K"),
+    ("x0 nan", lambda: qr.closed_loop(F450, KZ, x0=np.full(12, np.nan), steps=5), ValueError, "x0"),
+    ("x0 length", lambda: qr.closed_loop(F450, KZ, x0=np.zeros(6), steps=5), ValueError, "x0"),
+    ("x0 empty batch", lambda: qr.closed_loop(F450, KZ, x0=np.zeros((0, 12)), steps=5), ValueError, "x0"),
+    ("unknown plant", lambda: qr.closed_loop(F450, KZ, plant="hybrid", steps=5), ValueError, "plant"),
+    ("control_every zero", lambda: qr.closed_loop(F450, KZ, steps=5, control_every=0), ValueError, "control_every"),
+    ("control_every float", lambda: qr.closed_loop(F450, KZ, steps=5, control_every=1.5), TypeError, "control_every"),
+    ("dt zero", lambda: qr.closed_loop(F450, KZ, dt=0.0, steps=5), ValueError, "dt"),
+    ("steps negative", lambda: qr.closed_loop(F450, KZ, steps=-1), ValueError, "steps"),
+    ("reference series length", lambda: qr.closed_loop(F450, KZ, steps=5, reference=np.zeros((4, 4))), ValueError,
      "reference"),
-    ("reference width", lambda: qr.closed_loop(PF, KZ, steps=5, reference=np.zeros(5)), ValueError, "reference"),
-    ("reference nan", lambda: qr.closed_loop(PF, KZ, steps=5, reference=[np.nan, 0, 0, 0]), ValueError, "reference"),
-    ("per-run setpoints count", lambda: qr.closed_loop(PF, KZ, x0=np.zeros((3, 12)), steps=5,
+    ("reference width", lambda: qr.closed_loop(F450, KZ, steps=5, reference=np.zeros(5)), ValueError, "reference"),
+    ("reference nan", lambda: qr.closed_loop(F450, KZ, steps=5, reference=[np.nan, 0, 0, 0]), ValueError, "reference"),
+    ("per-run setpoints count", lambda: qr.closed_loop(F450, KZ, x0=np.zeros((3, 12)), steps=5,
                                                        reference=np.zeros((2, 1, 4))), ValueError, "reference"),
-    ("per-run setpoints axis 1", lambda: qr.closed_loop(PF, KZ, x0=np.zeros((3, 12)), steps=5,
+    ("per-run setpoints axis 1", lambda: qr.closed_loop(F450, KZ, x0=np.zeros((3, 12)), steps=5,
                                                         reference=np.zeros((3, 2, 4))), ValueError, "reference"),
-    ("p_true list length", lambda: qr.closed_loop(PF, KZ, x0=np.zeros((3, 12)), steps=5, p_true=[PF, PF]),
+    ("p_true list length", lambda: qr.closed_loop(F450, KZ, x0=np.zeros((3, 12)), steps=5, p_true=[F450, F450]),
      ValueError, "p_true"),
-    ("p_true list item", lambda: qr.closed_loop(PF, KZ, x0=np.zeros((2, 12)), steps=5, p_true=[PF, "f450"]),
+    ("p_true list item", lambda: qr.closed_loop(F450, KZ, x0=np.zeros((2, 12)), steps=5, p_true=[F450, "f450"]),
      TypeError, "p_true[1]"),
-    ("p_true dict key", lambda: qr.closed_loop(PF, KZ, x0=np.zeros((2, 12)), steps=5, p_true={"wings": [1, 2]}),
+    ("p_true dict key", lambda: qr.closed_loop(F450, KZ, x0=np.zeros((2, 12)), steps=5, p_true={"wings": [1, 2]}),
      ValueError, "p_true['wings']"),
-    ("p_true dict length", lambda: qr.closed_loop(PF, KZ, x0=np.zeros((2, 12)), steps=5,
+    ("p_true dict length", lambda: qr.closed_loop(F450, KZ, x0=np.zeros((2, 12)), steps=5,
                                                   p_true={"mass": [1.0, 2.0, 3.0]}), ValueError, "p_true['mass']"),
-    ("feedforward shape", lambda: qr.closed_loop(PF, KZ, steps=5, feedforward=np.zeros((4, 4))), ValueError,
+    ("feedforward shape", lambda: qr.closed_loop(F450, KZ, steps=5, feedforward=np.zeros((4, 4))), ValueError,
      "feedforward"),
-    ("envelope type", lambda: qr.closed_loop(PF, KZ, steps=5, envelope=1.4), TypeError, "envelope"),
+    ("envelope type", lambda: qr.closed_loop(F450, KZ, steps=5, envelope=1.4), TypeError, "envelope"),
     ("Envelope negative tilt", lambda: qr.Envelope(max_tilt=-1.0), ValueError, "max_tilt"),
     ("Envelope string", lambda: qr.Envelope(max_position="far"), TypeError, "max_position"),
-    ("threads zero", lambda: qr.closed_loop(PF, KZ, steps=5, threads=0), ValueError, "threads"),
+    ("threads zero", lambda: qr.closed_loop(F450, KZ, steps=5, threads=0), ValueError, "threads"),
 ]
 
 

@@ -45,6 +45,7 @@ DESELECTED = [
 ]
 
 
+@pytest.mark.slow
 @pytest.mark.skipif(not os.path.isfile(os.path.join(SUITE_DIR, "mateqn_test.py")),
                     reason="this python-control installation has no test suite")
 def test_python_control_suite_passes_with_quadrs(tmp_path):

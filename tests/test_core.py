@@ -5,17 +5,12 @@ import numpy as np
 import pytest
 import quadrs as qr
 import scipy.signal
+from conftest import rel_close
 from hypothesis import given
 from hypothesis import strategies as st
 from quadrs import reference as ref
 
 G = 9.81
-
-
-def rel_close(a, b, rtol=1e-12):
-    a, b = np.asarray(a), np.asarray(b)
-    scale = max(np.max(np.abs(b)), 1e-300)
-    np.testing.assert_allclose(a, b, rtol=0, atol=rtol * scale)
 
 
 params_st = st.builds(
@@ -225,7 +220,8 @@ def test_discrete_simulate_vs_dlsim_and_reference(preset, rng):
 
 
 def test_rk4_vs_reference(preset, rng):
-    for s in (qr.model_6dof(preset), qr.model_3dof(preset), qr.StateSpace(rng.normal(size=(4, 4)), rng.normal(size=(4, 2)))):
+    random = qr.StateSpace(rng.normal(size=(4, 4)), rng.normal(size=(4, 2)))
+    for s in (qr.model_6dof(preset), qr.model_3dof(preset), random):
         u = rng.normal(scale=0.01, size=(300, s.n_inputs))
         x0 = rng.normal(size=s.n_states)
         tr = s.simulate(u, x0, dt=1e-3, method="rk4")

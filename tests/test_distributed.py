@@ -11,6 +11,7 @@ import time
 import numpy as np
 import pytest
 import quadrs as qr
+from conftest import RESULT_FIELDS, STATISTICS, assert_same_bits, assert_same_result, small_study
 from quadrs.distributed import DaskCluster, default_chunk_runs, make_client, run_distributed
 
 distributed = pytest.importorskip("distributed")
@@ -27,8 +28,8 @@ RUNS, STEPS = 5500, 200  # 5.5 blocks: the last chunk is a partial block
 
 
 def study(plant="nonlinear", runs=RUNS, steps=STEPS, **kw):
-    return qr.MonteCarlo(
-        params=qr.QuadParams.preset("f450"), plant=plant, steps=steps, runs=runs, seed=11,
+    return small_study(
+        plant=plant, steps=steps, runs=runs, seed=11,
         dispersion=qr.Dispersion(mass=0.1, inertia=0.1),
         # attitude spread 0.5 rad: some runs leave the envelope (diverged, excluded from later stats)
         initial=qr.InitialState(std=[0.5] * 3 + [0.1] * 3 + [0.5] * 3 + [0.1] * 3),
@@ -37,24 +38,11 @@ def study(plant="nonlinear", runs=RUNS, steps=STEPS, **kw):
     )
 
 
-def same_bits(a, b, name):
-    a, b = np.asarray(a), np.asarray(b)
-    assert a.dtype == b.dtype and a.shape == b.shape, f"{name}: {a.dtype}{a.shape} vs {b.dtype}{b.shape}"
-    assert a.tobytes() == b.tobytes(), f"{name}: differs"
-
-
 def assert_identical(res, ref, per_run=True):
-    for k in ("t", "mean", "std", "min", "max", "count", "trajectories"):
-        same_bits(getattr(res, k), getattr(ref, k), k)
-    assert json.dumps(res.metrics, sort_keys=True) == json.dumps(ref.metrics, sort_keys=True)
+    """Bit-identical statistics, metrics and config, and with ``per_run`` the per-run arrays."""
+    assert_same_result(res, ref, fields=RESULT_FIELDS if per_run else STATISTICS, samples=per_run, meta=True)
     assert res.config == ref.config
-    if per_run:
-        for k in ("final", "status", "status_step", "saturated_steps", "max_tilt"):
-            same_bits(getattr(res, k), getattr(ref, k), k)
-        assert sorted(res.samples) == sorted(ref.samples)
-        for k in ref.samples:
-            same_bits(res.samples[k], ref.samples[k], f"samples[{k}]")
-    else:
+    if not per_run:
         assert res.final is None and res.status is None and res.samples == {}
 
 
@@ -77,6 +65,7 @@ def client():
     assert cluster.status.name == "closed"
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("chunk_runs", [1000, 3000])
 @pytest.mark.parametrize("plant", ["nonlinear", "linear"])
 def test_bit_identical_to_local(client, plant, chunk_runs):
@@ -86,6 +75,7 @@ def test_bit_identical_to_local(client, plant, chunk_runs):
     assert_identical(res, ref)
 
 
+@pytest.mark.slow
 def test_default_chunks_and_progress(client, capsys):
     res = run_distributed(study(), client, keep=16, progress=True)
     assert_identical(res, local("nonlinear"))
@@ -98,22 +88,24 @@ def test_default_chunks_and_progress(client, capsys):
     assert default_chunk_runs(1_000_000, 1000, 2, sample_columns=13) == 40_000  # samples in a task < 4 MiB
 
 
+@pytest.mark.slow
 def test_keep_final_false_same_statistics(client):
     ref = local("linear", keep=5, keep_final=False)
     res = study("linear").run(client=client, keep_final=False, keep=5, chunk_runs=2000)
     assert_identical(res, ref, per_run=False)
     full = local("linear")
     for k in ("mean", "std", "min", "max", "count"):
-        same_bits(getattr(res, k), getattr(full, k), k)
+        assert_same_bits(getattr(res, k), getattr(full, k), k)
     assert res.metrics == full.metrics
 
 
+@pytest.mark.slow
 def test_store_memory_mapped(client, tmp_path):
     ref = local("nonlinear")
     res = run_distributed(study(), client, chunk_runs=2000, keep=16, store=tmp_path / "mc")
     assert_identical(res, ref)
     assert isinstance(res.final, np.memmap) and not res.final.flags.writeable
-    same_bits(np.load(tmp_path / "mc" / "final.npy"), ref.final, "final.npy")
+    assert_same_bits(np.load(tmp_path / "mc" / "final.npy"), ref.final, "final.npy")
     meta = json.loads((tmp_path / "mc" / "meta.json").read_text())
     assert meta["config"] == ref.config and meta["metrics"] == ref.metrics
     res.save(tmp_path / "mc.npz")  # a store-backed result saves like any other
@@ -122,6 +114,7 @@ def test_store_memory_mapped(client, tmp_path):
         run_distributed(study(), client, keep_final=False, store=tmp_path / "x")
 
 
+@pytest.mark.slow
 def test_explicit_samples(client):
     rng = np.random.default_rng(3)
     n = 4200
@@ -130,9 +123,10 @@ def test_explicit_samples(client):
     ref = mc.run(keep=3)
     res = mc.run(client=client, chunk_runs=1000, keep=3)
     assert_identical(res, ref)
-    same_bits(res.samples["mass"], samples["mass"], "mass")
+    assert_same_bits(res.samples["mass"], samples["mass"], "mass")
 
 
+@pytest.mark.slow
 def test_interrupted_run_then_rerun(client, monkeypatch):
     """Ctrl-C while folding: the futures are released, the cluster stays usable, and running the
     same study again (same pure task keys) gives the local result."""
@@ -153,6 +147,7 @@ def test_interrupted_run_then_rerun(client, monkeypatch):
     assert_identical(mc.run(client=client, chunk_runs=1000, keep=2), mc.run(keep=2))
 
 
+@pytest.mark.slow
 def test_connect_to_scheduler_address(client):
     with make_client(scheduler=client.scheduler.address) as handle:
         assert isinstance(handle, DaskCluster) and handle.cluster is None
@@ -161,6 +156,7 @@ def test_connect_to_scheduler_address(client):
         assert_identical(small.run(client=c2, chunk_runs=1000, keep=2), small.run(keep=2))
 
 
+@pytest.mark.slow
 def test_bad_arguments(client):
     with pytest.raises(TypeError, match=r"^client: must be a dask\.distributed\.Client"):
         run_distributed(study(), object())
@@ -170,6 +166,7 @@ def test_bad_arguments(client):
         make_client(workers=0)
 
 
+@pytest.mark.slow
 def test_worker_killed_mid_study(client):
     """A worker process dies while it runs a chunk: Dask recomputes the lost chunks (pure tasks)
     and the result is still the local one."""
@@ -218,6 +215,7 @@ def test_missing_dask_says_what_to_install(monkeypatch):
         study(runs=1000, steps=5).run(client=object())
 
 
+@pytest.mark.slow
 def test_cli_workers(tmp_path):
     out, png = tmp_path / "mc.npz", tmp_path / "mc.png"
     cmd = [sys.executable, "-m", "quadrs", "montecarlo", "--workers", "2", "--runs", "3000", "--steps", "200",

@@ -13,6 +13,7 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+from conftest import same_bits
 
 DATA = Path(__file__).with_name("data")
 
@@ -30,21 +31,13 @@ with np.load(DATA / "fixture.npz", allow_pickle=False) as _f:
     EXPECTED = {k: _f[k] for k in _f.files}
 
 
-def _same_bits(a: np.ndarray, b: np.ndarray) -> bool:
-    if a.shape != b.shape or a.dtype != b.dtype:
-        return False
-    if a.dtype.kind == "f":
-        return a.tobytes() == b.tobytes()
-    return bool(np.array_equal(a, b))
-
-
 @pytest.mark.parametrize("section", sorted(GEN.SECTIONS))
 def test_bit_identical_to_fixture(section: str) -> None:
     got: dict = {}
     GEN.SECTIONS[section](got)
     want = {k: v for k, v in EXPECTED.items() if k.split("/")[0] == section}
     assert sorted(got) == sorted(want), "the fixture and its generator disagree on the entries"
-    bad = [k for k in sorted(want) if not _same_bits(np.asarray(got[k]), want[k])]
+    bad = [k for k in sorted(want) if not same_bits(np.asarray(got[k]), want[k])]
     assert not bad, f"{len(bad)} of {len(want)} results changed bits, e.g. {bad[:5]}"
 
 
@@ -53,5 +46,5 @@ def test_the_fixture_is_sensitive() -> None:
     k = "nl/f450_plus/sim/x"
     a = EXPECTED[k].copy()
     a.flat[100] = np.nextafter(a.flat[100], np.inf)
-    assert not _same_bits(a, EXPECTED[k])
-    assert _same_bits(EXPECTED[k].copy(), EXPECTED[k])
+    assert not same_bits(a, EXPECTED[k])
+    assert same_bits(EXPECTED[k].copy(), EXPECTED[k])

@@ -16,19 +16,17 @@ import time
 import numpy as np
 import pytest
 import quadrs as qr
+from conftest import F450, same_bits, small_study
 from quadrs import _core
-
-F450 = qr.QuadParams.preset("f450")
 
 
 def _study(runs: int = 4000, steps: int = 400) -> qr.MonteCarlo:
-    return qr.MonteCarlo(F450, runs=runs, steps=steps, seed=3, dispersion=qr.Dispersion(mass=0.1),
-                         initial=qr.InitialState(std=[0.2] * 3 + [0] * 3 + [0.1] * 3 + [0] * 3))
+    return small_study(runs=runs, steps=steps, dispersion=qr.Dispersion(mass=0.1),
+                       initial=qr.InitialState(std=[0.2] * 3 + [0] * 3 + [0.1] * 3 + [0] * 3))
 
 
 def _same(a: qr.MonteCarloResult, b: qr.MonteCarloResult) -> bool:
-    return all(np.asarray(getattr(a, k)).tobytes() == np.asarray(getattr(b, k)).tobytes()
-               for k in ("final", "mean", "std", "min", "max", "count"))
+    return all(same_bits(getattr(a, k), getattr(b, k)) for k in ("final", "mean", "std", "min", "max", "count"))
 
 
 @pytest.mark.slow

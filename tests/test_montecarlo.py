@@ -14,49 +14,16 @@ import time
 import numpy as np
 import pytest
 import quadrs as qr
+from conftest import CF, F450, assert_same_result, rel_close
 from quadrs import reference as ref
 
-F450 = qr.QuadParams.preset("f450")
-CF = qr.QuadParams.preset("crazyflie")
 SPREAD = [0.5] * 3 + [0.1] * 3 + [0.2] * 3 + [0.1] * 3
-FIELDS = ("final", "mean", "std", "min", "max", "count", "trajectories", "status", "status_step",
-          "saturated_steps", "max_tilt", "t")
-
-
-def rel_close(a, b, rtol=1e-12):
-    """|a − b| ≤ rtol · max|b| elementwise (NaN where both are NaN)."""
-    a, b = np.asarray(a, dtype=float), np.asarray(b, dtype=float)
-    assert a.shape == b.shape
-    np.testing.assert_array_equal(np.isnan(a), np.isnan(b))
-    scale = max(np.nanmax(np.abs(b)) if np.isfinite(b).any() else 0.0, 1e-300)
-    np.testing.assert_allclose(np.nan_to_num(a), np.nan_to_num(b), rtol=0, atol=rtol * scale)
 
 
 def with_max_force(p, fmax):
     d = p.to_dict()
     d["max_rotor_force"] = fmax
     return qr.QuadParams.from_dict(d)
-
-
-def assert_same_result(a, b, fields=FIELDS, samples=True):
-    """Bit-identical arrays (NaN equal to NaN) and samples."""
-    for k in fields:
-        va, vb = getattr(a, k), getattr(b, k)
-        if va is None or vb is None:
-            assert va is None and vb is None, k
-            continue
-        va, vb = np.asarray(va), np.asarray(vb)
-        assert va.shape == vb.shape, k
-        if va.dtype.kind == "f":
-            np.testing.assert_array_equal(va.view(np.uint64), vb.view(np.uint64), err_msg=k)
-        else:
-            np.testing.assert_array_equal(va, vb, err_msg=k)
-    if not samples:
-        return
-    assert sorted(a.samples) == sorted(b.samples)
-    for k in a.samples:
-        np.testing.assert_array_equal(np.asarray(a.samples[k]).view(np.uint64),
-                                      np.asarray(b.samples[k]).view(np.uint64), err_msg=k)
 
 
 def dispersed_samples(p, N, seed, fmax=None):
@@ -114,8 +81,9 @@ def test_samples_match_numpy_reference(plant, case):
 @pytest.mark.parametrize("plant", ["nonlinear", "linear"])
 def test_divergence_matches_numpy_reference(plant):
     """Pitch-only starts (φ stays small — only the yaw/gyroscopic coupling of the dispersed
-    vehicles feeds it — so the Rust |φ|,|θ| bound and the reference's |θ| bound agree): runs leave the tilt or the position bound at various steps, are frozen at that state
-    and left out of the statistics from that step on."""
+    vehicles feeds it — so the Rust |φ|,|θ| bound and the reference's |θ| bound agree): runs
+    leave the tilt or the position bound at various steps, are frozen at that state and left out
+    of the statistics from that step on."""
     p = F450
     N, T, dt = 400, 300, 2e-3
     rng = np.random.default_rng(4)
@@ -463,12 +431,6 @@ def test_progress_bar(capsys):
 # ---------------------------------------------------------------------------- files
 
 
-def _assert_results_equal(a, b):
-    assert_same_result(a, b)
-    assert json.dumps(a.config, sort_keys=True) == json.dumps(b.config, sort_keys=True)
-    assert json.dumps(a.metrics, sort_keys=True) == json.dumps(b.metrics, sort_keys=True)
-
-
 @pytest.mark.parametrize("with_samples", [False, True])
 def test_save_load_round_trip_and_rerun(tmp_path, with_samples):
     if with_samples:
@@ -487,12 +449,12 @@ def test_save_load_round_trip_and_rerun(tmp_path, with_samples):
         meta = json.loads(str(z["meta"]))
         assert meta["quadrs_version"] == qr.__version__
     back = qr.MonteCarloResult.load(path)
-    _assert_results_equal(back, res)
+    assert_same_result(back, res, meta=True)
     assert back.config == res.config
     # the study re-runs from the result (and from the file), bit for bit
     again = qr.MonteCarlo.from_result(res).run(keep=4)
-    _assert_results_equal(again, res)
-    _assert_results_equal(qr.MonteCarlo.from_result(back).run(keep=4, threads=1, chunk_runs=1000), res)
+    assert_same_result(again, res, meta=True)
+    assert_same_result(qr.MonteCarlo.from_result(back).run(keep=4, threads=1, chunk_runs=1000), res, meta=True)
     assert qr.MonteCarlo.from_config(mc.config(), mc.samples).config() == mc.config()
     if with_samples:
         assert res.config["samples"] == ["mass", "x0"]
@@ -549,6 +511,7 @@ CHILD = textwrap.dedent("""
 """)
 
 
+@pytest.mark.slow
 def test_ctrl_c_stops_a_long_study_quickly():
     proc = subprocess.Popen([sys.executable, "-c", CHILD], stdin=subprocess.DEVNULL, stdout=subprocess.PIPE,
                             stderr=subprocess.PIPE, text=True)
@@ -581,6 +544,7 @@ def test_ctrl_c_stops_a_long_study_quickly():
     assert elapsed < 3.0, (elapsed, err)
 
 
+@pytest.mark.slow
 def test_interrupt_in_process_leaves_nothing_running():
     """KeyboardInterrupt in the main thread (as Ctrl-C): the worker stops, no CPU is burnt
     afterwards, and the next study runs normally (the cancel flag does not leak)."""
@@ -647,7 +611,8 @@ BAD = [
     (lambda: _mc(samples={"x0": np.zeros(12)}, runs=None), ValueError, r"samples\['x0'\]"),
     (lambda: _mc(samples={"masses": np.ones(4)}, runs=None), ValueError, r"samples\['masses'\]"),
     (lambda: _mc(samples={"g": np.ones(4)}, runs=None), ValueError, r"samples\['g'\]"),
-    (lambda: _mc(samples=_samples(mass=np.array([0.5, np.nan, 0.5, 0.5])), runs=None), ValueError, r"samples\['mass'\]"),
+    (lambda: _mc(samples=_samples(mass=np.array([0.5, np.nan, 0.5, 0.5])), runs=None), ValueError,
+     r"samples\['mass'\]"),
     (lambda: _mc(samples=_samples(x0=np.full((4, 12), np.inf)), runs=None), ValueError, r"samples\['x0'\]"),
     (lambda: _mc(samples={"max_rotor_force": np.array([1.0, np.nan, 1, 1])}, runs=None), ValueError,
      r"samples\['max_rotor_force'\]"),

@@ -4,18 +4,10 @@ linearization, the Euler-angle singularity, determinism and bad input."""
 import numpy as np
 import pytest
 import quadrs as qr
-from conftest import names_first
+from conftest import F450, names_first, rel_close
 from hypothesis import given
 from hypothesis import strategies as st
 from quadrs import reference as ref
-
-
-def rel_close(a, b, rtol=1e-12):
-    a, b = np.asarray(a), np.asarray(b)
-    assert a.shape == b.shape, (a.shape, b.shape)
-    scale = max(np.max(np.abs(b)), 1e-300)
-    np.testing.assert_allclose(a, b, rtol=0, atol=rtol * scale)
-
 
 PRESET_LAYOUTS = [(n, lay) for n in ("f450", "crazyflie") for lay in ("plus", "x")]
 
@@ -452,13 +444,12 @@ def test_threads_bit_identical(rng):
 
 # ---- bad input -----------------------------------------------------------------------------
 
-P = qr.QuadParams.preset("f450")
-NL = qr.NonlinearQuad(P)
-F10 = np.full((10, 4), P.hover_force)
+NL = qr.NonlinearQuad(F450)
+F10 = np.full((10, 4), F450.hover_force)
 
 BAD = [
     ("params not QuadParams", lambda: qr.NonlinearQuad({"mass": 1.0}), TypeError, "p"),
-    ("unknown inputs kind", lambda: qr.NonlinearQuad(P, inputs="thrust"), ValueError, "inputs"),
+    ("unknown inputs kind", lambda: qr.NonlinearQuad(F450, inputs="thrust"), ValueError, "inputs"),
     ("derivative x length", lambda: NL.derivative(np.zeros(11), np.zeros(4)), ValueError, "x"),
     ("derivative F length", lambda: NL.derivative(np.zeros(12), np.zeros(3)), ValueError, "F"),
     ("derivative x nan", lambda: NL.derivative(np.full(12, np.nan), np.zeros(4)), ValueError, "x"),
@@ -488,11 +479,11 @@ BAD = [
     ("output too large", lambda: NL.simulate(np.zeros(4), np.zeros((10**6, 12)), dt=1e-3, steps=10**9),
      MemoryError, "trajectories"),
     ("linearize p", lambda: qr.linearize("f450"), TypeError, "p"),
-    ("linearize x_eq length", lambda: qr.linearize(P, np.zeros(11)), ValueError, "x_eq"),
-    ("linearize x_eq 2-D", lambda: qr.linearize(P, np.zeros((1, 12))), ValueError, "x_eq"),
-    ("linearize x_eq nan", lambda: qr.linearize(P, np.full(12, np.nan)), ValueError, "x_eq"),
-    ("linearize u_eq length", lambda: qr.linearize(P, None, np.zeros(3)), ValueError, "u_eq"),
-    ("linearize inputs", lambda: qr.linearize(P, inputs="torque"), ValueError, "inputs"),
+    ("linearize x_eq length", lambda: qr.linearize(F450, np.zeros(11)), ValueError, "x_eq"),
+    ("linearize x_eq 2-D", lambda: qr.linearize(F450, np.zeros((1, 12))), ValueError, "x_eq"),
+    ("linearize x_eq nan", lambda: qr.linearize(F450, np.full(12, np.nan)), ValueError, "x_eq"),
+    ("linearize u_eq length", lambda: qr.linearize(F450, None, np.zeros(3)), ValueError, "u_eq"),
+    ("linearize inputs", lambda: qr.linearize(F450, inputs="torque"), ValueError, "inputs"),
 ]
 
 
@@ -508,7 +499,7 @@ def test_linearize_at_singular_attitude_is_an_error():
     x = np.zeros(12)
     x[7] = np.pi / 2
     with pytest.raises(ValueError, match=r"^x_eq: pitch θ = .* is at the Euler-angle singularity"):
-        qr.linearize(P, x)
+        qr.linearize(F450, x)
 
 
 def test_bad_params_rejected_before_simulation():

@@ -12,16 +12,8 @@ import zipfile
 import numpy as np
 import pytest
 import quadrs as qr
+from conftest import F450, F450_FIELDS, assert_same_result, small_study
 from quadrs import mc_result
-
-F450 = qr.QuadParams.preset("f450")
-
-
-def small_study(**kw):
-    base = dict(runs=40, steps=15, seed=3, dispersion=qr.Dispersion(mass=0.1, inertia=0.05),
-                initial=qr.InitialState(std=[0.1] * 3 + [0.0] * 9))
-    base.update(kw)
-    return qr.MonteCarlo(F450, **base)
 
 
 @pytest.fixture(scope="module")
@@ -30,16 +22,7 @@ def result():
 
 
 def assert_same(a, b):
-    for k in ("t", "mean", "std", "min", "max", "count", "trajectories", "final", "status", "status_step",
-              "saturated_steps", "max_tilt"):
-        va, vb = getattr(a, k), getattr(b, k)
-        if va is None or vb is None:
-            assert va is None and vb is None, k
-        else:
-            np.testing.assert_array_equal(va, vb, err_msg=k)
-    assert sorted(a.samples) == sorted(b.samples)
-    for k in a.samples:
-        np.testing.assert_array_equal(a.samples[k], b.samples[k], err_msg=k)
+    assert_same_result(a, b, meta=True)
     assert a.config == b.config and a.metrics == b.metrics
 
 
@@ -376,7 +359,6 @@ def test_trajectories_do_not_share_the_callers_inputs():
 D6 = qr.model_6dof(F450).discretize(0.01)
 NL = qr.NonlinearQuad(F450)
 K0 = np.zeros((4, 12))
-F450_FIELDS = dict(mass=0.468, arm=0.225, inertia=(4.856e-3, 4.856e-3, 8.801e-3), yaw_coeff=0.038)
 
 GAPS = [
     # numeric strings are not numbers

@@ -3,13 +3,12 @@
 import numpy as np
 import pytest
 import quadrs as qr
-from conftest import names_first
-
-F450 = dict(mass=0.468, arm=0.225, inertia=(4.856e-3, 4.856e-3, 8.801e-3), yaw_coeff=0.038)
+from conftest import F450, names_first
+from conftest import F450_FIELDS as FIELDS
 
 
 def s6():
-    return qr.model_6dof(qr.QuadParams.preset("f450"))
+    return qr.model_6dof(F450)
 
 
 def d6():
@@ -21,26 +20,26 @@ X0 = np.zeros(12)
 
 CASES = [
     # (name, callable, exception, the argument the message starts with: "<argument>: ...")
-    ("mass zero", lambda: qr.QuadParams(**{**F450, "mass": 0.0}), ValueError, "mass"),
-    ("mass negative", lambda: qr.QuadParams(**{**F450, "mass": -1.0}), ValueError, "mass"),
-    ("mass nan", lambda: qr.QuadParams(**{**F450, "mass": float("nan")}), ValueError, "mass"),
-    ("mass string", lambda: qr.QuadParams(**{**F450, "mass": "heavy"}), TypeError, "mass"),
-    ("arm zero", lambda: qr.QuadParams(**{**F450, "arm": 0.0}), ValueError, "arm"),
-    ("inertia negative", lambda: qr.QuadParams(**{**F450, "inertia": (1e-3, -1e-3, 1e-3)}), ValueError, "inertia[1]"),
-    ("inertia inf", lambda: qr.QuadParams(**{**F450, "inertia": (1e-3, np.inf, 1e-3)}), ValueError, "inertia[1]"),
-    ("inertia length", lambda: qr.QuadParams(**{**F450, "inertia": (1e-3, 1e-3)}), ValueError, "inertia"),
-    ("inertia scalar", lambda: qr.QuadParams(**{**F450, "inertia": 1e-3}), TypeError, "inertia"),
-    ("yaw_coeff zero", lambda: qr.QuadParams(**{**F450, "yaw_coeff": 0.0}), ValueError, "yaw_coeff"),
-    ("g negative", lambda: qr.QuadParams(**F450, g=-9.81), ValueError, "g"),
-    ("max force too small", lambda: qr.QuadParams(**F450, max_rotor_force=0.1), ValueError, "max_rotor_force"),
-    ("max force negative", lambda: qr.QuadParams(**F450, max_rotor_force=-1.0), ValueError, "max_rotor_force"),
-    ("unknown layout", lambda: qr.QuadParams(**F450, layout="h"), ValueError, "layout"),
+    ("mass zero", lambda: qr.QuadParams(**{**FIELDS, "mass": 0.0}), ValueError, "mass"),
+    ("mass negative", lambda: qr.QuadParams(**{**FIELDS, "mass": -1.0}), ValueError, "mass"),
+    ("mass nan", lambda: qr.QuadParams(**{**FIELDS, "mass": float("nan")}), ValueError, "mass"),
+    ("mass string", lambda: qr.QuadParams(**{**FIELDS, "mass": "heavy"}), TypeError, "mass"),
+    ("arm zero", lambda: qr.QuadParams(**{**FIELDS, "arm": 0.0}), ValueError, "arm"),
+    ("inertia negative", lambda: qr.QuadParams(**{**FIELDS, "inertia": (1e-3, -1e-3, 1e-3)}), ValueError, "inertia[1]"),
+    ("inertia inf", lambda: qr.QuadParams(**{**FIELDS, "inertia": (1e-3, np.inf, 1e-3)}), ValueError, "inertia[1]"),
+    ("inertia length", lambda: qr.QuadParams(**{**FIELDS, "inertia": (1e-3, 1e-3)}), ValueError, "inertia"),
+    ("inertia scalar", lambda: qr.QuadParams(**{**FIELDS, "inertia": 1e-3}), TypeError, "inertia"),
+    ("yaw_coeff zero", lambda: qr.QuadParams(**{**FIELDS, "yaw_coeff": 0.0}), ValueError, "yaw_coeff"),
+    ("g negative", lambda: qr.QuadParams(**FIELDS, g=-9.81), ValueError, "g"),
+    ("max force too small", lambda: qr.QuadParams(**FIELDS, max_rotor_force=0.1), ValueError, "max_rotor_force"),
+    ("max force negative", lambda: qr.QuadParams(**FIELDS, max_rotor_force=-1.0), ValueError, "max_rotor_force"),
+    ("unknown layout", lambda: qr.QuadParams(**FIELDS, layout="h"), ValueError, "layout"),
     ("unknown preset", lambda: qr.QuadParams.preset("dji"), ValueError, "name"),
     ("unknown preset override", lambda: qr.QuadParams.preset("f450", colour="red"), ValueError, "colour"),
-    ("from_dict unknown key", lambda: qr.QuadParams.from_dict({**F450, "wings": 2}), ValueError, "wings"),
+    ("from_dict unknown key", lambda: qr.QuadParams.from_dict({**FIELDS, "wings": 2}), ValueError, "wings"),
     ("from_dict missing key", lambda: qr.QuadParams.from_dict({"mass": 1.0}), ValueError, "arm"),
     ("model wrong type", lambda: qr.model_6dof({"mass": 1}), TypeError, "p"),
-    ("model unknown inputs", lambda: qr.model_6dof(qr.QuadParams.preset("f450"), inputs="thrust"), ValueError,
+    ("model unknown inputs", lambda: qr.model_6dof(F450, inputs="thrust"), ValueError,
      "inputs"),
     ("A not square", lambda: qr.StateSpace(np.zeros((2, 3)), np.zeros((2, 1))), ValueError, "A"),
     ("A 3-D", lambda: qr.StateSpace(np.zeros((2, 2, 2)), np.zeros((2, 1))), ValueError, "A"),
@@ -79,7 +78,7 @@ CASES = [
     ("threads huge", lambda: d6().propagate(U, X0, threads=10**6), ValueError, "threads"),
     ("set_num_threads negative", lambda: qr.set_num_threads(-2), ValueError, "n"),
     ("output too large", lambda: d6().simulate(None, np.zeros((10**6, 12)), steps=10**9), MemoryError, "x"),
-    ("printed unknown dof", lambda: qr.paper.printed_matrices("4dof", qr.QuadParams.preset("f450")), ValueError, "dof"),
+    ("printed unknown dof", lambda: qr.paper.printed_matrices("4dof", F450), ValueError, "dof"),
     ("ctrb shapes", lambda: qr.ctrb(np.eye(3), np.zeros((2, 1))), ValueError, "B"),
 ]
 

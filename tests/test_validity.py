@@ -8,9 +8,9 @@ import sys
 import numpy as np
 import pytest
 import quadrs as qr
+from conftest import F450
 from quadrs.validity import DEFAULT_AMPLITUDES, ValidityResult, configure_parser, main, validity
 
-F450 = qr.QuadParams.preset("f450")
 G = F450.g
 
 

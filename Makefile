@@ -19,6 +19,8 @@ lint:
 	cargo fmt --all -- --check
 	cargo clippy --all-targets -- -D warnings
 	cargo clippy --features python --lib -- -D warnings
+	ruff check python tests benches
+	mypy
 
 bench:                ## the Python comparison table (quadrs vs NumPy reference and scipy)
 	python benches/compare.py

@@ -227,6 +227,7 @@ def test_bad_params_and_cli_amplitudes(capsys):
         validity("f450")
     with pytest.raises(SystemExit):
         parse("--amplitudes", "0.1,abc")
-    assert "--amplitudes" in capsys.readouterr().err
+    last = capsys.readouterr().err.splitlines()[-1]  # argparse's own form of "<argument>: ..."
+    assert last.startswith("quadrs validity: error: argument --amplitudes: expected comma-separated numbers"), last
     with pytest.raises(ValueError, match=r"^--amplitudes: "):  # the CLI names its flags
         main(parse("--amplitudes", "0.1,2.0"))

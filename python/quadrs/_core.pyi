@@ -10,15 +10,23 @@ __version__: str
 _F = NDArray[np.float64]
 
 class QuadParamsLike(Protocol):
-    """What the extension reads of a vehicle (a :class:`quadrs.QuadParams`)."""
+    """What the extension reads of a vehicle (a :class:`quadrs.QuadParams`, whose fields are
+    read-only)."""
 
-    mass: float
-    arm: float
-    inertia: Tuple[float, float, float]
-    yaw_coeff: float
-    g: float
-    max_rotor_force: Optional[float]
-    layout: str
+    @property
+    def mass(self) -> float: ...
+    @property
+    def arm(self) -> float: ...
+    @property
+    def inertia(self) -> Tuple[float, float, float]: ...
+    @property
+    def yaw_coeff(self) -> float: ...
+    @property
+    def g(self) -> float: ...
+    @property
+    def max_rotor_force(self) -> Optional[float]: ...
+    @property
+    def layout(self) -> str: ...
 
 class ClosedLoopOut(TypedDict, total=False):
     x: _F

@@ -242,12 +242,16 @@ def cmd_demo(args: argparse.Namespace) -> int:
     print(f"{'axis':<8}{'rise [s]':>10}{'overshoot':>11}{'settle [s]':>12}{'final':>10}")
     for label, j, sign in (("x", 0, 1.0), ("y", 1, 1.0), ("z (up)", 2, -1.0)):
         m = _step_metrics(cl.t, sign * cl.x[:, j], 1.0)
-        print(f"{label:<8}{m['rise']:>10.3f}{m['overshoot']:>10.1f}%{m['settle']:>12.3f}{sign * cl.x[-1, j]:>10.4f}")
+        print(f"{label:<8}{m['rise']:>10.3f}{m['overshoot']:>10.1f}%{m['settle']:>12.3f}"
+              f"{sign * cl.x[-1, j]:>10.4f}")
     tilt = float(np.abs(cl.x[:, 6:8]).max())
-    sat = cl.saturated.any(axis=1)
+    forces, saturated = cl.F, cl.saturated
+    assert forces is not None and saturated is not None  # a full closed loop keeps both
+    sat = saturated.any(axis=1)
     print()
     print(f"max tilt: {tilt:.3f} rad ({np.degrees(tilt):.1f} deg); rotor saturation: {int(sat.sum())} of {T} steps "
-          f"({sat.mean() * 100:.1f} %); rotor forces {cl.F.min():.3f} … {cl.F.max():.3f} N (hover {p.hover_force:.3f} N)")
+          f"({sat.mean() * 100:.1f} %); rotor forces {forces.min():.3f} … {forces.max():.3f} N "
+          f"(hover {p.hover_force:.3f} N)")
     if plot:
         path = _plot_demo(cl, p, plot)
         if path:
@@ -293,7 +297,8 @@ MC_DEFAULTS: Dict[str, Any] = dict(
     mass_dispersion=0.1, inertia_dispersion=0.1, arm_dispersion=0.0, yaw_dispersion=0.0,
     max_force_dispersion=0.0, dispersion_kind="uniform", position_std=0.5, velocity_std=0.0,
     attitude_std=0.2, rate_std=0.0, force_std=0.0, torque_std=0.0, reference=[0.0, 0.0, 0.0, 0.0],
-    max_tilt=_core.ENVELOPE_DEFAULT[0], max_position=_core.ENVELOPE_DEFAULT[1], control_every=1, keep=16, threads=None, chunk_runs=None,
+    max_tilt=_core.ENVELOPE_DEFAULT[0], max_position=_core.ENVELOPE_DEFAULT[1], control_every=1, keep=16,
+    threads=None, chunk_runs=None,
     out="mc.npz", plot="mc.png", no_plot=False, no_progress=False, json=False, scheduler=None, workers=None,
     force=False,
 )
@@ -489,7 +494,8 @@ def _amplitude_list(text: str) -> List[float]:
     try:
         vals = [float(s) for s in text.replace(" ", "").split(",") if s]
     except ValueError:
-        raise argparse.ArgumentTypeError(f"expected comma-separated numbers in rad, e.g. 0.1,0.2,0.5; got {text!r}")
+        raise argparse.ArgumentTypeError(
+            f"expected comma-separated numbers in rad, e.g. 0.1,0.2,0.5; got {text!r}") from None
     if not vals:
         raise argparse.ArgumentTypeError("at least one amplitude is needed")
     return vals

@@ -50,7 +50,7 @@ import json
 import math
 import os
 from pathlib import Path
-from typing import Any, Dict, List, NamedTuple, Optional
+from typing import Any, Dict, List, NamedTuple, Optional, Tuple, Union
 
 import numpy as np
 
@@ -120,7 +120,7 @@ def _run_chunk(version: str, cfg_json: str, samples: Dict[str, np.ndarray], star
 # -- folding on the client ------------------------------------------------------------------------
 
 
-_STORE_FILES = {  # name: (dtype, row shape, attribute of the chunk)
+_STORE_FILES: Dict[str, Tuple[Union[type, str], Tuple[int, ...], str]] = {  # name: (dtype, row shape, chunk attribute)
     "final": (np.float64, (12,), "final_states"),
     "x0": (np.float64, (12,), "x0"),
     "params": (np.float64, (7,), "params"),

@@ -286,7 +286,8 @@ def _members(z: zipfile.ZipFile, size: int, bad: Callable[[str], FileFormatError
     return infos
 
 
-def _header(z: zipfile.ZipFile, info: zipfile.ZipInfo, bad: Callable[[str], FileFormatError]) -> Tuple[Tuple[int, ...], np.dtype]:
+def _header(z: zipfile.ZipFile, info: zipfile.ZipInfo,
+            bad: Callable[[str], FileFormatError]) -> Tuple[Tuple[int, ...], np.dtype]:
     """Shape and dtype of a member's .npy header, checked against the member's declared size."""
     key = info.filename[:-4]
     with z.open(info) as fp:

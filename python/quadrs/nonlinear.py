@@ -17,7 +17,7 @@ from __future__ import annotations
 
 import dataclasses
 import warnings
-from typing import Any, Optional
+from typing import Any, Mapping, Optional
 
 import numpy as np
 
@@ -136,7 +136,7 @@ class NonlinearQuad:
         return x0a, Fa, dt, T, batch, runs
 
     @staticmethod
-    def _warn(out: dict) -> None:
+    def _warn(out: Mapping[str, Any]) -> None:
         stopped = np.flatnonzero(out["status"] != 0)
         if stopped.size:
             first = int(stopped[0])
@@ -167,7 +167,8 @@ class NonlinearQuad:
             Fa = Fa.copy()  # the trajectory keeps the inputs: not the caller's array
         status = np.array([_STATUS[int(c)] for c in out["status"]])
         if batch:
-            return NonlinearTrajectory(np.arange(T + 1) * dt, out["x"], Fa, status, out["status_step"], out["sat_steps"])
+            return NonlinearTrajectory(np.arange(T + 1) * dt, out["x"], Fa, status, out["status_step"],
+                                       out["sat_steps"])
         return NonlinearTrajectory(np.arange(T + 1) * dt, out["x"][0], Fa, str(status[0]), int(out["status_step"][0]),
                                    int(out["sat_steps"][0]))
 

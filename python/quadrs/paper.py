@@ -38,7 +38,8 @@ _ERRATA = (
     Erratum("E1", "eq. 10", "x'' = -T cos θ / m", "x'' = -T sin θ / m",
             "with sin θ ≈ θ (eq. 11) and T ≈ m g (eq. 12) this gives eq. 13; cos θ does not"),
     Erratum("E2", "eq. 9 vs 6DOF equations", "z'' = (T - m g)/m, z called \"height\"", "z'' = -U1/m, z down",
-            "the x and y signs (eq. 13, 14) hold only with z down; the paper's own 6DOF state equation says z'' = -U1/m"),
+            "the x and y signs (eq. 13, 14) hold only with z down; the paper's own 6DOF state equation says "
+            "z'' = -U1/m"),
     Erratum("E3", "B in eq. 26 and the extracted B", "+1/m", "-1/m",
             "the 6DOF state equation z'' = -U1/m", (("B", 5, 0),)),
     Erratum("E4", "extracted B after eq. 26", "1/m in row 5 (y'')", "row 6 (z'')",

@@ -668,3 +668,11 @@ def test_impossible_sizes_fail_before_allocating():
         qr.MonteCarlo(F450, runs=10**13, steps=10).run(keep=0)
     with pytest.raises(MemoryError):
         qr.MonteCarlo(F450, runs=4, steps=10**13).run(keep=4)
+
+
+def test_the_rust_study_names_an_unknown_sample_key():
+    # bypass MonteCarlo's own checks: the Rust study validates its samples too
+    from quadrs.mc_engine import core_study
+
+    with pytest.raises(ValueError, match=r"^samples\['masses'\]: unknown key"):
+        core_study(_mc().config(), {"masses": np.ones(4)})

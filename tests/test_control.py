@@ -6,16 +6,10 @@ import numpy as np
 import pytest
 import quadrs as qr
 import scipy.linalg as sla
+from conftest import F450, lqr_gain, names_first, rel_close
 from hypothesis import assume, given, settings
 from hypothesis import strategies as st
 from quadrs import reference as ref
-
-
-def rel_close(a, b, rtol=1e-12):
-    a, b = np.asarray(a), np.asarray(b)
-    assert a.shape == b.shape, (a.shape, b.shape)
-    scale = max(np.max(np.abs(b)), 1e-300)
-    np.testing.assert_allclose(a, b, rtol=0, atol=rtol * scale)
 
 
 def care_residual(A, B, Q, R, S):
@@ -127,9 +121,9 @@ def test_closed_loop_poles_continuous_and_open_loop(preset):
     rel_close(poles, sorted_eigs(E), 1e-9)
     # no feedback: the paper's open loop, all twelve poles at zero
     np.testing.assert_array_equal(qr.closed_loop_poles(s6, np.zeros((4, 12))), np.zeros(12))
-    with pytest.raises(ValueError, match="K"):
+    with pytest.raises(ValueError, match=r"^K: "):
         qr.closed_loop_poles(s6, np.zeros((12, 4)))
-    with pytest.raises(TypeError, match="sys"):
+    with pytest.raises(TypeError, match=r"^sys: "):
         qr.closed_loop_poles(s6.A, K)
 
 
@@ -231,19 +225,20 @@ def test_stabilizable_but_not_controllable():
 # ---- Riccati / LQR errors ------------------------------------------------------------------
 
 I2, B2, I1 = np.eye(2), np.ones((2, 1)), np.eye(1)
-S6 = qr.model_6dof(qr.QuadParams.preset("f450"))
+S6 = qr.model_6dof(F450)
 D6 = S6.discretize(0.01)
 
 ARE_BAD = [
-    ("care B zero", lambda: qr.care(I2, np.zeros((2, 1)), I2, I1), ValueError, "stabilizable"),
+    ("care B zero", lambda: qr.care(I2, np.zeros((2, 1)), I2, I1), ValueError, "B"),
     ("lqr B zero", lambda: qr.lqr(I2, np.zeros((2, 1)), I2, I1), ValueError, "B"),
-    ("dare B zero", lambda: qr.dare(1.5 * I2, np.zeros((2, 1)), I2, I1), ValueError, "stabilizable"),
+    ("dare B zero", lambda: qr.dare(1.5 * I2, np.zeros((2, 1)), I2, I1), ValueError, "B"),
     ("dlqr B zero", lambda: qr.dlqr(1.5 * I2, np.zeros((2, 1)), I2, I1), ValueError, "B"),
     ("6dof no thrust input", lambda: qr.lqr(S6.A, S6.B[:, 1:], np.eye(12), np.eye(3)), ValueError, "B"),
-    ("Q indefinite, no stabilizing solution", lambda: qr.care([[1.0]], [[1.0]], [[-2.0]], [[1.0]]), ValueError, "Q:"),
-    ("lqr Q negative, no stabilizing solution", lambda: qr.lqr(I2, I2, -2 * I2, I2), ValueError, "Q:"),
+    ("Q indefinite, no stabilizing solution", lambda: qr.care([[1.0]], [[1.0]], [[-2.0]], [[1.0]]), ValueError, "Q"),
+    ("lqr Q negative, no stabilizing solution", lambda: qr.lqr(I2, I2, -2 * I2, I2), ValueError, "Q"),
     ("Q not symmetric", lambda: qr.care(I2, B2, np.array([[1.0, 2.0], [0.0, 1.0]]), I1), ValueError, "Q"),
-    ("dare Q indefinite, no stabilizing solution", lambda: qr.dare([[1.0]], [[1.0]], [[-0.25]], [[1.0]]), ValueError, "Q:"),
+    ("dare Q indefinite, no stabilizing solution", lambda: qr.dare([[1.0]], [[1.0]], [[-0.25]], [[1.0]]), ValueError,
+     "Q"),
     ("R singular", lambda: qr.care(I2, B2, I2, np.zeros((1, 1))), ValueError, "R"),
     ("R negative", lambda: qr.lqr(I2, B2, I2, -I1), ValueError, "R"),
     ("dlqr R negative", lambda: qr.dlqr(I2, B2, I2, -I1), ValueError, "R"),
@@ -255,9 +250,9 @@ ARE_BAD = [
     ("R shape", lambda: qr.dare(I2, B2, I2, np.eye(2)), ValueError, "R"),
     ("A nan", lambda: qr.care(np.full((2, 2), np.nan), B2, I2, I1), ValueError, "A"),
     ("Q complex", lambda: qr.care(I2, B2, I2 * 1j, I1), TypeError, "Q"),
-    ("dlqr on continuous system", lambda: qr.dlqr(S6, np.eye(12), np.eye(4)), ValueError, "sys"),
-    ("lqr wrong arity", lambda: qr.lqr(I2, B2, I2), TypeError, "lqr"),
-    ("dlqr wrong arity", lambda: qr.dlqr(D6), TypeError, "dlqr"),
+    ("dlqr on continuous system", lambda: qr.dlqr(S6, np.eye(12), np.eye(4)), ValueError, "dsys"),
+    ("lqr wrong arity", lambda: qr.lqr(I2, B2, I2), TypeError, "R"),
+    ("dlqr wrong arity", lambda: qr.dlqr(D6), TypeError, "Q"),
     ("bryson zero tolerance", lambda: qr.bryson([0.1, 0.0], [1.0]), ValueError, "max_state"),
     ("bryson negative input", lambda: qr.bryson([0.1], [-1.0]), ValueError, "max_input"),
     ("bryson nan", lambda: qr.bryson([np.nan], [1.0]), ValueError, "max_state"),
@@ -265,11 +260,11 @@ ARE_BAD = [
 ]
 
 
-@pytest.mark.parametrize("name,call,exc,word", ARE_BAD, ids=[c[0] for c in ARE_BAD])
-def test_are_bad_input(name, call, exc, word):
+@pytest.mark.parametrize("name,call,exc,arg", ARE_BAD, ids=[c[0] for c in ARE_BAD])
+def test_are_bad_input(name, call, exc, arg):
     with pytest.raises(exc) as info:
         call()
-    assert word in str(info.value), f"{name}: message {info.value!s} does not name {word!r}"
+    assert names_first(str(info.value), arg), f"{name}: message {info.value!s} does not start with {arg!r}"
 
 
 # ---- weights -------------------------------------------------------------------------------
@@ -299,13 +294,9 @@ def test_default_weights(preset):
 
 # ---- closed loop ---------------------------------------------------------------------------
 
-def design(p):
-    return qr.lqr(qr.model_6dof(p), *qr.default_weights(p))[0]
-
-
 @pytest.fixture(scope="module")
 def gains():
-    return {name: design(qr.QuadParams.preset(name)) for name in ("f450", "crazyflie")}
+    return {name: lqr_gain(qr.QuadParams.preset(name)) for name in ("f450", "crazyflie")}
 
 
 def K_of(gains, p):
@@ -661,49 +652,48 @@ def test_closed_loop_threads_and_batch_bitwise(plant, gains):
 
 # ---- closed-loop bad input -----------------------------------------------------------------
 
-PF = qr.QuadParams.preset("f450")
 KZ = np.zeros((4, 12))
 
 CL_BAD = [
     ("p not QuadParams", lambda: qr.closed_loop("f450", KZ), TypeError, "p"),
-    ("K wrong shape", lambda: qr.closed_loop(PF, np.zeros((12, 4))), ValueError, "K"),
-    ("K nan", lambda: qr.closed_loop(PF, np.full((4, 12), np.nan)), ValueError, "K"),
-    ("K 1-D", lambda: qr.closed_loop(PF, np.zeros(48)), ValueError, "K"),
-    ("x0 nan", lambda: qr.closed_loop(PF, KZ, x0=np.full(12, np.nan), steps=5), ValueError, "x0"),
-    ("x0 length", lambda: qr.closed_loop(PF, KZ, x0=np.zeros(6), steps=5), ValueError, "x0"),
-    ("x0 empty batch", lambda: qr.closed_loop(PF, KZ, x0=np.zeros((0, 12)), steps=5), ValueError, "x0"),
-    ("unknown plant", lambda: qr.closed_loop(PF, KZ, plant="hybrid", steps=5), ValueError, "plant"),
-    ("control_every zero", lambda: qr.closed_loop(PF, KZ, steps=5, control_every=0), ValueError, "control_every"),
-    ("control_every float", lambda: qr.closed_loop(PF, KZ, steps=5, control_every=1.5), TypeError, "control_every"),
-    ("dt zero", lambda: qr.closed_loop(PF, KZ, dt=0.0, steps=5), ValueError, "dt"),
-    ("steps negative", lambda: qr.closed_loop(PF, KZ, steps=-1), ValueError, "steps"),
-    ("reference series length", lambda: qr.closed_loop(PF, KZ, steps=5, reference=np.zeros((4, 4))), ValueError,
+    ("K wrong shape", lambda: qr.closed_loop(F450, np.zeros((12, 4))), ValueError, "K"),
+    ("K nan", lambda: qr.closed_loop(F450, np.full((4, 12), np.nan)), ValueError, "K"),
+    ("K 1-D", lambda: qr.closed_loop(F450, np.zeros(48)), ValueError, "K"),
+    ("x0 nan", lambda: qr.closed_loop(F450, KZ, x0=np.full(12, np.nan), steps=5), ValueError, "x0"),
+    ("x0 length", lambda: qr.closed_loop(F450, KZ, x0=np.zeros(6), steps=5), ValueError, "x0"),
+    ("x0 empty batch", lambda: qr.closed_loop(F450, KZ, x0=np.zeros((0, 12)), steps=5), ValueError, "x0"),
+    ("unknown plant", lambda: qr.closed_loop(F450, KZ, plant="hybrid", steps=5), ValueError, "plant"),
+    ("control_every zero", lambda: qr.closed_loop(F450, KZ, steps=5, control_every=0), ValueError, "control_every"),
+    ("control_every float", lambda: qr.closed_loop(F450, KZ, steps=5, control_every=1.5), TypeError, "control_every"),
+    ("dt zero", lambda: qr.closed_loop(F450, KZ, dt=0.0, steps=5), ValueError, "dt"),
+    ("steps negative", lambda: qr.closed_loop(F450, KZ, steps=-1), ValueError, "steps"),
+    ("reference series length", lambda: qr.closed_loop(F450, KZ, steps=5, reference=np.zeros((4, 4))), ValueError,
      "reference"),
-    ("reference width", lambda: qr.closed_loop(PF, KZ, steps=5, reference=np.zeros(5)), ValueError, "reference"),
-    ("reference nan", lambda: qr.closed_loop(PF, KZ, steps=5, reference=[np.nan, 0, 0, 0]), ValueError, "reference"),
-    ("per-run setpoints count", lambda: qr.closed_loop(PF, KZ, x0=np.zeros((3, 12)), steps=5,
+    ("reference width", lambda: qr.closed_loop(F450, KZ, steps=5, reference=np.zeros(5)), ValueError, "reference"),
+    ("reference nan", lambda: qr.closed_loop(F450, KZ, steps=5, reference=[np.nan, 0, 0, 0]), ValueError, "reference"),
+    ("per-run setpoints count", lambda: qr.closed_loop(F450, KZ, x0=np.zeros((3, 12)), steps=5,
                                                        reference=np.zeros((2, 1, 4))), ValueError, "reference"),
-    ("per-run setpoints axis 1", lambda: qr.closed_loop(PF, KZ, x0=np.zeros((3, 12)), steps=5,
+    ("per-run setpoints axis 1", lambda: qr.closed_loop(F450, KZ, x0=np.zeros((3, 12)), steps=5,
                                                         reference=np.zeros((3, 2, 4))), ValueError, "reference"),
-    ("p_true list length", lambda: qr.closed_loop(PF, KZ, x0=np.zeros((3, 12)), steps=5, p_true=[PF, PF]),
+    ("p_true list length", lambda: qr.closed_loop(F450, KZ, x0=np.zeros((3, 12)), steps=5, p_true=[F450, F450]),
      ValueError, "p_true"),
-    ("p_true list item", lambda: qr.closed_loop(PF, KZ, x0=np.zeros((2, 12)), steps=5, p_true=[PF, "f450"]),
-     TypeError, "p_true"),
-    ("p_true dict key", lambda: qr.closed_loop(PF, KZ, x0=np.zeros((2, 12)), steps=5, p_true={"wings": [1, 2]}),
-     ValueError, "p_true"),
-    ("p_true dict length", lambda: qr.closed_loop(PF, KZ, x0=np.zeros((2, 12)), steps=5,
-                                                  p_true={"mass": [1.0, 2.0, 3.0]}), ValueError, "p_true"),
-    ("feedforward shape", lambda: qr.closed_loop(PF, KZ, steps=5, feedforward=np.zeros((4, 4))), ValueError,
+    ("p_true list item", lambda: qr.closed_loop(F450, KZ, x0=np.zeros((2, 12)), steps=5, p_true=[F450, "f450"]),
+     TypeError, "p_true[1]"),
+    ("p_true dict key", lambda: qr.closed_loop(F450, KZ, x0=np.zeros((2, 12)), steps=5, p_true={"wings": [1, 2]}),
+     ValueError, "p_true['wings']"),
+    ("p_true dict length", lambda: qr.closed_loop(F450, KZ, x0=np.zeros((2, 12)), steps=5,
+                                                  p_true={"mass": [1.0, 2.0, 3.0]}), ValueError, "p_true['mass']"),
+    ("feedforward shape", lambda: qr.closed_loop(F450, KZ, steps=5, feedforward=np.zeros((4, 4))), ValueError,
      "feedforward"),
-    ("envelope type", lambda: qr.closed_loop(PF, KZ, steps=5, envelope=1.4), TypeError, "envelope"),
+    ("envelope type", lambda: qr.closed_loop(F450, KZ, steps=5, envelope=1.4), TypeError, "envelope"),
     ("Envelope negative tilt", lambda: qr.Envelope(max_tilt=-1.0), ValueError, "max_tilt"),
     ("Envelope string", lambda: qr.Envelope(max_position="far"), TypeError, "max_position"),
-    ("threads zero", lambda: qr.closed_loop(PF, KZ, steps=5, threads=0), ValueError, "threads"),
+    ("threads zero", lambda: qr.closed_loop(F450, KZ, steps=5, threads=0), ValueError, "threads"),
 ]
 
 
-@pytest.mark.parametrize("name,call,exc,word", CL_BAD, ids=[c[0] for c in CL_BAD])
-def test_closed_loop_bad_input(name, call, exc, word):
+@pytest.mark.parametrize("name,call,exc,arg", CL_BAD, ids=[c[0] for c in CL_BAD])
+def test_closed_loop_bad_input(name, call, exc, arg):
     with pytest.raises(exc) as info:
         call()
-    assert word in str(info.value), f"{name}: message {info.value!s} does not name {word!r}"
+    assert names_first(str(info.value), arg), f"{name}: message {info.value!s} does not start with {arg!r}"

@@ -4,17 +4,10 @@ linearization, the Euler-angle singularity, determinism and bad input."""
 import numpy as np
 import pytest
 import quadrs as qr
+from conftest import F450, names_first, rel_close
 from hypothesis import given
 from hypothesis import strategies as st
 from quadrs import reference as ref
-
-
-def rel_close(a, b, rtol=1e-12):
-    a, b = np.asarray(a), np.asarray(b)
-    assert a.shape == b.shape, (a.shape, b.shape)
-    scale = max(np.max(np.abs(b)), 1e-300)
-    np.testing.assert_allclose(a, b, rtol=0, atol=rtol * scale)
-
 
 PRESET_LAYOUTS = [(n, lay) for n in ("f450", "crazyflie") for lay in ("plus", "x")]
 
@@ -132,7 +125,7 @@ def test_rk4_wrench_inputs_vs_reference(preset, rng):
     # the reference's wrench RK4: the same RK4 step on nl_derivative_wrench, input held
     want = [x0]
     for k in range(50):
-        f = lambda s: ref.nl_derivative_wrench(preset, s, W[k])  # noqa: E731
+        f = lambda s, w=W[k]: ref.nl_derivative_wrench(preset, s, w)  # noqa: E731
         want.append(ref._rk4_step(f, want[-1], 1e-3))
     rel_close(nl.simulate(W, x0, dt=1e-3).x, np.array(want))
 
@@ -451,13 +444,12 @@ def test_threads_bit_identical(rng):
 
 # ---- bad input -----------------------------------------------------------------------------
 
-P = qr.QuadParams.preset("f450")
-NL = qr.NonlinearQuad(P)
-F10 = np.full((10, 4), P.hover_force)
+NL = qr.NonlinearQuad(F450)
+F10 = np.full((10, 4), F450.hover_force)
 
 BAD = [
     ("params not QuadParams", lambda: qr.NonlinearQuad({"mass": 1.0}), TypeError, "p"),
-    ("unknown inputs kind", lambda: qr.NonlinearQuad(P, inputs="thrust"), ValueError, "inputs"),
+    ("unknown inputs kind", lambda: qr.NonlinearQuad(F450, inputs="thrust"), ValueError, "inputs"),
     ("derivative x length", lambda: NL.derivative(np.zeros(11), np.zeros(4)), ValueError, "x"),
     ("derivative F length", lambda: NL.derivative(np.zeros(12), np.zeros(3)), ValueError, "F"),
     ("derivative x nan", lambda: NL.derivative(np.full(12, np.nan), np.zeros(4)), ValueError, "x"),
@@ -485,33 +477,33 @@ BAD = [
     ("empty batch", lambda: NL.propagate(F10, np.zeros((0, 12)), dt=1e-3), ValueError, "x0"),
     ("threads zero", lambda: NL.propagate(F10, None, dt=1e-3, threads=0), ValueError, "threads"),
     ("output too large", lambda: NL.simulate(np.zeros(4), np.zeros((10**6, 12)), dt=1e-3, steps=10**9),
-     MemoryError, "GiB"),
+     MemoryError, "trajectories"),
     ("linearize p", lambda: qr.linearize("f450"), TypeError, "p"),
-    ("linearize x_eq length", lambda: qr.linearize(P, np.zeros(11)), ValueError, "x_eq"),
-    ("linearize x_eq 2-D", lambda: qr.linearize(P, np.zeros((1, 12))), ValueError, "x_eq"),
-    ("linearize x_eq nan", lambda: qr.linearize(P, np.full(12, np.nan)), ValueError, "x_eq"),
-    ("linearize u_eq length", lambda: qr.linearize(P, None, np.zeros(3)), ValueError, "u_eq"),
-    ("linearize inputs", lambda: qr.linearize(P, inputs="torque"), ValueError, "inputs"),
+    ("linearize x_eq length", lambda: qr.linearize(F450, np.zeros(11)), ValueError, "x_eq"),
+    ("linearize x_eq 2-D", lambda: qr.linearize(F450, np.zeros((1, 12))), ValueError, "x_eq"),
+    ("linearize x_eq nan", lambda: qr.linearize(F450, np.full(12, np.nan)), ValueError, "x_eq"),
+    ("linearize u_eq length", lambda: qr.linearize(F450, None, np.zeros(3)), ValueError, "u_eq"),
+    ("linearize inputs", lambda: qr.linearize(F450, inputs="torque"), ValueError, "inputs"),
 ]
 
 
-@pytest.mark.parametrize("name,call,exc,word", BAD, ids=[c[0] for c in BAD])
-def test_bad_input(name, call, exc, word):
+@pytest.mark.parametrize("name,call,exc,arg", BAD, ids=[c[0] for c in BAD])
+def test_bad_input(name, call, exc, arg):
     with pytest.raises(exc) as info:
         call()
-    assert word in str(info.value), f"{name}: message {info.value!s} does not name {word!r}"
+    assert names_first(str(info.value), arg), f"{name}: message {info.value!s} does not start with {arg!r}"
 
 
 def test_linearize_at_singular_attitude_is_an_error():
     # θ = π/2: the Euler kinematics are singular; a clear error, never inf/nan entries
     x = np.zeros(12)
     x[7] = np.pi / 2
-    with pytest.raises(ValueError, match="x_eq"):
-        qr.linearize(P, x)
+    with pytest.raises(ValueError, match=r"^x_eq: pitch θ = .* is at the Euler-angle singularity"):
+        qr.linearize(F450, x)
 
 
 def test_bad_params_rejected_before_simulation():
-    with pytest.raises(ValueError, match="mass"):
+    with pytest.raises(ValueError, match=r"^mass: "):
         qr.QuadParams(mass=0.0, arm=0.2, inertia=(1e-3, 1e-3, 2e-3), yaw_coeff=0.03)
-    with pytest.raises(ValueError, match="inertia"):
+    with pytest.raises(ValueError, match=r"^inertia\[1\] \(Iy\): "):
         qr.QuadParams(mass=1.0, arm=0.2, inertia=(1e-3, -1e-3, 2e-3), yaw_coeff=0.03)

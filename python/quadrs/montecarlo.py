@@ -218,9 +218,9 @@ class MonteCarlo:
                 raise ValueError("runs: give the number of runs (or samples)")
             runs = len(next(iter(self.samples.values())))
         self.runs = count("runs", runs, 1)
-        for k, v in self.samples.items():
-            if v.shape[0] != self.runs:
-                raise ValueError(f"samples: {k!r} has {v.shape[0]} rows for {self.runs} runs")
+        for k, column in self.samples.items():
+            if column.shape[0] != self.runs:
+                raise ValueError(f"samples[{k!r}]: {column.shape[0]} rows for {self.runs} runs")
         if controller is None:
             controller = LQR()
         self.controller = controller
@@ -241,7 +241,7 @@ class MonteCarlo:
         out = {}
         for k, v in samples.items():
             if k not in _SAMPLE_KEYS:
-                raise ValueError(f"samples: unknown key {k!r}; expected some of {sorted(_SAMPLE_KEYS)}")
+                raise ValueError(f"samples[{k!r}]: unknown key; expected some of {sorted(_SAMPLE_KEYS)}")
             w = _SAMPLE_KEYS[k]
             a = np.asarray(v)
             if a.dtype.kind not in "biuf":

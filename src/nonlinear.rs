@@ -185,16 +185,6 @@ fn try_vec<T: Clone>(what: &str, n: usize, v: T) -> Result<Vec<T>> {
     Ok(out)
 }
 
-fn check_finite(arg: &str, v: &[f64]) -> Result<()> {
-    match v.iter().position(|a| !a.is_finite()) {
-        None => Ok(()),
-        Some(i) => Err(Error::value(
-            arg,
-            format!("must be finite; element {i} is {}", v[i]),
-        )),
-    }
-}
-
 /// Validate a batch and return the number of runs N.
 fn batch_size(x0: InitialStates, u: InputSeries, dt: f64, steps: usize) -> Result<usize> {
     if !(dt.is_finite() && dt > 0.0) {
@@ -213,7 +203,7 @@ fn batch_size(x0: InitialStates, u: InputSeries, dt: f64, steps: usize) -> Resul
                     format!("expected one state of 12 values, got {}", s.len()),
                 ));
             }
-            check_finite("x0", s)?;
+            crate::error::all_finite("x0", s)?;
             None
         }
         InitialStates::PerRun(s) => {
@@ -223,7 +213,7 @@ fn batch_size(x0: InitialStates, u: InputSeries, dt: f64, steps: usize) -> Resul
                     format!("expected N × 12 values, got {}", s.len()),
                 ));
             }
-            check_finite("x0", s)?;
+            crate::error::all_finite("x0", s)?;
             Some(s.len() / 12)
         }
     };
@@ -268,7 +258,7 @@ fn batch_size(x0: InitialStates, u: InputSeries, dt: f64, steps: usize) -> Resul
             (Some(f.len() / seq), f)
         }
     };
-    check_finite("F", data)?;
+    crate::error::all_finite("F", data)?;
     match (nx, nf) {
         (Some(a), Some(b)) if a != b => Err(Error::value(
             "F",

@@ -5,8 +5,9 @@
 //! row-major) and are advanced in place. Every step gives the same bits as the batch calls:
 //! a linear step sums `[Φ Γ] [x; u]` in the order of [`crate::propagate`] (four partial sums by
 //! column index mod 4, then `(p0 + p1) + (p2 + p3)`), and a nonlinear step is one step of the
-//! flight kernel. A vehicle whose step fails (singular attitude, non-finite state) keeps its
-//! state and its status until it is reset.
+//! flight kernel. A nonlinear vehicle whose step fails (singular attitude, non-finite state)
+//! keeps its state and its status until it is reset; a linear vehicle that reaches a non-finite
+//! state is reported (status non-finite, from that step) and stepped on, as the batch calls do.
 
 use crate::error::{all_finite, Error, Result};
 use crate::kernel::cancel::Cancel;

@@ -74,31 +74,43 @@ pub fn resolve(threads: Option<usize>) -> Result<usize> {
 }
 
 fn pool(n: usize) -> Result<Arc<ThreadPool>> {
-    let pid = std::process::id();
     let cell = POOLS.get_or_init(|| {
         Mutex::new(Pools {
-            pid,
+            pid: std::process::id(),
             pools: Vec::new(),
         })
     });
-    let mut all = cell.lock().unwrap_or_else(|e| e.into_inner());
-    if all.pid != pid {
-        // A forked child: the parent's pools have no threads here. Forget them without running
-        // their destructors (which would wait for threads that do not exist).
-        std::mem::forget(std::mem::take(&mut all.pools));
-        all.pid = pid;
-    }
-    if let Some(i) = all.pools.iter().position(|(k, _)| *k == n) {
+    let lock = || {
+        let mut all = cell.lock().unwrap_or_else(|e| e.into_inner());
+        let pid = std::process::id();
+        if all.pid != pid {
+            // A forked child: the parent's pools have no threads here. Forget them without
+            // running their destructors (which would wait for threads that do not exist).
+            std::mem::forget(std::mem::take(&mut all.pools));
+            all.pid = pid;
+        }
+        all
+    };
+    let take = |all: &mut Pools| -> Option<Arc<ThreadPool>> {
+        let i = all.pools.iter().position(|(k, _)| *k == n)?;
         let entry = all.pools.remove(i);
         let p = entry.1.clone();
         all.pools.push(entry);
+        Some(p)
+    };
+    if let Some(p) = take(&mut lock()) {
         return Ok(p);
     }
+    // Built with the lock released: a fork from another thread meanwhile finds it free.
     let p = ThreadPoolBuilder::new()
         .num_threads(n)
         .thread_name(|i| format!("quadrs-{i}"))
         .build()
         .map_err(|e| Error::Numerical(format!("threads: cannot start {n} threads: {e}")))?;
+    let mut all = lock();
+    if let Some(q) = take(&mut all) {
+        return Ok(q); // another thread made one meanwhile; ours is dropped
+    }
     let p = Arc::new(p);
     if all.pools.len() >= MAX_POOLS {
         all.pools.remove(0); // its threads end once no call uses it any more

@@ -168,3 +168,44 @@ def test_a_pitch_rate_that_leaps_across_the_singularity_is_singular() -> None:
     x, status, step, _ = nl.propagate(np.full(4, F450.hover_force), x0, dt=2e-3, steps=3, return_status=True)
     assert status == "singular" and step == 0
     assert x.tobytes() == x0.tobytes()
+
+
+def test_the_rust_study_refuses_empty_samples_and_zero_steps() -> None:
+    mc = _study(runs=10, steps=5)
+    cfg = mc.config()
+    from quadrs.mc_engine import core_study
+
+    with pytest.raises(ValueError, match=r"^samples\[mass\]: "):
+        core_study(cfg, {"mass": np.zeros(0)})
+    cfg0 = dict(cfg, steps=0, reference=np.zeros((0, 12)))
+    with pytest.raises(ValueError, match=r"^steps: "):
+        core_study(cfg0)
+
+
+def test_a_pickled_chunk_round_trips_and_a_tampered_one_is_refused() -> None:
+    import pickle
+
+    mc = _study(runs=1200, steps=20)
+    part = mc.chunk(0, 1000, keep=2)
+    back = pickle.loads(pickle.dumps(part))
+    for k in ("final_states", "x0", "params", "status", "status_step", "saturated_steps", "max_tilt", "kept"):
+        assert np.asarray(getattr(back, k)).tobytes() == np.asarray(getattr(part, k)).tobytes(), k
+    assert back.metrics == part.metrics
+    ctor, (state,) = part.__reduce__()
+    bad = dict(state, m2=state["m2"][:-1])
+    with pytest.raises(ValueError, match=r"^state: "):
+        ctor(bad)
+    bad = dict(state, status=np.full(1000, 7, dtype=np.int32))
+    with pytest.raises(ValueError, match=r"^state: "):
+        ctor(bad)
+
+
+@pytest.mark.slow
+def test_a_batch_whose_runs_all_stopped_returns_at_once() -> None:
+    x0 = np.zeros((4, 12))
+    x0[:, 7] = np.pi / 2  # every run singular at step 0
+    t0 = time.perf_counter()
+    _, status, _, _ = qr.NonlinearQuad(F450).propagate(np.full(4, F450.hover_force), x0, dt=1e-3, steps=10**11,
+                                                       return_status=True)
+    assert list(status) == ["singular"] * 4
+    assert time.perf_counter() - t0 < 5.0  # the loop ends with the last run, not after 10¹¹ steps

@@ -114,3 +114,26 @@ def test_the_callers_arrays_are_not_kept() -> None:
     s = qr.Stepper(qr.NonlinearQuad(F450), X0, dt=1e-3)
     s.step(np.full(4, F450.hover_force * 1.1))
     assert not X0.any() and X0.flags.writeable
+
+
+def test_inputs_that_alias_the_states_or_a_read_only_state_array_do_not_panic() -> None:
+    d = qr.StateSpace(np.eye(2) * 0.5, np.eye(2), dt=0.1)  # m == n: the states can be the input
+    s = qr.Stepper(d, np.ones((3, 2)))
+    want = 0.5 * np.ones((3, 2)) + np.ones((3, 2))
+    assert np.array_equal(s.step(s.x), want)
+    nl = qr.Stepper(qr.NonlinearQuad(F450), np.zeros((2, 12)), dt=1e-3)
+    nl.step(nl.x[0, :4] + F450.hover_force)  # a view of the states as the input
+    s.x.flags.writeable = False
+    with pytest.raises(ValueError, match=r"^x: "):
+        s.step(np.zeros(2))
+    with pytest.raises(ValueError, match=r"^x: "):
+        s.reset()
+
+
+def test_per_vehicle_inputs_must_have_the_fleets_shape() -> None:
+    s = qr.Stepper(qr.StateSpace(np.eye(2), np.ones((2, 3)), dt=0.1), np.zeros((3, 2)))
+    with pytest.raises(ValueError, match=r"^u: "):
+        s.step(np.zeros((2, 3)))  # 6 values, but not (3 vehicles, 3 inputs)
+    s.step(np.zeros((3, 3)))
+    with pytest.raises(ValueError, match=r"^x0: "):
+        s.reset(np.zeros((2, 2)))

@@ -30,8 +30,8 @@ from .mc_result import MonteCarloResult
 from .montecarlo import LQR, Dispersion, Disturbance, InitialState, MonteCarlo
 from .nonlinear import NonlinearQuad, NonlinearTrajectory, QuadrsWarning, linearize
 from .params import PRESETS, QuadParams, presets
-from .stepper import Stepper
 from .statespace import StateSpace, Trajectory, ctrb, model_3dof, model_6dof, obsv
+from .stepper import Stepper
 from .validity import ValidityResult, validity
 
 __version__: str = _core.__version__

@@ -253,12 +253,7 @@ class MonteCarlo:
                 raise ValueError(f"samples[{k!r}]: must have shape {want}, got {a.shape}")
             if a.shape[0] == 0:
                 raise ValueError(f"samples[{k!r}]: the batch is empty (0 runs)")
-            bad = np.isnan(a) if k == "max_rotor_force" else ~np.isfinite(a)
-            if np.any(bad):
-                raise ValueError(f"samples[{k!r}]: must be finite (max_rotor_force may be inf)")
-            if k != "x0" and np.any(a <= 0):
-                raise ValueError(f"samples[{k!r}]: physical parameters must be > 0")
-            out[k] = a
+            out[k] = a  # the values (finite, > 0) are checked once, by the Rust study
         lengths = {a.shape[0] for a in out.values()}
         if len(lengths) > 1:
             raise ValueError(f"samples: arrays have different numbers of runs {sorted(lengths)}")
@@ -340,7 +335,9 @@ class MonteCarlo:
         """
         start = count("start", start, 0)
         count_ = count("count", count_, 0)
-        return self._study.chunk(start, count_, threads, count("keep", keep, 0), cancel)
+        if cancel is not None and not isinstance(cancel, CancelToken):
+            raise TypeError(f"cancel: must be a quadrs.CancelToken, got {type(cancel).__name__}")
+        return self._study.chunk(start, count_, _threads(threads), count("keep", keep, 0), cancel)
 
     def chunks(self, chunk_runs: int) -> List[Tuple[int, int]]:
         """The (start, count) of every chunk for a chunk size (rounded up to a multiple of STAT_BLOCK)."""
@@ -384,6 +381,9 @@ class MonteCarlo:
         if client is not None:
             from .distributed import run_distributed
 
+            if cancel is not None:
+                raise ValueError("cancel: a run on a Dask cluster is stopped by cancelling its futures "
+                                 "(Ctrl-C releases them); a CancelToken works for local runs only")
             return run_distributed(self, client, chunk_runs=chunk_runs, keep=keep, keep_final=keep_final,
                                    progress=progress, threads=threads)
         acc = Accumulator(self, keep, keep_final)

@@ -58,8 +58,10 @@ class Stepper:
     ----------
     x : (n,) or (N, n)
         The states, updated in place by :meth:`step` (which returns this same array).
-    status : (N,) str, status_step : (N,) — a vehicle whose step failed keeps its state and
-        status until :meth:`reset`; saturated_steps : (N,); steps : int.
+    status : (N,) str, status_step : (N,) — a nonlinear vehicle whose step failed (singular,
+        non-finite) keeps its state and status until :meth:`reset`; a linear one that reaches a
+        non-finite state is reported and stepped on, as the batch calls do;
+        saturated_steps : (N,); steps : int.
     """
 
     def __init__(self, plant: Union[StateSpace, NonlinearQuad], x0: Any = None, dt: Optional[float] = None, *,
@@ -103,7 +105,7 @@ class Stepper:
         self.n_states = n
         self._s.configure(self.x, self._threads)
         # ``step`` is the Rust method itself: a step costs one call into the core.
-        self.step = self._s.step
+        self.step = self._s.step  # type: ignore[method-assign]
 
     def step(self, u: Any) -> np.ndarray:  # replaced per instance by the core's own method
         """Advance one step with the inputs ``u`` held over it: (m,) for every vehicle, or (N, m).
@@ -113,6 +115,8 @@ class Stepper:
     def reset(self, x0: Any = None) -> np.ndarray:
         """Back to step 0 from ``x0`` (default zeros), statuses and counts cleared."""
         x = np.zeros(self.n_states) if x0 is None else as_float_array("x0", x0, (1, 2))
+        if x.shape[-1] != self.n_states or (x.ndim == 2 and x.shape[0] != self.runs):
+            raise ValueError(f"x0: must be ({self.n_states},) or ({self.runs}, {self.n_states}), got {x.shape}")
         X = np.ascontiguousarray(np.broadcast_to(x, (self.runs, self.n_states)))
         self._s.reset(X)
         return self.x

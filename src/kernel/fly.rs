@@ -85,6 +85,9 @@ impl<const W: usize> Disturb<W> for Calm {
 pub trait Observer<const W: usize> {
     /// True when [`Observer::input`] records anything (else the loop never builds a command).
     const INPUTS: bool = false;
+    /// True when it must see every step, also once every lane has stopped (a recorder of
+    /// trajectories); false lets the loop end early.
+    const EVERY_STEP: bool = true;
     /// The state x[k] of every lane (after the envelope check), with the active mask.
     fn state(&mut self, k: usize, x: &State<W>, active: &[bool; W]);
     /// The command held over step k.
@@ -96,6 +99,7 @@ pub trait Observer<const W: usize> {
 pub struct Nothing;
 
 impl<const W: usize> Observer<W> for Nothing {
+    const EVERY_STEP: bool = false;
     #[inline(always)]
     fn state(&mut self, _: usize, _: &State<W>, _: &[bool; W]) {}
 }
@@ -155,6 +159,9 @@ pub fn fly<const W: usize, P: Plant<W>, D: Drive<W>, X: Disturb<W>, O: Observer<
             break;
         }
         if !active.iter().any(|&a| a) {
+            if !O::EVERY_STEP {
+                break;
+            }
             if O::INPUTS {
                 obs.input(k, &drive.last(v));
             }

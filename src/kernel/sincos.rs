@@ -114,3 +114,7 @@ pub fn sincos(x: f64) -> (f64, f64) {
     let (s, c) = sincos_lanes(Lanes([x]));
     (s.0[0], c.0[0])
 }
+
+#[cfg(test)]
+#[path = "sincos_tests.rs"]
+mod tests;

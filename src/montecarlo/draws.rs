@@ -21,6 +21,11 @@ impl Kind {
     /// The names, as Python spells them.
     pub const NAMES: [&'static str; 2] = ["uniform", "normal"];
 
+    /// This kind's name.
+    pub fn name(self) -> &'static str {
+        Self::NAMES[self as usize]
+    }
+
     /// The exclusive upper limit of a relative width of this kind (uniform: a half-width below
     /// 1 keeps every value positive; normal: a std below 0.5 keeps the redraws rare).
     pub fn limit(self) -> f64 {
@@ -74,7 +79,10 @@ impl Dispersion {
             if !(v >= 0.0 && v < limit) {
                 return Err(Error::value(
                     name,
-                    format!("must be in [0, {limit}) for kind {:?}, got {v}", self.kind),
+                    format!(
+                        "must be in [0, {limit}) for kind '{}', got {v}",
+                        self.kind.name()
+                    ),
                 ));
             }
         }
@@ -238,8 +246,10 @@ pub fn draw_run(
                     "dispersion",
                     format!(
                         "run {run} draws a vehicle that cannot fly ({arg}: {msg}); \
-                         narrow the dispersion (mass {}, max_rotor_force {}, kind {:?})",
-                        d.mass, d.max_rotor_force, d.kind
+                         narrow the dispersion (mass {}, max_rotor_force {}, kind '{}')",
+                        d.mass,
+                        d.max_rotor_force,
+                        d.kind.name()
                     ),
                 )
             }

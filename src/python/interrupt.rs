@@ -17,7 +17,8 @@ pub const SMALL_WORK: u128 = 1 << 16;
 /// Run `work` with the GIL released. When `size` (in run-steps) is at least [`SMALL_WORK`], it
 /// runs on a helper thread while this thread checks Python's signals every 20 ms; when a handler
 /// raises (Ctrl-C: `KeyboardInterrupt`), `cancel` is cancelled, the work is waited for (it
-/// stops at its next poll of the token), and the handler's exception is returned.
+/// stops at its next poll of the token), and the handler's exception is returned. The token
+/// stays cancelled: a study run with a token of its own that Ctrl-C stopped needs a new one.
 pub fn detach_interruptible<T: Send>(
     py: Python<'_>,
     size: u128,
@@ -38,7 +39,14 @@ pub fn detach_interruptible<T: Send>(
             }
         };
         s.spawn(move || {
-            let _ = tx.send(work());
+            // A panic in the work must not reach Python (nor abort the scope's join).
+            let out =
+                std::panic::catch_unwind(std::panic::AssertUnwindSafe(work)).unwrap_or_else(|_| {
+                    Err(crate::error::Error::Numerical(
+                        "internal error in the Rust core".into(),
+                    ))
+                });
+            let _ = tx.send(out);
         });
         loop {
             match py.detach(|| recv(Some(POLL))) {

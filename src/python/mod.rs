@@ -3,6 +3,7 @@
 //! Each wrapper extracts and checks its arguments with the GIL held, runs the work inside
 //! `py.detach` (GIL released), and moves the result into a NumPy array without copying.
 
+mod chunk_state;
 mod closed_loop;
 mod control;
 mod convert;

@@ -6,7 +6,7 @@ use super::interrupt::{detach_interruptible, CancelToken};
 use crate::closed_loop::{Controller, Envelope, PlantKind, Setpoint};
 use crate::error::{all_finite, Error};
 use crate::montecarlo::{
-    self, Chunk, Dispersion, Fold, Kind, Metrics, Partial, Samples, Stats, Study, SAMPLE_COLUMNS,
+    self, Chunk, Dispersion, Fold, Kind, Metrics, Samples, Stats, Study, SAMPLE_COLUMNS,
 };
 use crate::params::QuadParams;
 use numpy::ndarray::Array1;
@@ -315,10 +315,12 @@ impl PyStudy {
 /// The result of one chunk: its fold part (block statistics, metrics) and per-run arrays.
 #[pyclass(name = "Chunk", module = "quadrs._core", frozen)]
 pub struct PyChunk {
-    len: usize,
-    chunk: Chunk,
+    /// Steps + 1.
+    pub(super) len: usize,
+    /// The chunk.
+    pub(super) chunk: Chunk,
     /// True when the per-run arrays were dropped (only the fold part and kept runs remain).
-    compact: bool,
+    pub(super) compact: bool,
 }
 
 fn f64s<'py>(py: Python<'py>, v: &[f64], shape: &[usize]) -> PyResult<Bound<'py, PyArrayDyn<f64>>> {
@@ -476,144 +478,10 @@ impl PyChunk {
     /// Pickling (a chunk travels from a Dask worker to the client): the state as plain arrays.
     fn __reduce__<'py>(slf: &Bound<'py, Self>) -> PyResult<Bound<'py, PyTuple>> {
         let py = slf.py();
-        let me = slf.get();
-        let ch = &me.chunk;
-        let p = &ch.partial;
-        let nb = p.blocks.len();
-        let mut cat: [Vec<f64>; 4] = Default::default();
-        let mut counts = Vec::with_capacity(nb * me.len);
-        for b in &p.blocks {
-            counts.extend_from_slice(&b.count);
-            cat[0].extend_from_slice(&b.mean);
-            cat[1].extend_from_slice(&b.m2);
-            cat[2].extend_from_slice(&b.min);
-            cat[3].extend_from_slice(&b.max);
-        }
-        let m = &p.metrics;
-        let state = PyDict::new(py);
-        state.set_item("len", me.len)?;
-        state.set_item("start", p.start)?;
-        state.set_item("runs", p.runs)?;
-        state.set_item("compact", me.compact)?;
-        state.set_item("counts", Array1::from(counts).into_pyarray(py))?;
-        for (k, v) in ["mean", "m2", "min", "max"].iter().zip(cat) {
-            state.set_item(*k, Array1::from(v).into_pyarray(py))?;
-        }
-        let mi = [
-            m.runs,
-            m.diverged,
-            m.singular,
-            m.nonfinite,
-            m.settled,
-            m.saturated_runs,
-            m.sat_steps,
-        ];
-        state.set_item("metric_counts", Array1::from(mi.to_vec()).into_pyarray(py))?;
-        state.set_item("metric_max", (m.tilt_max, m.final_error_max))?;
-        for (k, v) in [
-            ("final_x", &ch.final_x),
-            ("max_tilt", &ch.max_tilt),
-            ("params", &ch.params),
-            ("x0", &ch.x0),
-            ("kept", &ch.kept),
-        ] {
-            state.set_item(k, Array1::from(v.clone()).into_pyarray(py))?;
-        }
-        state.set_item("kept_runs", ch.kept_runs)?;
-        state.set_item(
-            "status",
-            Array1::from_iter(ch.status.iter().map(|s| s.code() as i32)).into_pyarray(py),
-        )?;
-        state.set_item(
-            "status_step",
-            Array1::from_iter(ch.status.iter().map(|s| s.step())).into_pyarray(py),
-        )?;
-        state.set_item(
-            "sat_steps",
-            Array1::from(ch.sat_steps.clone()).into_pyarray(py),
-        )?;
+        let state = super::chunk_state::to_state(py, slf.get())?;
         let ctor = py.import("quadrs._core")?.getattr("_chunk_from_state")?;
         PyTuple::new(py, [ctor, PyTuple::new(py, [state])?.into_any()])
     }
-}
-
-/// Rebuild a chunk pickled by `Chunk.__reduce__`.
-#[pyfunction]
-fn _chunk_from_state(state: &Bound<'_, PyDict>) -> PyResult<PyChunk> {
-    let get = |k: &str| -> PyResult<Bound<'_, PyAny>> {
-        state
-            .get_item(k)?
-            .ok_or_else(|| Error::value("state", format!("missing {k:?}")).into())
-    };
-    let v = |k: &str| -> PyResult<Vec<f64>> { get(k)?.extract::<Vec<f64>>() };
-    let len: usize = get("len")?.extract()?;
-    let counts: Vec<u64> = get("counts")?.extract()?;
-    let (mean, m2, mn, mx) = (v("mean")?, v("m2")?, v("min")?, v("max")?);
-    let stride = len * 12;
-    if len == 0 || !counts.len().is_multiple_of(len) || mean.len() != counts.len() / len * stride {
-        return Err(Error::value("state", "inconsistent block statistics").into());
-    }
-    let nb = counts.len() / len;
-    let blocks = (0..nb)
-        .map(|b| Stats {
-            len,
-            count: counts[b * len..(b + 1) * len].to_vec(),
-            mean: mean[b * stride..(b + 1) * stride].to_vec(),
-            m2: m2[b * stride..(b + 1) * stride].to_vec(),
-            min: mn[b * stride..(b + 1) * stride].to_vec(),
-            max: mx[b * stride..(b + 1) * stride].to_vec(),
-        })
-        .collect();
-    let mc: Vec<u64> = get("metric_counts")?.extract()?;
-    let (tilt_max, final_error_max): (f64, f64) = get("metric_max")?.extract()?;
-    if mc.len() != 7 {
-        return Err(Error::value("state", "inconsistent metrics").into());
-    }
-    let codes: Vec<i32> = get("status")?.extract()?;
-    let steps: Vec<i64> = get("status_step")?.extract()?;
-    let status = codes
-        .iter()
-        .zip(&steps)
-        .map(|(&c, &s)| {
-            let step = s.max(0) as usize;
-            match c {
-                0 => crate::kernel::status::RunStatus::Ok,
-                1 => crate::kernel::status::RunStatus::LeftEnvelope { step },
-                2 => crate::kernel::status::RunStatus::Singular { step },
-                _ => crate::kernel::status::RunStatus::NonFinite { step },
-            }
-        })
-        .collect();
-    Ok(PyChunk {
-        len,
-        compact: get("compact")?.extract()?,
-        chunk: Chunk {
-            partial: Partial {
-                start: get("start")?.extract()?,
-                runs: get("runs")?.extract()?,
-                blocks,
-                metrics: Metrics {
-                    runs: mc[0],
-                    diverged: mc[1],
-                    singular: mc[2],
-                    nonfinite: mc[3],
-                    settled: mc[4],
-                    saturated_runs: mc[5],
-                    sat_steps: mc[6],
-                    tilt_max,
-                    final_error_max,
-                },
-            },
-            final_x: v("final_x")?,
-            status,
-            sat_steps: get("sat_steps")?.extract()?,
-            max_tilt: v("max_tilt")?,
-            params: v("params")?,
-            x0: v("x0")?,
-            kept: v("kept")?,
-            kept_runs: get("kept_runs")?.extract()?,
-        },
-    })
 }
 
 /// Running totals of a study's chunks, added in run order: statistics and metrics.
@@ -679,7 +547,7 @@ pub fn register(m: &Bound<'_, PyModule>) -> PyResult<()> {
     m.add_class::<PyChunk>()?;
     m.add_class::<PyFold>()?;
     m.add_class::<CancelToken>()?;
-    m.add_function(wrap_pyfunction!(_chunk_from_state, m)?)?;
+    m.add_function(wrap_pyfunction!(super::chunk_state::_chunk_from_state, m)?)?;
     m.add_function(wrap_pyfunction!(mc_block, m)?)?;
     Ok(())
 }

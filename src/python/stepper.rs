@@ -131,32 +131,38 @@ impl PyStepper {
                     .cast_into::<PyArrayDyn<f64>>()?
             }
         };
-        let ro = arr.readonly();
-        let per_run = match ro.ndim() {
-            1 => false,
-            2 => true,
-            k => {
+        // Copied first: ``u`` may be (a view of) the states themselves.
+        let (us, shape): (Vec<f64>, Vec<usize>) = {
+            let ro = arr
+                .try_readonly()
+                .map_err(|_| Error::value("u", "is being written elsewhere"))?;
+            (ro.as_array().iter().copied().collect(), ro.shape().to_vec())
+        };
+        let (runs, m) = (self.inner.runs(), self.inner.n_inputs());
+        let per_run = match shape.as_slice() {
+            [k] if *k == m => false,
+            [r, k] if *r == runs && *k == m => true,
+            _ => {
                 return Err(Error::value(
                     "u",
-                    format!("must be (m,) or (N, m), got {k} dimensions"),
+                    format!("must be ({m},) or ({runs}, {m}), got {shape:?}"),
                 )
                 .into())
             }
         };
-        let us = ro
-            .as_slice()
-            .map_err(|_| Error::value("u", "must be C-contiguous"))?;
         let x = self.x.bind(py).clone();
         {
-            let mut xw = x.readwrite();
+            let mut xw = x.try_readwrite().map_err(|_| {
+                Error::value("x", "the state array must stay writeable and not borrowed")
+            })?;
             let xs = xw
                 .as_slice_mut()
                 .map_err(|_| Error::value("x", "the state array must stay C-contiguous"))?;
             let (inner, threads) = (&mut self.inner, self.threads);
             if inner.runs() >= crate::stepper::PARALLEL_FROM {
-                py.detach(|| inner.step(xs, us, per_run, threads))?;
+                py.detach(|| inner.step(xs, &us, per_run, threads))?;
             } else {
-                inner.step(xs, us, per_run, threads)?;
+                inner.step(xs, &us, per_run, threads)?;
             }
         }
         Ok(match &self.ret {
@@ -189,7 +195,9 @@ impl PyStepper {
             .into());
         }
         let x = self.x.bind(py);
-        let mut xw = x.readwrite();
+        let mut xw = x.try_readwrite().map_err(|_| {
+            Error::value("x", "the state array must stay writeable and not borrowed")
+        })?;
         xw.as_slice_mut()
             .map_err(|_| Error::value("x", "the state array must stay C-contiguous"))?
             .copy_from_slice(&v);

@@ -36,6 +36,7 @@ use crate::error::{alloc_f64, checked_len, Error, Result};
 use crate::kernel::cancel::Cancel;
 use crate::kernel::fleet::PlantKind;
 use crate::kernel::fly::{Calm, Flight, Observer};
+use crate::kernel::lanes::gather;
 use crate::kernel::open_loop::{FromArrays, InputLayout};
 use crate::kernel::plant::{rigid_derivative, RigidBody, State};
 use crate::kernel::step::rk4;
@@ -320,16 +321,7 @@ fn run_batch(
     let fly_one = |b: usize, out: &mut [f64], st: &mut [RunStatus], sa: &mut [u64]| -> bool {
         let lanes = st.len();
         let first = b * LANES;
-        let x: State<LANES> = std::array::from_fn(|j| {
-            Lanes(std::array::from_fn(|i| {
-                let o = if x0_per_run {
-                    (first + i.min(lanes - 1)) * 12
-                } else {
-                    0
-                };
-                x0s[o + j]
-            }))
-        });
+        let x: State<LANES> = gather(x0s, x0_per_run, first, lanes);
         let mut drive = FromArrays::new(data, layout, input, steps, first, lanes, &vl);
         let o = if keep_all {
             let mut rows = Rows { out, row };

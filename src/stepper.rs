@@ -13,11 +13,12 @@ use crate::error::{all_finite, Error, Result};
 use crate::kernel::cancel::Cancel;
 use crate::kernel::fleet::PlantKind;
 use crate::kernel::fly::{Calm, Flight, Nothing};
+use crate::kernel::lanes::gather;
 use crate::kernel::open_loop::{FromArrays, InputKind, InputLayout};
 use crate::kernel::plant::State;
 use crate::kernel::status::RunStatus;
 use crate::kernel::vehicle::{Vehicle, VehicleLanes};
-use crate::kernel::{fly_block, Lanes, LANES};
+use crate::kernel::{fly_block, LANES};
 use crate::threads;
 use nalgebra::DMatrix;
 use rayon::prelude::*;
@@ -204,9 +205,7 @@ impl Stepper {
                     let first = b * LANES;
                     let lanes = st.len();
                     let v = &blocks[b];
-                    let x0: State<LANES> = std::array::from_fn(|j| {
-                        Lanes(std::array::from_fn(|i| xb[i.min(lanes - 1) * 12 + j]))
-                    });
+                    let x0: State<LANES> = gather(xb, true, 0, lanes);
                     let mut drive = FromArrays::new(u, layout, *kind, 1, first, lanes, v);
                     let o = fly_block(
                         PlantKind::Nonlinear,

@@ -1,7 +1,7 @@
 //! The closed-loop input policy: state feedback through the nominal mixer, with saturation.
 
 use super::fly::{Command, Drive};
-use super::lanes::Lanes;
+use super::lanes::{gather, Lanes};
 use super::plant::State;
 use super::vehicle::{mix_lanes, VehicleLanes};
 use crate::error::{all_finite, Error, Result};
@@ -89,11 +89,7 @@ impl<'a, const W: usize> Feedback<'a, W> {
         lanes: usize,
     ) -> Self {
         let per_run = match setpoint {
-            Setpoint::PerRun(r) => Some(std::array::from_fn(|j| {
-                Lanes(std::array::from_fn(|i| {
-                    r[(first + i.min(lanes - 1)) * 12 + j]
-                }))
-            })),
+            Setpoint::PerRun(r) => Some(gather(r, true, first, lanes)),
             _ => None,
         };
         Feedback {

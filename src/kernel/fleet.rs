@@ -1,7 +1,7 @@
 //! The runs of a block: which plant flies, the vehicles (one for all runs or one per run), and
 //! the lanes of a block built from them.
 
-use super::lanes::{Lanes, LANES};
+use super::lanes::{gather, lane_run, LANES};
 use super::plant::State;
 use super::vehicle::{Vehicle, VehicleLanes};
 use crate::error::{Error, Result};
@@ -50,26 +50,17 @@ pub fn block_lanes(
     first: usize,
     lanes: usize,
 ) -> (VehicleLanes<LANES>, State<LANES>) {
-    let run = |i: usize| first + i.min(lanes - 1);
     let pl = match fleet {
         Fleet::One(p) => VehicleLanes::splat(p),
         Fleet::PerRun(ps) => {
-            let mut pl = VehicleLanes::splat(&ps[run(0)]);
+            let mut pl = VehicleLanes::splat(&ps[lane_run(first, lanes, 0)]);
             for i in 1..LANES {
-                pl.set_lane(i, &ps[run(i)]);
+                pl.set_lane(i, &ps[lane_run(first, lanes, i)]);
             }
             pl
         }
     };
-    let x: State<LANES> = std::array::from_fn(|j| {
-        Lanes(std::array::from_fn(|i| {
-            if x0_per_run {
-                x0[run(i) * 12 + j]
-            } else {
-                x0[j]
-            }
-        }))
-    });
+    let x = gather(x0, x0_per_run, first, lanes);
     (pl, x)
 }
 

@@ -56,3 +56,31 @@ impl<const W: usize> Neg for Lanes<W> {
         Lanes(r)
     }
 }
+
+/// The run of lane `i` of the block whose lane 0 is run `first` and `lanes` of whose lanes fly:
+/// padding lanes repeat the last run.
+#[inline(always)]
+pub fn lane_run(first: usize, lanes: usize, i: usize) -> usize {
+    first + i.min(lanes - 1)
+}
+
+/// The rows of the block's runs from a row-major table of rows of `N` values (`per_run`), or the
+/// same row (the table's first) in every lane.
+#[inline(always)]
+pub fn gather<const W: usize, const N: usize>(
+    table: &[f64],
+    per_run: bool,
+    first: usize,
+    lanes: usize,
+) -> [Lanes<W>; N] {
+    std::array::from_fn(|j| {
+        Lanes(std::array::from_fn(|i| {
+            let r = if per_run {
+                lane_run(first, lanes, i)
+            } else {
+                0
+            };
+            table[r * N + j]
+        }))
+    })
+}

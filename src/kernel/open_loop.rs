@@ -2,7 +2,7 @@
 //! wrench as given), held over each step.
 
 use super::fly::{Command, Drive};
-use super::lanes::Lanes;
+use super::lanes::{lane_run, Lanes};
 use super::plant::State;
 use super::vehicle::{clip_lanes, mix_lanes, VehicleLanes};
 
@@ -86,7 +86,7 @@ impl<'a, const W: usize> FromArrays<'a, W> {
             }
             InputLayout::PerRun => {
                 for i in 0..W {
-                    let o = ((self.first + i.min(self.lanes - 1)) * self.steps + k) * 4;
+                    let o = (lane_run(self.first, self.lanes, i) * self.steps + k) * 4;
                     for j in 0..4 {
                         u[j].0[i] = self.data[o + j];
                     }

@@ -14,13 +14,15 @@
 //! the run is frozen at its last state. The loop is the kernel's ([`crate::kernel::fly`]) with
 //! the [`Feedback`] policy; the Monte Carlo engine flies the same.
 
-use crate::error::{all_finite, alloc_f64, checked_len, positive, Error, Result};
+use crate::alloc::alloc_f64;
+use crate::error::{Error, Result};
 use crate::kernel::cancel::Cancel;
 use crate::kernel::fleet::block_lanes;
 use crate::kernel::fly::{Calm, Command, Flight, Nothing, Observer};
 use crate::kernel::plant::State;
 use crate::kernel::{fly_block, LANES};
 use crate::threads;
+use crate::validate::{all_finite, checked_len, positive};
 use rayon::prelude::*;
 
 pub use crate::kernel::envelope::Envelope;

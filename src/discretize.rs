@@ -48,7 +48,7 @@ pub fn discretize(sys: &StateSpace, dt: f64, method: Method) -> Result<StateSpac
     if sys.dt.is_some() {
         return Err(Error::value("dt", "the system is already discrete"));
     }
-    crate::error::positive("dt", dt)?;
+    crate::validate::positive("dt", dt)?;
     let n = sys.n_states();
     let eye = DMatrix::<f64>::identity(n, n);
     let (ad, bd, cd, dd) = match method {

@@ -6,7 +6,8 @@
 //! instead of every step. Propagation then runs through the discrete kernels of
 //! [`crate::propagate`].
 
-use crate::error::{positive, Result};
+use crate::error::Result;
+use crate::validate::positive;
 use nalgebra::DMatrix;
 
 /// The one-step RK4 matrices (Φ, Γ) of ẋ = A x + B u with step `dt` and u held over the step.

@@ -16,6 +16,7 @@
 // as `!(a <= b)` on purpose.
 #![allow(clippy::needless_range_loop, clippy::neg_cmp_op_on_partial_ord)]
 
+pub mod alloc;
 pub mod arrays;
 pub mod closed_loop;
 pub mod discretize;
@@ -31,6 +32,7 @@ pub mod riccati;
 pub mod simd;
 pub mod stepper;
 pub mod threads;
+pub mod validate;
 
 #[cfg(feature = "python")]
 mod python;

@@ -1,7 +1,8 @@
 //! The paper's linear models (3DOF, 6DOF with wrench or rotor inputs) and a general state-space type.
 
-use crate::error::{all_finite, positive, Error, Result};
+use crate::error::{Error, Result};
 use crate::params::QuadParams;
+use crate::validate::{all_finite, positive};
 use nalgebra::DMatrix;
 
 /// A linear state-space system ẋ = A x + B u, y = C x + D u (continuous, `dt = None`) or

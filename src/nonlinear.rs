@@ -31,8 +31,9 @@
 //! loop of [`crate::kernel`] (open loop: inputs from arrays), one block per rayon task, the whole
 //! time loop of a block in registers / L1, compiled per vector level and chosen at run time.
 
+use crate::alloc::{alloc_f64, try_vec};
 use crate::arrays::{InitialStates, InputSeries};
-use crate::error::{alloc_f64, checked_len, Error, Result};
+use crate::error::{Error, Result};
 use crate::kernel::cancel::Cancel;
 use crate::kernel::fleet::PlantKind;
 use crate::kernel::fly::{Calm, Flight, Observer};
@@ -44,6 +45,7 @@ use crate::kernel::vehicle::{clip_lanes, mix_lanes, VehicleLanes};
 use crate::kernel::{fly_block, Lanes, LANES};
 use crate::params::QuadParams;
 use crate::threads;
+use crate::validate::checked_len;
 use nalgebra::DMatrix;
 use rayon::prelude::*;
 
@@ -91,8 +93,8 @@ pub fn derivative_checked(
     u: &[f64; 4],
     wrench_input: bool,
 ) -> Result<[f64; 12]> {
-    crate::error::all_finite("x", x)?;
-    crate::error::all_finite("F", u)?;
+    crate::validate::all_finite("x", x)?;
+    crate::validate::all_finite("F", u)?;
     let c = x[7].cos();
     if !(c.abs() >= SINGULAR_COS) {
         return Err(Error::value(
@@ -176,16 +178,6 @@ impl Observer<LANES> for Rows<'_> {
     }
 }
 
-fn try_vec<T: Clone>(what: &str, n: usize, v: T) -> Result<Vec<T>> {
-    let mut out = Vec::new();
-    out.try_reserve_exact(n).map_err(|_| Error::Memory {
-        what: what.into(),
-        bytes: Some(n as u128 * std::mem::size_of::<T>() as u128),
-    })?;
-    out.resize(n, v);
-    Ok(out)
-}
-
 /// Validate a batch and return the number of runs N.
 fn batch_size(x0: InitialStates, u: InputSeries, dt: f64, steps: usize) -> Result<usize> {
     if !(dt.is_finite() && dt > 0.0) {
@@ -204,7 +196,7 @@ fn batch_size(x0: InitialStates, u: InputSeries, dt: f64, steps: usize) -> Resul
                     format!("expected one state of 12 values, got {}", s.len()),
                 ));
             }
-            crate::error::all_finite("x0", s)?;
+            crate::validate::all_finite("x0", s)?;
             None
         }
         InitialStates::PerRun(s) => {
@@ -214,7 +206,7 @@ fn batch_size(x0: InitialStates, u: InputSeries, dt: f64, steps: usize) -> Resul
                     format!("expected N × 12 values, got {}", s.len()),
                 ));
             }
-            crate::error::all_finite("x0", s)?;
+            crate::validate::all_finite("x0", s)?;
             Some(s.len() / 12)
         }
     };
@@ -259,7 +251,7 @@ fn batch_size(x0: InitialStates, u: InputSeries, dt: f64, steps: usize) -> Resul
             (Some(f.len() / seq), f)
         }
     };
-    crate::error::all_finite("F", data)?;
+    crate::validate::all_finite("F", data)?;
     match (nx, nf) {
         (Some(a), Some(b)) if a != b => Err(Error::value(
             "F",
@@ -424,7 +416,7 @@ pub fn linearize(
     f_eq: &[f64; 4],
 ) -> Result<(DMatrix<f64>, DMatrix<f64>)> {
     let plant = Vehicle::new(p)?;
-    crate::error::all_finite("f_eq", f_eq)?;
+    crate::validate::all_finite("f_eq", f_eq)?;
     let w = wrench(&plant, f_eq);
     let (a, bw) = jacobian(&plant, x_eq, &w)?;
     let m = DMatrix::from_fn(4, 4, |i, j| plant.mixer[i][j]);
@@ -439,12 +431,12 @@ pub fn linearize_wrench(
     w_eq: &[f64; 4],
 ) -> Result<(DMatrix<f64>, DMatrix<f64>)> {
     let plant = Vehicle::new(p)?;
-    crate::error::all_finite("w_eq", w_eq)?;
+    crate::validate::all_finite("w_eq", w_eq)?;
     jacobian(&plant, x_eq, w_eq)
 }
 
 fn jacobian(plant: &Vehicle, x: &[f64; 12], w: &[f64; 4]) -> Result<(DMatrix<f64>, DMatrix<f64>)> {
-    crate::error::all_finite("x_eq", x)?;
+    crate::validate::all_finite("x_eq", x)?;
     let (sf, cf) = sincos(x[6]);
     let (st, ct) = sincos(x[7]);
     let (ss, cs) = sincos(x[8]);

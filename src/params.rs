@@ -1,6 +1,7 @@
 //! Physical parameters of a quadcopter, the presets (README, "Presets"), validation and the mixer.
 
-use crate::error::{positive, Error, Result};
+use crate::error::{Error, Result};
+use crate::validate::positive;
 use nalgebra::Matrix4;
 
 /// Rotor layout. `Plus` is the paper's; `X` is the "+" layout turned 45° to the right.

@@ -15,8 +15,10 @@
 //!   keep the one-run kernel from waiting on a single chain of additions, and run r gives the
 //!   same bits alone, inside any batch, at any position and for any thread count.
 
-use crate::error::{all_finite, alloc_f64, checked_len, Error, Result};
+use crate::alloc::alloc_f64;
+use crate::error::{Error, Result};
 use crate::threads;
+use crate::validate::{all_finite, checked_len};
 use nalgebra::DMatrix;
 use rayon::prelude::*;
 
@@ -189,7 +191,7 @@ pub fn simulate(prob: &Problem, threads: Option<usize>) -> Result<Vec<f64>> {
         threads::install(threads, || {
             rayon::join(
                 || single(prob, &mut out, true),
-                || crate::error::populate(addr, bytes),
+                || crate::alloc::populate(addr, bytes),
             )
         })?;
         return Ok(out);

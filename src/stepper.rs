@@ -9,7 +9,7 @@
 //! keeps its state and its status until it is reset; a linear vehicle that reaches a non-finite
 //! state is reported (status non-finite, from that step) and stepped on, as the batch calls do.
 
-use crate::error::{all_finite, Error, Result};
+use crate::error::{Error, Result};
 use crate::kernel::cancel::Cancel;
 use crate::kernel::fleet::PlantKind;
 use crate::kernel::fly::{Calm, Flight, Nothing};
@@ -20,6 +20,7 @@ use crate::kernel::status::RunStatus;
 use crate::kernel::vehicle::{Vehicle, VehicleLanes};
 use crate::kernel::{fly_block, LANES};
 use crate::threads;
+use crate::validate::all_finite;
 use nalgebra::DMatrix;
 use rayon::prelude::*;
 
@@ -88,7 +89,7 @@ impl Stepper {
 
     /// A nonlinear stepper: one vehicle per run (`vehicles.len()` runs), step `dt`.
     pub fn nonlinear(vehicles: &[Vehicle], kind: InputKind, dt: f64) -> Result<Self> {
-        crate::error::positive("dt", dt)?;
+        crate::validate::positive("dt", dt)?;
         let runs = vehicles.len();
         let blocks = vehicles
             .chunks(LANES)

@@ -4,8 +4,9 @@ use super::fly::{Command, Drive};
 use super::lanes::{gather, Lanes};
 use super::plant::State;
 use super::vehicle::{mix_lanes, VehicleLanes};
-use crate::error::{all_finite, Error, Result};
+use crate::error::{Error, Result};
 use crate::params::QuadParams;
+use crate::validate::all_finite;
 use nalgebra::DMatrix;
 
 /// The controller: gain, nominal inverse mixer, nominal hover thrust, control period.

@@ -22,7 +22,8 @@ pub use fold::{Fold, Partial};
 pub use metrics::{final_error, Metrics, SETTLE_POSITION, SETTLE_SPEED, SETTLE_TILT};
 pub use stats::Stats;
 
-use crate::error::{all_finite, alloc_f64, checked_len, positive, Error, Result};
+use crate::alloc::alloc_f64;
+use crate::error::{Error, Result};
 use crate::kernel::cancel::Cancel;
 use crate::kernel::envelope::Envelope;
 use crate::kernel::feedback::{Controller, Feedback, Feedforward, Setpoint};
@@ -34,6 +35,7 @@ use crate::kernel::vehicle::Vehicle;
 use crate::kernel::{fly_block, LANES};
 use crate::params::QuadParams;
 use crate::threads;
+use crate::validate::{all_finite, checked_len, positive};
 use rand::Rng;
 use rand_chacha::ChaCha8Rng;
 use rand_distr::StandardNormal;

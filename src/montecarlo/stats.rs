@@ -2,9 +2,11 @@
 //! pairwise update in a fixed order, so that they are bit-identical for any thread count and
 //! any chunking.
 
-use crate::error::{alloc_f64, checked_len, Error, Result};
+use crate::alloc::alloc_f64;
+use crate::error::{Error, Result};
 use crate::kernel::plant::State;
 use crate::kernel::LANES;
+use crate::validate::checked_len;
 
 /// Per-step statistics of a set of runs: count, mean, M2 (sum of squared deviations), min, max.
 #[derive(Debug, Clone, PartialEq)]

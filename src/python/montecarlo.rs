@@ -4,11 +4,12 @@
 use super::convert::{matrix, shaped, PyParams};
 use super::interrupt::{detach_interruptible, CancelToken};
 use crate::closed_loop::{Controller, Envelope, PlantKind, Setpoint};
-use crate::error::{all_finite, Error};
+use crate::error::Error;
 use crate::montecarlo::{
     self, Chunk, Dispersion, Fold, Kind, Metrics, Samples, Stats, Study, SAMPLE_COLUMNS,
 };
 use crate::params::QuadParams;
+use crate::validate::all_finite;
 use numpy::ndarray::Array1;
 use numpy::{IntoPyArray, PyArray1, PyArrayDyn, PyReadonlyArray2, PyUntypedArrayMethods};
 use pyo3::prelude::*;

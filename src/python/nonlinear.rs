@@ -43,7 +43,7 @@ fn nl_derivative<'py>(
     }
     let n = xs.len() / 12;
     let out = py.detach(|| -> Result<Vec<f64>, Error> {
-        let mut out = crate::error::alloc_f64("xdot", &[n, 12])?;
+        let mut out = crate::alloc::alloc_f64("xdot", &[n, 12])?;
         for i in 0..n {
             let xi: [f64; 12] = std::array::from_fn(|j| xs[i * 12 + j]);
             let ui: [f64; 4] = std::array::from_fn(|j| us[i * 4 + j]);

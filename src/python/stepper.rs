@@ -30,7 +30,7 @@ fn states(x0: &PyReadonlyArray2<'_, f64>, n: usize) -> PyResult<Vec<f64>> {
         return Err(Error::value("x0", format!("must be (N, {n}), got {:?}", x0.shape())).into());
     }
     let v: Vec<f64> = x0.as_array().iter().copied().collect();
-    crate::error::all_finite("x0", &v)?;
+    crate::validate::all_finite("x0", &v)?;
     Ok(v)
 }
 

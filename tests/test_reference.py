@@ -1,9 +1,10 @@
-"""Tests of the plain NumPy reference (python/quadrs/reference.py) against the conventions of the README,
-scipy and physics. They do not import quadrs: the reference is loaded straight from its path,
-so they pass without the Rust extension."""
+"""Tests of the plain NumPy reference (the package python/quadrs/reference/) against the conventions of
+the README, scipy and physics. They do not import quadrs: the reference package is loaded straight from its
+path (its modules import each other relatively), so they pass without the Rust extension."""
 
 import importlib.util
 import pathlib
+import sys
 import types
 
 import numpy as np
@@ -13,10 +14,12 @@ import scipy.signal as ss
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
+_REF_DIR = pathlib.Path(__file__).parents[1] / "python" / "quadrs" / "reference"
 _spec = importlib.util.spec_from_file_location(
-    "quadrs_reference", pathlib.Path(__file__).parents[1] / "python" / "quadrs" / "reference.py"
+    "quadrs_reference", _REF_DIR / "__init__.py", submodule_search_locations=[str(_REF_DIR)]
 )
 ref = importlib.util.module_from_spec(_spec)
+sys.modules[_spec.name] = ref  # the package's relative imports find their parent here
 _spec.loader.exec_module(ref)
 
 G = 9.81
@@ -740,3 +743,34 @@ def test_montecarlo_envelope_freezes_and_excludes():
     res3 = ref.montecarlo(p, K, {"x0": x0[3:]}, np.zeros(4), 2e-3, 5,
                           envelope={"theta_max": 1.0})
     assert res2.count[0] == 1 and res3.count[0] == 0 and np.isnan(res3.mean).all()
+
+
+# ---- the package itself ----------------------------------------------------------------------
+
+def test_package_reexports_every_public_name():
+    # each module's public names are the package's (a function added to a module and not to
+    # __init__.py fails here), and the package lists nothing that no module defines
+    modules = [getattr(ref, m) for m in ("params", "linear", "nonlinear", "loop", "mc")]
+    names = [n for m in modules for n in m.__all__]
+    assert sorted(names) == sorted(ref.__all__)
+    for m in modules:
+        for n in m.__all__:
+            assert getattr(ref, n) is getattr(m, n), n
+
+
+@pytest.mark.slow
+def test_package_loads_by_path_without_quadrs():
+    # a fresh interpreter, the package loaded from its path as above: no quadrs module
+    # (in particular not the Rust extension quadrs._core) is imported
+    import subprocess
+    code = (
+        "import importlib.util, sys\n"
+        f"d = {str(_REF_DIR)!r}\n"
+        "s = importlib.util.spec_from_file_location('quadrs_reference', d + '/__init__.py',"
+        " submodule_search_locations=[d])\n"
+        "m = importlib.util.module_from_spec(s); sys.modules[s.name] = m; s.loader.exec_module(m)\n"
+        "assert all(hasattr(m, n) for n in m.__all__)\n"
+        "print(sorted(k for k in sys.modules if k == 'quadrs' or k.startswith('quadrs.')))\n"
+    )
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True)
+    assert out.stdout.strip() == "[]"

@@ -14,11 +14,15 @@ static POOLS: OnceLock<Mutex<HashMap<usize, Arc<ThreadPool>>>> = OnceLock::new()
 /// Most threads a pool may have.
 pub const MAX_THREADS: usize = 1024;
 
-/// The number of logical cores.
+/// The number of logical cores (read once: `available_parallelism` reads the cgroup files on
+/// Linux, about 15 µs, which a 10-step call would otherwise pay on every call).
 pub fn available() -> usize {
-    std::thread::available_parallelism()
-        .map(|n| n.get())
-        .unwrap_or(1)
+    static CORES: OnceLock<usize> = OnceLock::new();
+    *CORES.get_or_init(|| {
+        std::thread::available_parallelism()
+            .map(|n| n.get())
+            .unwrap_or(1)
+    })
 }
 
 /// Set the default thread count for later calls; `0` means all cores.

@@ -1,0 +1,236 @@
+//! Discrete linear propagation x[k+1] = Φ x[k] + Γ u[k] for one run or a batch of runs.
+//!
+//! This is the hot path of the linear models (exact ZOH steps and RK4 steps, see
+//! [`crate::integrate`]). Design:
+//!
+//! * one run uses a column-oriented kernel that vectorizes across the n rows;
+//! * a batch is cut into blocks of [`LANES`] runs stored structure-of-arrays (state i of the
+//!   eight runs side by side), so every multiply-add works on eight runs at once; blocks are
+//!   spread over the threads with rayon;
+//! * the common sizes (n = 12 or 6, m = 4 or 0) get kernels specialized at compile time, and
+//!   AVX-512/AVX2 versions are picked at run time;
+//! * every state element is summed in the same order everywhere (no fused multiply-add): with
+//!   z = [x; u] and c = [Φ[i,:], Γ[i,:]], four partial sums p_r = Σ_{j ≡ r (mod 4)} c_j z_j
+//!   (j ascending, each starting from 0), then (p0 + p1) + (p2 + p3). Four independent chains
+//!   keep the one-run kernel from waiting on a single chain of additions, and run r gives the
+//!   same bits alone, inside any batch, at any position and for any thread count.
+
+use crate::error::{all_finite, alloc_f64, checked_len, Error, Result};
+use crate::threads;
+use nalgebra::DMatrix;
+use rayon::prelude::*;
+
+/// Runs per structure-of-arrays block.
+pub const LANES: usize = 8;
+
+/// A discrete linear step x⁺ = Φ x + Γ u, stored for the kernels.
+#[derive(Debug, Clone)]
+pub struct Discrete {
+    n: usize,
+    m: usize,
+    phi_rm: Vec<f64>,
+    gam_rm: Vec<f64>,
+    phi_cm: Vec<f64>,
+    gam_cm: Vec<f64>,
+}
+
+impl Discrete {
+    /// From Φ (n×n) and Γ (n×m); checks shapes and finiteness.
+    pub fn new(phi: &DMatrix<f64>, gamma: &DMatrix<f64>) -> Result<Self> {
+        let n = phi.nrows();
+        if n == 0 || phi.ncols() != n {
+            return Err(Error::value(
+                "A",
+                format!(
+                    "must be square with n >= 1, got {}x{}",
+                    phi.nrows(),
+                    phi.ncols()
+                ),
+            ));
+        }
+        if gamma.nrows() != n {
+            return Err(Error::value(
+                "B",
+                format!("must have n = {n} rows, got {}", gamma.nrows()),
+            ));
+        }
+        all_finite("A", phi.as_slice())?;
+        all_finite("B", gamma.as_slice())?;
+        let m = gamma.ncols();
+        Ok(Discrete {
+            n,
+            m,
+            phi_rm: phi.transpose().as_slice().to_vec(),
+            gam_rm: gamma.transpose().as_slice().to_vec(),
+            phi_cm: phi.as_slice().to_vec(),
+            gam_cm: gamma.as_slice().to_vec(),
+        })
+    }
+
+    /// Number of states.
+    pub fn n(&self) -> usize {
+        self.n
+    }
+    /// Number of inputs.
+    pub fn m(&self) -> usize {
+        self.m
+    }
+}
+
+/// Initial state(s).
+#[derive(Debug, Clone, Copy)]
+pub enum Start<'a> {
+    /// One state (n) shared by every run.
+    One(&'a [f64]),
+    /// One state per run (runs × n, row-major).
+    PerRun(&'a [f64]),
+}
+
+/// Input sequence(s).
+#[derive(Debug, Clone, Copy)]
+pub enum Drive<'a> {
+    /// u = 0 (or m = 0).
+    Zero,
+    /// One constant input (m) for every step and run.
+    Const(&'a [f64]),
+    /// One sequence (steps × m) shared by every run.
+    Shared(&'a [f64]),
+    /// One sequence per run (runs × steps × m).
+    PerRun(&'a [f64]),
+}
+
+/// A propagation problem: a system, starts, inputs, sizes.
+#[derive(Debug, Clone, Copy)]
+pub struct Problem<'a> {
+    /// The step.
+    pub sys: &'a Discrete,
+    /// Initial state(s).
+    pub x0: Start<'a>,
+    /// Inputs.
+    pub u: Drive<'a>,
+    /// Number of runs N ≥ 1.
+    pub runs: usize,
+    /// Number of steps T.
+    pub steps: usize,
+}
+
+impl Problem<'_> {
+    /// Check sizes and finiteness of everything.
+    pub fn validate(&self) -> Result<()> {
+        let (n, m) = (self.sys.n, self.sys.m);
+        if self.runs == 0 {
+            return Err(Error::value("x0", "the batch is empty (0 runs)"));
+        }
+        let expect = |arg: &str, got: usize, dims: &[usize], shape: &str| -> Result<()> {
+            let want = checked_len(arg, dims)?;
+            if got != want {
+                return Err(Error::value(
+                    arg,
+                    format!("expected {want} values ({shape}), got {got}"),
+                ));
+            }
+            Ok(())
+        };
+        match self.x0 {
+            Start::One(x) => expect("x0", x.len(), &[n], "n")?,
+            Start::PerRun(x) => expect("x0", x.len(), &[self.runs, n], "N x n")?,
+        }
+        match self.u {
+            Drive::Zero => {}
+            Drive::Const(u) => expect("u", u.len(), &[m], "m")?,
+            Drive::Shared(u) => expect("u", u.len(), &[self.steps, m], "T x m")?,
+            Drive::PerRun(u) => expect("u", u.len(), &[self.runs, self.steps, m], "N x T x m")?,
+        }
+        match self.x0 {
+            Start::One(x) | Start::PerRun(x) => all_finite("x0", x)?,
+        }
+        match self.u {
+            Drive::Zero => {}
+            Drive::Const(u) | Drive::Shared(u) | Drive::PerRun(u) => all_finite("u", u)?,
+        }
+        Ok(())
+    }
+
+    fn start(&self, run: usize) -> &[f64] {
+        let n = self.sys.n;
+        match self.x0 {
+            Start::One(x) => x,
+            Start::PerRun(x) => &x[run * n..(run + 1) * n],
+        }
+    }
+
+    /// Input of `run` at step `k` (None when u = 0).
+    #[inline(always)]
+    fn input(&self, run: usize, k: usize) -> Option<&[f64]> {
+        let m = self.sys.m;
+        match self.u {
+            Drive::Zero => None,
+            Drive::Const(u) => Some(u),
+            Drive::Shared(u) => Some(&u[k * m..(k + 1) * m]),
+            Drive::PerRun(u) => {
+                let at = (run * self.steps + k) * m;
+                Some(&u[at..at + m])
+            }
+        }
+    }
+}
+
+/// All states: a flat runs × (steps + 1) × n array (row-major).
+pub fn simulate(prob: &Problem, threads: Option<usize>) -> Result<Vec<f64>> {
+    prob.validate()?;
+    let n = prob.sys.n;
+    let per_run = checked_len("x", &[prob.steps + 1, n])?;
+    let mut out = alloc_f64("x", &[prob.runs, prob.steps + 1, n])?;
+    if prob.runs == 1 && out.len() >= 1 << 20 {
+        // One long run is a chain of dependent steps on one core; meanwhile another core has
+        // the kernel fault in (and zero) the output pages ahead of it. With one thread the
+        // second task runs after the first and finds every page present.
+        let (addr, bytes) = (out.as_mut_ptr() as usize, out.len() * 8);
+        threads::install(threads, || {
+            rayon::join(
+                || single(prob, &mut out, true),
+                || crate::error::populate(addr, bytes),
+            )
+        })?;
+        return Ok(out);
+    }
+    run_all(prob, threads, &mut out, per_run, true)?;
+    Ok(out)
+}
+
+/// Final states only: a flat runs × n array; memory O(N n).
+pub fn propagate(prob: &Problem, threads: Option<usize>) -> Result<Vec<f64>> {
+    prob.validate()?;
+    let n = prob.sys.n;
+    let mut out = alloc_f64("x", &[prob.runs, n])?;
+    run_all(prob, threads, &mut out, n, false)?;
+    Ok(out)
+}
+
+fn run_all(
+    prob: &Problem,
+    threads: Option<usize>,
+    out: &mut [f64],
+    per_run: usize,
+    all: bool,
+) -> Result<()> {
+    if prob.runs == 1 {
+        single(prob, out, all);
+        return Ok(());
+    }
+    threads::install(threads, || {
+        out.par_chunks_mut(LANES * per_run)
+            .enumerate()
+            .for_each(|(b, chunk)| {
+                let first = b * LANES;
+                let count = chunk.len() / per_run;
+                block(prob, first, count, chunk, all);
+            })
+    })
+}
+
+mod dense;
+#[cfg(test)]
+mod tests;
+
+use dense::{block, single};

@@ -1,0 +1,162 @@
+//! Tests of the propagation kernels: every path against a plain reference loop, bit for bit.
+
+use super::*;
+use nalgebra::DMatrix;
+
+fn random(n: usize, seed: u64) -> Vec<f64> {
+    let mut s = seed;
+    (0..n)
+        .map(|_| {
+            s = s
+                .wrapping_mul(6364136223846793005)
+                .wrapping_add(1442695040888963407);
+            ((s >> 11) as f64 / (1u64 << 53) as f64) - 0.5
+        })
+        .collect()
+}
+
+fn system(n: usize, m: usize) -> Discrete {
+    let mut phi = DMatrix::from_vec(n, n, random(n * n, 1)) * (0.9 / n as f64);
+    for i in 0..n {
+        phi[(i, i)] += 0.5;
+    }
+    Discrete::new(&phi, &DMatrix::from_vec(n, m, random(n * m, 2))).unwrap()
+}
+
+/// Plain reference loop.
+fn naive(sys: &Discrete, x0: &[f64], u: &[f64], steps: usize) -> Vec<f64> {
+    let (n, m) = (sys.n, sys.m);
+    let mut x = x0.to_vec();
+    let mut out = x.clone();
+    for k in 0..steps {
+        let xn: Vec<f64> = (0..n)
+            .map(|i| {
+                let mut p = [0.0; 4];
+                for j in 0..n {
+                    p[j % 4] += sys.phi_rm[i * n + j] * x[j];
+                }
+                for q in 0..m {
+                    p[(n + q) % 4] += sys.gam_rm[i * m + q] * u[k * m + q];
+                }
+                (p[0] + p[1]) + (p[2] + p[3])
+            })
+            .collect();
+        x = xn;
+        out.extend_from_slice(&x);
+    }
+    out
+}
+
+#[test]
+fn batch_equals_singles_bitwise() {
+    for (n, m) in [(12, 4), (6, 4), (5, 3), (12, 0), (1, 1)] {
+        let sys = system(n, m);
+        let runs = 19;
+        let steps = 37;
+        let x0 = random(runs * n, 3);
+        let u = random(runs * steps * m, 4);
+        let drive = if m == 0 {
+            Drive::Zero
+        } else {
+            Drive::PerRun(&u)
+        };
+        let prob = Problem {
+            sys: &sys,
+            x0: Start::PerRun(&x0),
+            u: drive,
+            runs,
+            steps,
+        };
+        let all = simulate(&prob, Some(2)).unwrap();
+        let fin = propagate(&prob, Some(1)).unwrap();
+        for r in 0..runs {
+            let ur = if m == 0 {
+                vec![0.0; steps * m]
+            } else {
+                u[r * steps * m..(r + 1) * steps * m].to_vec()
+            };
+            let want = naive(&sys, &x0[r * n..(r + 1) * n], &ur, steps);
+            let got = &all[r * (steps + 1) * n..(r + 1) * (steps + 1) * n];
+            assert_eq!(got, &want[..], "n={n} m={m} run {r}");
+            assert_eq!(
+                &fin[r * n..(r + 1) * n],
+                &want[steps * n..],
+                "final n={n} run {r}"
+            );
+            let one = Problem {
+                sys: &sys,
+                x0: Start::One(&x0[r * n..(r + 1) * n]),
+                u: if m == 0 {
+                    Drive::Zero
+                } else {
+                    Drive::Shared(&ur)
+                },
+                runs: 1,
+                steps,
+            };
+            assert_eq!(simulate(&one, None).unwrap(), want);
+            assert_eq!(propagate(&one, None).unwrap(), &want[steps * n..]);
+        }
+    }
+}
+
+#[test]
+fn long_single_run_with_page_prefault_is_exact() {
+    // Long enough (≥ 2^20 values) for the output to be faulted in by a second thread.
+    let (n, m, steps) = (12, 4, 100_000);
+    let sys = system(n, m);
+    let x0 = random(n, 3);
+    let u = random(steps * m, 4);
+    let want = naive(&sys, &x0, &u, steps);
+    for threads in [1, 2] {
+        let prob = Problem {
+            sys: &sys,
+            x0: Start::One(&x0),
+            u: Drive::Shared(&u),
+            runs: 1,
+            steps,
+        };
+        assert_eq!(
+            simulate(&prob, Some(threads)).unwrap(),
+            want,
+            "threads {threads}"
+        );
+    }
+}
+
+#[test]
+fn validation_names_arguments() {
+    let sys = system(3, 2);
+    let x0 = [0.0; 3];
+    let bad = Problem {
+        sys: &sys,
+        x0: Start::One(&x0[..2]),
+        u: Drive::Zero,
+        runs: 1,
+        steps: 3,
+    };
+    assert!(simulate(&bad, None)
+        .unwrap_err()
+        .to_string()
+        .starts_with("x0"));
+    let u = [0.0, f64::NAN];
+    let bad = Problem {
+        sys: &sys,
+        x0: Start::One(&x0),
+        u: Drive::Const(&u),
+        runs: 1,
+        steps: 3,
+    };
+    assert!(propagate(&bad, None)
+        .unwrap_err()
+        .to_string()
+        .starts_with("u"));
+    let huge = Problem {
+        sys: &sys,
+        x0: Start::One(&x0),
+        u: Drive::Zero,
+        runs: usize::MAX / 2,
+        steps: 10,
+    };
+    assert!(matches!(simulate(&huge, None), Err(Error::Memory { .. })));
+}

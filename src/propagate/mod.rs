@@ -19,6 +19,8 @@ use crate::error::{all_finite, alloc_f64, checked_len, Error, Result};
 use crate::threads;
 use nalgebra::DMatrix;
 use rayon::prelude::*;
+use std::sync::atomic::{AtomicBool, Ordering};
+use std::sync::OnceLock;
 
 /// Runs per structure-of-arrays block.
 pub const LANES: usize = 8;
@@ -32,6 +34,9 @@ pub struct Discrete {
     gam_rm: Vec<f64>,
     phi_cm: Vec<f64>,
     gam_cm: Vec<f64>,
+    /// The batch kernel's programs (pruned, and full when pruning left something out), built
+    /// on first use.
+    programs: OnceLock<(Program, Option<Program>)>,
 }
 
 impl Discrete {
@@ -64,7 +69,20 @@ impl Discrete {
             gam_rm: gamma.transpose().as_slice().to_vec(),
             phi_cm: phi.as_slice().to_vec(),
             gam_cm: gamma.as_slice().to_vec(),
+            programs: OnceLock::new(),
         })
+    }
+
+    fn programs(&self) -> (&Program, Option<&Program>) {
+        let (sparse, full) = self.programs.get_or_init(|| {
+            let (n, m) = (self.n, self.m);
+            let sparse = Program::new(n, m, &self.phi_rm, &self.gam_rm, true);
+            let full = sparse
+                .pruned
+                .then(|| Program::new(n, m, &self.phi_rm, &self.gam_rm, false));
+            (sparse, full)
+        });
+        (sparse, full.as_ref())
     }
 
     /// Number of states.
@@ -117,6 +135,12 @@ pub struct Problem<'a> {
 impl Problem<'_> {
     /// Check sizes and finiteness of everything.
     pub fn validate(&self) -> Result<()> {
+        self.check(true)
+    }
+
+    /// [`Problem::validate`]; per-run inputs are checked for finiteness only with `per_run_u`
+    /// (the batch kernel checks them as it reads them, instead of a separate pass).
+    fn check(&self, per_run_u: bool) -> Result<()> {
         let (n, m) = (self.sys.n, self.sys.m);
         if self.runs == 0 {
             return Err(Error::value("x0", "the batch is empty (0 runs)"));
@@ -146,7 +170,12 @@ impl Problem<'_> {
         }
         match self.u {
             Drive::Zero => {}
-            Drive::Const(u) | Drive::Shared(u) | Drive::PerRun(u) => all_finite("u", u)?,
+            Drive::Const(u) | Drive::Shared(u) => all_finite("u", u)?,
+            Drive::PerRun(u) => {
+                if per_run_u {
+                    all_finite("u", u)?
+                }
+            }
         }
         Ok(())
     }
@@ -177,7 +206,7 @@ impl Problem<'_> {
 
 /// All states: a flat runs × (steps + 1) × n array (row-major).
 pub fn simulate(prob: &Problem, threads: Option<usize>) -> Result<Vec<f64>> {
-    prob.validate()?;
+    prob.check(prob.runs == 1)?;
     let n = prob.sys.n;
     let per_run = checked_len("x", &[prob.steps + 1, n])?;
     let mut out = alloc_f64("x", &[prob.runs, prob.steps + 1, n])?;
@@ -200,10 +229,30 @@ pub fn simulate(prob: &Problem, threads: Option<usize>) -> Result<Vec<f64>> {
 
 /// Final states only: a flat runs × n array; memory O(N n).
 pub fn propagate(prob: &Problem, threads: Option<usize>) -> Result<Vec<f64>> {
-    prob.validate()?;
+    prob.check(prob.runs == 1)?;
     let n = prob.sys.n;
     let mut out = alloc_f64("x", &[prob.runs, n])?;
     run_all(prob, threads, &mut out, n, false)?;
+    Ok(out)
+}
+
+/// [`propagate`] (`all` false) or [`simulate`] (`all` true) with the dense block kernel for
+/// every batch, the kernel that defines the bits: for tests and benchmarks.
+#[doc(hidden)]
+pub fn run_dense(prob: &Problem, threads: Option<usize>, all: bool) -> Result<Vec<f64>> {
+    prob.validate()?;
+    let n = prob.sys.n;
+    let per_run = if all {
+        checked_len("x", &[prob.steps + 1, n])?
+    } else {
+        n
+    };
+    let mut out = alloc_f64("x", &[prob.runs, per_run])?;
+    threads::install(threads, || {
+        out.par_chunks_mut(LANES * per_run)
+            .enumerate()
+            .for_each(|(b, chunk)| block(prob, b * LANES, chunk.len() / per_run, chunk, all))
+    })?;
     Ok(out)
 }
 
@@ -218,19 +267,47 @@ fn run_all(
         single(prob, out, all);
         return Ok(());
     }
-    threads::install(threads, || {
-        out.par_chunks_mut(LANES * per_run)
-            .enumerate()
-            .for_each(|(b, chunk)| {
-                let first = b * LANES;
-                let count = chunk.len() / per_run;
-                block(prob, first, count, chunk, all);
-            })
-    })
+    let (sparse, full) = prob.sys.programs();
+    let w = program::width();
+    let bad_input = AtomicBool::new(false);
+    let chunk = |(b, chunk): (usize, &mut [f64])| {
+        let (first, count) = (b * w, chunk.len() / per_run);
+        match program::run(sparse, prob, first, count, chunk, all) {
+            Some(true) => {}
+            Some(false) => {
+                if let Some(full) = full {
+                    program::run(full, prob, first, count, chunk, all);
+                }
+            }
+            None => bad_input.store(true, Ordering::Relaxed),
+        }
+    };
+    let (xt, ut) = sparse.terms();
+    let ut = if matches!(prob.u, Drive::Zero) { 0 } else { ut };
+    let work = (prob.runs as f64) * (prob.steps as f64) * ((xt + ut + prob.sys.n) as f64);
+    if work < PARALLEL_WORK {
+        out.chunks_mut(w * per_run).enumerate().for_each(chunk);
+    } else {
+        threads::install(threads, || {
+            out.par_chunks_mut(w * per_run).enumerate().for_each(chunk)
+        })?;
+    }
+    match prob.u {
+        // A chunk met a non-finite per-run input: name the first one.
+        Drive::PerRun(u) if bad_input.load(Ordering::Relaxed) => all_finite("u", u),
+        _ => Ok(()),
+    }
 }
 
+/// Multiply-adds below which a batch runs on the calling thread (a thread pool's dispatch
+/// costs more than it saves).
+const PARALLEL_WORK: f64 = 2e5;
+
 mod dense;
+mod masked;
+mod program;
 #[cfg(test)]
 mod tests;
 
 use dense::{block, single};
+use program::Program;

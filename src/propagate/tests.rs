@@ -160,3 +160,166 @@ fn validation_names_arguments() {
     };
     assert!(matches!(simulate(&huge, None), Err(Error::Memory { .. })));
 }
+
+/// Φ with zeros (some whole zero columns, some −0.0 entries) and Γ with zeros.
+fn sparse_system(n: usize, m: usize, seed: u64, scale: f64) -> Discrete {
+    let v = random(n * n + n * m, seed);
+    let mut phi = DMatrix::zeros(n, n);
+    for i in 0..n {
+        for j in 0..n {
+            let r = v[i * n + j];
+            phi[(i, j)] = if j == n / 2 && n > 2 {
+                0.0 // an all-zero column
+            } else if r.abs() < 0.2 {
+                if r < 0.0 {
+                    -0.0
+                } else {
+                    0.0
+                }
+            } else {
+                r * scale
+            };
+        }
+    }
+    let mut gam = DMatrix::zeros(n, m);
+    for i in 0..n {
+        for k in 0..m {
+            let r = v[n * n + i * m + k];
+            gam[(i, k)] = if r.abs() < 0.25 { 0.0 } else { r };
+        }
+    }
+    Discrete::new(&phi, &gam).unwrap()
+}
+
+fn bits(v: &[f64]) -> Vec<u64> {
+    v.iter().map(|x| x.to_bits()).collect()
+}
+
+#[test]
+fn batch_kernels_equal_the_dense_kernel_bitwise() {
+    // Unrolled sizes and generic ones; stable and overflowing systems (scale 4 blows up to
+    // inf/NaN, which sends the runs to the full program); zero starts (−0.0 products).
+    for (n, m) in [
+        (12, 4),
+        (12, 1),
+        (12, 0),
+        (6, 4),
+        (6, 0),
+        (5, 3),
+        (13, 2),
+        (1, 1),
+    ] {
+        for (seed, scale) in [(11, 0.5), (12, 16.0)] {
+            let sys = sparse_system(n, m, seed, scale);
+            let runs = 45;
+            let steps = if scale > 1.0 { 1500 } else { 70 };
+            let mut x0 = random(runs * n, seed + 1);
+            for v in &mut x0[..3 * n] {
+                *v = 0.0;
+            }
+            let u = random(runs * steps * m, seed + 2);
+            let drives = [
+                Drive::Zero,
+                Drive::Const(&u[..m]),
+                Drive::Shared(&u[..steps * m]),
+                Drive::PerRun(&u),
+            ];
+            for drive in drives {
+                for x0s in [Start::PerRun(&x0), Start::One(&x0[5 * n..6 * n])] {
+                    let prob = Problem {
+                        sys: &sys,
+                        x0: x0s,
+                        u: drive,
+                        runs,
+                        steps,
+                    };
+                    let what = format!("n={n} m={m} scale={scale} {drive:?}");
+                    for all in [false, true] {
+                        let dense = run_dense(&prob, Some(1), all).unwrap();
+                        if scale > 1.0 && n > 2 {
+                            assert!(dense.iter().any(|v| v.is_nan()), "{what}: no overflow");
+                        }
+                        let want = bits(&dense);
+                        for threads in [1, 2] {
+                            let got = if all {
+                                simulate(&prob, Some(threads))
+                            } else {
+                                propagate(&prob, Some(threads))
+                            };
+                            assert!(bits(&got.unwrap()) == want, "{what} all={all}");
+                        }
+                    }
+                }
+            }
+        }
+    }
+}
+
+#[test]
+fn paper_models_equal_the_dense_kernel_bitwise() {
+    use crate::discretize::{discretize, Method};
+    use crate::model::{model_6dof, Inputs};
+    let p = crate::QuadParams::preset("f450").unwrap();
+    let s = model_6dof(&p, Inputs::Wrench);
+    let d = discretize(&s, 1e-3, Method::Zoh).unwrap();
+    let (phi, gam) = crate::integrate::rk4_step_matrices(&s.a, &s.b, 1e-3).unwrap();
+    for sys in [
+        Discrete::new(&d.a, &d.b).unwrap(),
+        Discrete::new(&phi, &gam).unwrap(),
+        Discrete::new(&d.a, &DMatrix::zeros(12, 0)).unwrap(),
+    ] {
+        let (runs, steps) = (70, 300);
+        let x0 = random(runs * 12, 5);
+        let u = random(runs * steps * sys.m(), 6);
+        let prob = Problem {
+            sys: &sys,
+            x0: Start::PerRun(&x0),
+            u: if sys.m() == 0 {
+                Drive::Zero
+            } else {
+                Drive::PerRun(&u)
+            },
+            runs,
+            steps,
+        };
+        assert_eq!(
+            bits(&propagate(&prob, Some(2)).unwrap()),
+            bits(&run_dense(&prob, Some(1), false).unwrap())
+        );
+        assert_eq!(
+            bits(&simulate(&prob, Some(2)).unwrap()),
+            bits(&run_dense(&prob, Some(1), true).unwrap())
+        );
+    }
+}
+
+#[test]
+fn non_finite_per_run_input_is_named() {
+    let sys = system(12, 4);
+    let (runs, steps) = (40, 90);
+    let x0 = random(runs * 12, 1);
+    let mut u = random(runs * steps * 4, 2);
+    u[(33 * steps + 70) * 4 + 1] = f64::INFINITY;
+    u[(35 * steps + 2) * 4] = f64::NAN;
+    let prob = Problem {
+        sys: &sys,
+        x0: Start::PerRun(&x0),
+        u: Drive::PerRun(&u),
+        runs,
+        steps,
+    };
+    let want = format!(
+        "u: must be finite; element {} is inf",
+        (33 * steps + 70) * 4 + 1
+    );
+    for threads in [1, 2] {
+        assert_eq!(
+            propagate(&prob, Some(threads)).unwrap_err().to_string(),
+            want
+        );
+        assert_eq!(
+            simulate(&prob, Some(threads)).unwrap_err().to_string(),
+            want
+        );
+    }
+}

@@ -7,8 +7,9 @@ time on axis 0 with a batch of runs before it.
 from __future__ import annotations
 
 from . import _core, paper
-from ._core import get_num_threads
+from ._core import CancelToken, get_num_threads
 from .control import (
+    ArgumentError,
     ClosedLoopResult,
     Envelope,
     bryson,
@@ -17,10 +18,15 @@ from .control import (
     closed_loop_poles,
     dare,
     default_weights,
+    dlqe,
     dlqr,
+    lqe,
     lqr,
 )
-from .montecarlo import LQR, Dispersion, Disturbance, InitialState, MonteCarlo, MonteCarloResult
+from .control import DimensionError, SlycotError
+from ._validate import FileFormatError
+from .mc_result import MonteCarloResult
+from .montecarlo import LQR, Dispersion, Disturbance, InitialState, MonteCarlo
 from .nonlinear import NonlinearQuad, NonlinearTrajectory, QuadrsWarning, linearize
 from .params import PRESETS, QuadParams, presets
 from .statespace import StateSpace, Trajectory, ctrb, model_3dof, model_6dof, obsv
@@ -40,12 +46,16 @@ def set_num_threads(n: int) -> None:
 
 
 __all__ = [
+    "ArgumentError",
     "LQR",
+    "CancelToken",
     "PRESETS",
     "ClosedLoopResult",
+    "DimensionError",
     "Dispersion",
     "Disturbance",
     "Envelope",
+    "FileFormatError",
     "InitialState",
     "MonteCarlo",
     "MonteCarloResult",
@@ -53,6 +63,7 @@ __all__ = [
     "NonlinearTrajectory",
     "QuadParams",
     "QuadrsWarning",
+    "SlycotError",
     "StateSpace",
     "Trajectory",
     "ValidityResult",
@@ -64,9 +75,11 @@ __all__ = [
     "ctrb",
     "dare",
     "default_weights",
+    "dlqe",
     "dlqr",
     "get_num_threads",
     "linearize",
+    "lqe",
     "lqr",
     "model_3dof",
     "model_6dof",

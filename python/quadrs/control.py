@@ -1,4 +1,5 @@
-"""LQR design (CARE/DARE solved in the Rust core) and closed-loop flight with rotor saturation.
+"""LQR design (CARE/DARE solved in the Rust core; the python-control-compatible functions live in
+:mod:`quadrs.riccati`) and closed-loop flight with rotor saturation.
 
 Closed loop, per control period (zero-order hold, every ``control_every`` plant steps):
 
@@ -17,16 +18,22 @@ from typing import Any, Optional, Sequence, Tuple, Union
 import numpy as np
 
 from . import _core
-from ._validate import as_float_array, as_matrix, check_output_size, choice, count, positive_float, real
+from ._validate import as_float_array, as_matrix, check_output_size, choice, count, flag, positive_float, real
 from ._validate import threads as _threads
 from .params import QuadParams
+from .riccati import ArgumentError, DimensionError, SlycotError, care, dare, dlqe, dlqr, lqe, lqr
 from .statespace import StateSpace, model_6dof
 
 __all__ = [
+    "ArgumentError",
+    "DimensionError",
+    "SlycotError",
     "care",
     "dare",
     "lqr",
     "dlqr",
+    "lqe",
+    "dlqe",
     "bryson",
     "default_weights",
     "ClosedLoopResult",
@@ -40,73 +47,25 @@ __all__ = [
 STATUS = ("ok", "diverged", "singular", "nonfinite")
 
 
-def _are_args(A, B, Q, R):
-    A = as_matrix("A", A)
-    n = A.shape[0]
-    if A.shape != (n, n) or n == 0:
-        raise ValueError(f"A: must be square, got shape {A.shape}")
-    B = as_matrix("B", B)
-    if B.shape[0] != n:
-        raise ValueError(f"B: must have {n} rows, got shape {B.shape}")
-    m = B.shape[1]
-    Q = as_matrix("Q", Q, (n, n))
-    R = as_matrix("R", np.atleast_2d(R) if np.ndim(R) < 2 else R, (m, m))
-    return A, B, Q, R
-
-
-def care(A: Any, B: Any, Q: Any, R: Any) -> np.ndarray:
-    """Stabilizing solution S of AᵀS + SA − SBR⁻¹BᵀS + Q = 0 (Q ⪰ 0, R ≻ 0), shape (n, n)."""
-    return _core.solve_are(*_are_args(A, B, Q, R), False)
-
-
-def dare(A: Any, B: Any, Q: Any, R: Any) -> np.ndarray:
-    """Stabilizing solution S of AᵀSA − S − AᵀSB(R + BᵀSB)⁻¹BᵀSA + Q = 0, shape (n, n)."""
-    return _core.solve_are(*_are_args(A, B, Q, R), True)
-
-
-def _split(args, name):
-    if len(args) == 3 and isinstance(args[0], StateSpace):
-        return args[0], args[0].A, args[0].B, args[1], args[2]
-    if len(args) == 4:
-        return None, args[0], args[1], args[2], args[3]
-    raise TypeError(f"{name}: call as {name}(sys, Q, R) or {name}(A, B, Q, R)")
-
-
-def lqr(*args: Any) -> Tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """Continuous LQR: minimise ∫ xᵀQx + uᵀRu dt for ẋ = Ax + Bu with u = −Kx.
-
-    ``lqr(sys, Q, R)`` or ``lqr(A, B, Q, R)``. Returns ``K`` (m, n), ``S`` (n, n) the CARE
-    solution, and ``E`` (n,) the closed-loop eigenvalues of A − BK (complex, sorted), like
-    python-control.
-    """
-    sys, A, B, Q, R = _split(args, "lqr")
-    if sys is not None and sys.is_discrete:
-        raise ValueError("sys: lqr needs a continuous system; use dlqr for a discrete one")
-    K, S, re, im = _core.lqr_design(*_are_args(A, B, Q, R), False)
-    return K, S, re + 1j * im
-
-
-def dlqr(*args: Any) -> Tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """Discrete LQR: minimise Σ xᵀQx + uᵀRu for x[k+1] = Ax + Bu with u = −Kx.
-
-    ``dlqr(dsys, Q, R)`` or ``dlqr(A, B, Q, R)``. Returns ``K``, ``S`` (the DARE solution) and
-    ``E``, the eigenvalues of A − BK.
-    """
-    sys, A, B, Q, R = _split(args, "dlqr")
-    if sys is not None and not sys.is_discrete:
-        raise ValueError("sys: dlqr needs a discrete system; discretize it first or use lqr")
-    K, S, re, im = _core.lqr_design(*_are_args(A, B, Q, R), True)
-    return K, S, re + 1j * im
-
-
 def bryson(max_state: Sequence[float], max_input: Sequence[float]) -> Tuple[np.ndarray, np.ndarray]:
     """Bryson's rule: Q = diag(1 / x_max²), R = diag(1 / u_max²) (each maximum > 0)."""
     xs = as_float_array("max_state", max_state, (1,))
     us = as_float_array("max_input", max_input, (1,))
+    weights = []
     for name, v in (("max_state", xs), ("max_input", us)):
+        if v.size == 0:
+            raise ValueError(f"{name}: at least one tolerance is needed")
         if np.any(v <= 0):
             raise ValueError(f"{name}: every tolerance must be > 0")
-    return np.diag(1.0 / xs**2), np.diag(1.0 / us**2)
+        with np.errstate(over="ignore", under="ignore", divide="ignore"):
+            w = 1.0 / v**2
+        bad = np.flatnonzero(~np.isfinite(w) | (w < np.finfo(float).tiny))
+        if bad.size:
+            i = int(bad[0])
+            raise ValueError(f"{name}: entry {i} ({v[i]:g}) is out of range: its weight 1 / {v[i]:g}**2 = {w[i]:g} "
+                             "is not a finite, normal number")
+        weights.append(np.diag(w))
+    return weights[0], weights[1]
 
 
 def default_weights(p: QuadParams) -> Tuple[np.ndarray, np.ndarray]:
@@ -121,7 +80,10 @@ def default_weights(p: QuadParams) -> Tuple[np.ndarray, np.ndarray]:
     mg = p.mass * p.g
     max_state = [0.1] * 3 + [0.5] * 3 + [0.1, 0.1, 0.2] + [1.0] * 3
     max_input = [0.3 * mg, 0.3 * p.arm * mg / 2, 0.3 * p.arm * mg / 2, 0.3 * p.yaw_coeff * mg / 2]
-    return bryson(max_state, max_input)
+    try:
+        return bryson(max_state, max_input)
+    except ValueError as exc:  # the vehicle's scale is out of range, not an argument the caller gave
+        raise ValueError(f"p: Bryson's rule overflows for this vehicle ({exc})") from None
 
 
 @dataclasses.dataclass(frozen=True)
@@ -206,6 +168,9 @@ def _fleet_size(p_true: Any) -> Optional[int]:
     cannot tell (then :func:`_fleet` reports the problem)."""
     if p_true is None or isinstance(p_true, QuadParams):
         return None
+    if isinstance(p_true, (str, bytes)) or not hasattr(p_true, "__iter__"):
+        raise TypeError(f"p_true: must be a QuadParams, a list of QuadParams or a dict of per-run arrays, "
+                        f"got {type(p_true).__name__}")
     if isinstance(p_true, dict):
         sizes = {np.size(v) // _FLEET_WIDTH[k] for k, v in p_true.items() if k in _FLEET_WIDTH}
         return sizes.pop() if len(sizes) == 1 else None
@@ -230,7 +195,7 @@ def _fleet(p_true: Any, nominal: QuadParams, runs: int) -> Optional[np.ndarray]:
         cols = {"mass": [0], "inertia": [1, 2, 3], "arm": [4], "yaw_coeff": [5], "g": [6], "max_rotor_force": [7]}
         for key, idx in cols.items():
             if key in p_true:
-                v = np.asarray(p_true[key], dtype=float)
+                v = as_float_array(f"p_true[{key!r}]", p_true[key], (0, 1, 2), finite=False)
                 v = v.reshape(runs, len(idx)) if v.size == runs * len(idx) else None
                 if v is None:
                     raise ValueError(f"p_true: {key!r} must have {runs} x {len(idx)} values")
@@ -299,6 +264,7 @@ def closed_loop(
     dt = positive_float("dt", dt)
     steps = count("steps", steps, 0)
     control_every = count("control_every", control_every, 1)
+    full = flag("full", full)
     env = Envelope() if envelope is None else envelope
     if not isinstance(env, Envelope):
         raise TypeError(f"envelope: must be an Envelope, got {type(envelope).__name__}")
@@ -307,10 +273,13 @@ def closed_loop(
         raise ValueError(f"x0: last axis must have 12 states, got shape {x0a.shape}")
     batch = x0a.ndim == 2
     ref, per_run = _setpoint(reference, steps, x0a.shape[0] if batch else None)
+    carrier = "x0"  # the argument whose batch axis sets the number of runs
     if per_run and not batch:
         x0a = np.broadcast_to(x0a, (ref.shape[0], 12))
-        batch = True
+        batch, carrier = True, "reference"
     fleet = _fleet_size(p_true)
+    if fleet == 0:
+        raise ValueError("p_true: the batch is empty (0 vehicles)")
     if not batch and fleet is not None and fleet > 0:
         # one initial state, N vehicles: every vehicle starts from it (like per-run setpoints)
         x0a = np.broadcast_to(x0a, (fleet, 12))
@@ -318,7 +287,7 @@ def closed_loop(
     X0 = np.ascontiguousarray(np.atleast_2d(x0a))
     runs = X0.shape[0]
     if runs == 0:
-        raise ValueError("x0: the batch is empty (0 runs)")
+        raise ValueError(f"{carrier}: the batch is empty (0 runs)")
     table = _fleet(p_true, p, runs)
     if table is not None and not isinstance(p_true, QuadParams):
         batch = True

@@ -11,13 +11,18 @@ from __future__ import annotations
 
 import sys
 from pathlib import Path
-from typing import Callable, Dict
+from typing import Any, Callable, Dict
 
 import numpy as np
 
 import quadrs as qr
 
 OUT = Path(__file__).with_name("fixture.npz")
+
+
+def _solution(result: Any) -> np.ndarray:
+    """X of ``care``/``dare``: the whole result before they returned python-control's (X, L, G)."""
+    return np.asarray(result[0] if isinstance(result, tuple) else result)
 
 
 def _rng(seed: int) -> np.random.Generator:
@@ -103,9 +108,9 @@ def control(out: Dict[str, np.ndarray]) -> None:
         Kd, Sd, Ed = qr.dlqr(s6.discretize(2e-3), Q, R)
         out[f"ctl/{name}/dlqr/K"], out[f"ctl/{name}/dlqr/S"] = Kd, Sd
         s3 = qr.model_3dof(p)
-        out[f"ctl/{name}/care3"] = np.asarray(qr.care(s3.A, s3.B, np.eye(6), np.eye(4)))
+        out[f"ctl/{name}/care3"] = _solution(qr.care(s3.A, s3.B, np.eye(6), np.eye(4)))
         d3 = s3.discretize(0.01)
-        out[f"ctl/{name}/dare3"] = np.asarray(qr.dare(d3.A, d3.B, np.eye(6), np.eye(4)))
+        out[f"ctl/{name}/dare3"] = _solution(qr.dare(d3.A, d3.B, np.eye(6), np.eye(4)))
         out[f"ctl/{name}/poles"] = qr.closed_loop_poles(s6.discretize(2e-3), Kd)
 
 

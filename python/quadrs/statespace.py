@@ -244,6 +244,14 @@ class StateSpace:
         phi, gam = self._rk4_cache[key]
         return phi, gam, dt
 
+    def _fast_step(self):
+        """The core's copy of (A, B) of a discrete system, made once, for the one-run
+        small-call path (it answers None for anything it does not take)."""
+        step = self._rk4_cache.get("step")
+        if step is None:
+            step = self._rk4_cache["step"] = _core.LinearStep(self._A, self._B)
+        return step
+
     def _prepare(self, u: Any, x0: Any, steps: Optional[int]):
         n, m = self.n_states, self.n_inputs
         x0a = np.zeros(n) if x0 is None else as_float_array("x0", x0, (1, 2))
@@ -316,6 +324,10 @@ class StateSpace:
         Trajectory
             ``t`` (T+1,), ``x`` (T+1, n) or (N, T+1, n), ``u``, and ``y`` (T, p) or (N, T, p).
         """
+        if dt is None and method is None and steps is None and threads is None and self._dt is not None:
+            fast = self._fast_step().simulate_one(u, x0, self._dt)
+            if fast is not None:
+                return Trajectory(*fast, self._C, self._D)
         phi, gam, h = self._step_matrices(dt, method)
         x0a, ua, T, runs, batch, u_shown = self._prepare(u, x0, steps)
         check_output_size("x", runs, T + 1, self.n_states)
@@ -340,6 +352,10 @@ class StateSpace:
 
         Memory is O(N·n) whatever T; this is the fast path for batches.
         """
+        if dt is None and method is None and steps is None and threads is None and self._dt is not None:
+            fast = self._fast_step().propagate_one(u, x0)
+            if fast is not None:
+                return fast
         phi, gam, _ = self._step_matrices(dt, method)
         x0a, ua, T, runs, batch, _ = self._prepare(u, x0, steps)
         x = _core.propagate_linear(phi, gam, x0a, ua, T, runs, False, _threads(threads))

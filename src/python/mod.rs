@@ -10,6 +10,7 @@ mod interrupt;
 mod linear;
 mod montecarlo;
 mod nonlinear;
+mod step;
 
 use pyo3::prelude::*;
 
@@ -21,5 +22,6 @@ fn _core(m: &Bound<'_, PyModule>) -> PyResult<()> {
     closed_loop::register(m)?;
     montecarlo::register(m)?;
     nonlinear::register(m)?;
+    step::register(m)?;
     Ok(())
 }

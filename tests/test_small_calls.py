@@ -1,0 +1,61 @@
+"""The one-run small-call path of StateSpace.simulate / propagate gives the general path's
+results bit for bit, and leaves everything else (errors included) to the general path."""
+
+import numpy as np
+import pytest
+
+import quadrs as qr
+
+
+def _systems():
+    p = qr.QuadParams.preset("f450")
+    d = qr.model_6dof(p).discretize(1e-3)
+    yield d
+    yield qr.model_3dof(p).discretize(2e-3)
+    rng = np.random.default_rng(3)
+    yield qr.StateSpace(rng.normal(size=(5, 5)) * 0.3, rng.normal(size=(5, 2)), dt=0.1)
+
+
+@pytest.mark.parametrize("steps", [0, 1, 10, 500])
+def test_small_call_equals_general_path(steps):
+    rng = np.random.default_rng(steps)
+    for d in _systems():
+        n, m = d.n_states, d.n_inputs
+        u = rng.normal(size=(steps, m))
+        x0 = rng.normal(size=n)
+        x0[0] = 0.0
+        fast = d.simulate(u, x0)
+        slow = d.simulate(u, x0, steps=steps)  # steps given: the general path
+        for a, b in ((fast.t, slow.t), (fast.x, slow.x), (fast.u, slow.u), (fast.y, slow.y)):
+            assert a.shape == b.shape and a.dtype == b.dtype
+            assert a.tobytes() == b.tobytes()
+        assert not np.may_share_memory(fast.u, u)
+        zero = d.simulate(u)
+        assert zero.x.tobytes() == d.simulate(u, np.zeros(n), steps=steps).x.tobytes()
+        assert d.propagate(u, x0).tobytes() == d.propagate(u, x0, steps=steps).tobytes()
+        assert d.propagate(u, x0).tobytes() == fast.x[-1].tobytes()
+
+
+def test_small_call_leaves_errors_to_the_general_path():
+    d = qr.model_6dof(qr.QuadParams.preset("f450")).discretize(1e-3)
+    u = np.zeros((10, 4))
+    bad = u.copy()
+    bad[3, 1] = np.nan
+    with pytest.raises(ValueError, match=r"^u: must be finite"):
+        d.simulate(bad, np.zeros(12))
+    x0 = np.zeros(12)
+    x0[2] = np.inf
+    with pytest.raises(ValueError, match=r"^x0:"):
+        d.simulate(u, x0)
+    with pytest.raises(ValueError, match=r"^x0:"):
+        d.propagate(u, np.zeros(11))
+    with pytest.raises(ValueError, match=r"^u:"):
+        d.simulate(np.zeros((10, 3)), np.zeros(12))
+    # Not float64 / not contiguous / lists: the general path converts them.
+    ref = d.simulate(u + 1.0, np.ones(12)).x
+    assert d.simulate((u + 1.0).astype(np.float32), np.ones(12, dtype=int)).x.tobytes() == ref.tobytes()
+    assert d.simulate(np.asfortranarray(u + 1.0), list(np.ones(12))).x.tobytes() == ref.tobytes()
+    assert d.simulate(np.asfortranarray(u + 1.0), np.ones(12)).x.tobytes() == ref.tobytes()
+    assert d.propagate(np.asfortranarray(u + 1.0), np.ones(12)).tobytes() == ref[-1].tobytes()
+    assert d.simulate((u + 1.0)[::-1][::-1], np.ones(12)).x.tobytes() == ref.tobytes()
+    assert d.simulate(np.ones((10, 8))[:, ::2], np.ones(12)).x.tobytes() == ref.tobytes()

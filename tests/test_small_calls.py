@@ -59,3 +59,19 @@ def test_small_call_leaves_errors_to_the_general_path():
     assert d.propagate(np.asfortranarray(u + 1.0), np.ones(12)).tobytes() == ref[-1].tobytes()
     assert d.simulate((u + 1.0)[::-1][::-1], np.ones(12)).x.tobytes() == ref.tobytes()
     assert d.simulate(np.ones((10, 8))[:, ::2], np.ones(12)).x.tobytes() == ref.tobytes()
+
+
+def test_derivative_one_state_path():
+    p = qr.QuadParams.preset("f450")
+    rng = np.random.default_rng(4)
+    for inputs in ("rotor", "wrench"):
+        nl = qr.NonlinearQuad(p, inputs=inputs)
+        x, F = rng.normal(size=12) * 0.3, rng.normal(size=4) + 2.0
+        fast = nl.derivative(x, F)
+        slow = nl.derivative(list(x), list(F))  # lists: the general path
+        assert fast.shape == (12,) and fast.tobytes() == slow.tobytes()
+        bad = x.copy()
+        bad[4] = np.nan
+        with pytest.raises(ValueError, match=r"^x: must be finite"):
+            nl.derivative(bad, F)
+        assert nl.derivative(np.ones(24)[::2], F).tobytes() == nl.derivative(list(np.ones(12)), F).tobytes()

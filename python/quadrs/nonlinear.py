@@ -89,6 +89,14 @@ class NonlinearQuad:
 
     def derivative(self, x: Any, F: Any) -> np.ndarray:
         """ẋ = f(x, F) (no clipping), for x (12,) and F (4,), or batches (N, 12) and (N, 4)."""
+        if (type(x) is np.ndarray and type(F) is np.ndarray and x.shape == (12,) and F.shape == (4,)
+                and x.dtype == np.float64 and F.dtype == np.float64):
+            # One state as float64 arrays: straight to the core (same call as below). Anything
+            # it refuses (non-finite, strided) goes the general way, which words the error.
+            try:
+                return _core.nl_derivative(self.p, x.reshape(1, 12), F.reshape(1, 4), self.inputs == "wrench")[0]
+            except ValueError:
+                pass
         xa = as_float_array("x", x, (1, 2))
         Fa = as_float_array("F", F, (1, 2))
         if xa.shape[-1] != 12:

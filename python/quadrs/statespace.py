@@ -164,7 +164,21 @@ class StateSpace:
         return f"StateSpace(n={self.n_states}, m={self.n_inputs}, p={self.n_outputs}, {kind})"
 
     def _with(self, A, B, C, D, dt) -> "StateSpace":
-        return StateSpace(A, B, C, D, dt, self._states, self._inputs, self._outputs)
+        return StateSpace._from_core(A, B, C, D, dt, self._states, self._inputs, self._outputs)
+
+    @classmethod
+    def _from_core(cls, A, B, C, D, dt, states, inputs, outputs) -> "StateSpace":
+        """A system from arrays the core has just made (new, finite float64 of matching shapes,
+        shared with no one), ``dt`` None or checked, and tuples of names of the right lengths:
+        what ``__init__`` would keep, without its checks and copies (about 20 µs of a 25 µs
+        ``model_6dof``). Keep in step with ``__init__``."""
+        self = cls.__new__(cls)
+        for mat in (A, B, C, D):
+            mat.setflags(write=False)
+        self._A, self._B, self._C, self._D, self._dt = A, B, C, D, dt
+        self._states, self._inputs, self._outputs = states, inputs, outputs
+        self._rk4_cache = {}
+        return self
 
     # -- analysis -------------------------------------------------------------------------
 
@@ -410,7 +424,7 @@ def model_3dof(p: QuadParams) -> StateSpace:
     B rows 3–5 are the mixer's torque rows divided by Ix, Iy, Iz.
     """
     A, B, C, D = _core.model_3dof(_params(p))
-    return StateSpace(A, B, C, D, states=STATES_3DOF, inputs=ROTOR_INPUTS, outputs=OUTPUTS_3DOF)
+    return StateSpace._from_core(A, B, C, D, None, STATES_3DOF, ROTOR_INPUTS, OUTPUTS_3DOF)
 
 
 def model_6dof(p: QuadParams, inputs: str = "wrench") -> StateSpace:
@@ -425,4 +439,4 @@ def model_6dof(p: QuadParams, inputs: str = "wrench") -> StateSpace:
     inputs = choice("inputs", inputs, ("wrench", "rotor"))
     A, B, C, D = _core.model_6dof(_params(p), inputs)
     names = WRENCH_INPUTS if inputs == "wrench" else DELTA_ROTOR_INPUTS
-    return StateSpace(A, B, C, D, states=STATES_6DOF, inputs=names, outputs=OUTPUTS_6DOF)
+    return StateSpace._from_core(A, B, C, D, None, STATES_6DOF, names, OUTPUTS_6DOF)

@@ -273,17 +273,162 @@ mc = qr.MonteCarlo(qr.QuadParams.preset("f450"), runs={N}, steps=1000, seed=7,
           f"(O(N T 12) would be {N * 1001 * 12 * 8 / 2**30:.1f} GiB)")
 
 
+# ---- issue 12: the paths users call (batches with inputs, small calls, one long run) --------
+
+
+def _np_batch(A, B, X0, u, steps):
+    """The vectorized NumPy loop a user writes: X @ A.T + u[k] @ B.T (u: (T, m) shared, (m,)
+    constant or (N, T, m) per run)."""
+    X, At, Bt = X0.copy(), A.T.copy(), B.T.copy()
+    for k in range(steps):
+        if u is None:
+            X = X @ At
+            continue
+        uk = u if u.ndim == 1 else (u[k] if u.ndim == 2 else u[:, k])
+        X = X @ At + uk @ Bt
+    return X
+
+
+def batches(quick):
+    """Issue 12 item 1: propagate with shared, constant and per-run inputs, against the same
+    system with no input columns and against the vectorized NumPy loop (alternated, best of 3;
+    NumPy timed on 100 steps and scaled)."""
+    p = qr.QuadParams.preset("f450")
+    d = qr.model_6dof(p).discretize(1e-3)
+    rng = np.random.default_rng(12)
+    N, T = (20_000, 300) if quick else (100_000, 1000)
+    Np = N // 10  # per-run inputs: N T m values (320 MB at N = 10^4, T = 1000)
+    X0 = rng.normal(size=(N, 12))
+    u = rng.normal(scale=1e-3, size=(T, 4))
+    U = rng.normal(scale=1e-3, size=(Np, T, 4))
+    K = qr.dlqr(d, *qr.default_weights(p))[0]
+    Acl = d.A - d.B @ K
+    dense1 = qr.StateSpace(Acl, d.B[:, :1].copy(), dt=1e-3)
+    dense0 = qr.StateSpace(Acl, np.zeros((12, 0)), dt=1e-3)
+    sparse0 = qr.StateSpace(d.A, np.zeros((12, 0)), dt=1e-3)
+    sub = min(T, 100)
+    cases = [
+        ("f450 ZOH, no input (B 12x0)", N, lambda: sparse0.propagate(None, X0, steps=T),
+         lambda: _np_batch(d.A, np.zeros((12, 0)), X0, None, sub), None),
+        ("f450 ZOH, shared u (T, 4)", N, lambda: d.propagate(u, X0),
+         lambda: _np_batch(d.A, d.B, X0, u, sub), "f450 ZOH, no input (B 12x0)"),
+        ("f450 ZOH, constant u (4,)", N, lambda: d.propagate(u[0], X0, steps=T),
+         lambda: _np_batch(d.A, d.B, X0, u[0], sub), "f450 ZOH, no input (B 12x0)"),
+        ("f450 ZOH, no input", Np, lambda: sparse0.propagate(None, X0[:Np], steps=T),
+         lambda: _np_batch(d.A, np.zeros((12, 0)), X0[:Np], None, sub), None),
+        ("f450 ZOH, per-run u (N, T, 4)", Np, lambda: d.propagate(U, X0[:Np]),
+         lambda: _np_batch(d.A, d.B, X0[:Np], U, sub), "f450 ZOH, no input"),
+        ("dense Acl, no input (B 12x0)", N, lambda: dense0.propagate(None, X0, steps=T),
+         lambda: _np_batch(Acl, np.zeros((12, 0)), X0, None, sub), None),
+        ("dense Acl, B 12x1, u = zeros(1)", N, lambda: dense1.propagate(np.zeros(1), X0, steps=T),
+         lambda: _np_batch(Acl, d.B[:, :1], X0, np.zeros(1), sub), "dense Acl, no input (B 12x0)"),
+    ]
+    rates = {}
+    for name, runs, fq, fb, ref_name in cases:
+        tq, tb = paired(fq, fb, 3, scale=T / sub)
+        rates[name] = runs * T / tq
+        row(f"{name}, N={runs:,} T={T}", tq, tb, "NumPy X@A.T+u[k]@B.T", runs * T)
+        if ref_name:
+            print(f"   {rates[name]:.3g} run-steps/s = {rates[name] / rates[ref_name]:.2f}x the no-input path "
+                  f"({rates[ref_name]:.3g})")
+
+
+def _np_derivative(x, F, M, m, g, inertia):
+    """The Newton-Euler derivative as a NumPy expression (rotor forces F)."""
+    W = M @ F
+    ph, th, ps = x[6:9]
+    om = x[9:12]
+    c, s = np.cos(x[6:9]), np.sin(x[6:9])
+    R = np.array([[c[1] * c[2], s[0] * s[1] * c[2] - c[0] * s[2], c[0] * s[1] * c[2] + s[0] * s[2]],
+                  [c[1] * s[2], s[0] * s[1] * s[2] + c[0] * c[2], c[0] * s[1] * s[2] - s[0] * c[2]],
+                  [-s[1], s[0] * c[1], c[0] * c[1]]])
+    acc = np.array([0.0, 0.0, g]) + R @ np.array([0.0, 0.0, -W[0]]) / m
+    E = np.array([[1.0, s[0] * np.tan(th), c[0] * np.tan(th)], [0.0, c[0], -s[0]], [0.0, s[0] / c[1], c[0] / c[1]]])
+    omd = (W[1:] - np.cross(om, inertia * om)) / inertia
+    return np.concatenate([x[3:6], acc, E @ om, omd])
+
+
+def small(quick):
+    """Issue 12 item 2: per-call times of small calls against NumPy/scipy doing the same (best of
+    7 alternated repeats of a few thousand calls)."""
+    import scipy.linalg
+
+    p = qr.QuadParams.preset("f450")
+    s6 = qr.model_6dof(p)
+    d = s6.discretize(1e-3)
+    rng = np.random.default_rng(13)
+    u, x0 = rng.normal(scale=1e-3, size=(10, 4)), np.zeros(12)
+    A, B = d.A, d.B
+    calls = 500 if quick else 3000
+
+    def per_call(fn):
+        def run():
+            for _ in range(calls):
+                fn()
+        return run
+
+    def np_loop():
+        x = x0
+        for k in range(10):
+            x = A @ x + B @ u[k]
+        return x
+
+    nl = qr.NonlinearQuad(p)
+    xs = np.zeros(12)
+    xs[6:9] = 0.1
+    F = np.full(4, p.hover_force)
+    M, I = p.mixer(), np.array(p.inertia)
+    blk = np.zeros((16, 16))
+    blk[:12, :12], blk[:12, 12:] = s6.A, s6.B
+    rows = [
+        ("10-step d.simulate(u, x0)", lambda: d.simulate(u, x0), np_loop, "NumPy loop x = A@x + B@u"),
+        ("10-step d.propagate(u, x0)", lambda: d.propagate(u, x0), np_loop, "NumPy loop x = A@x + B@u"),
+        ("NonlinearQuad.derivative(x, F)", lambda: nl.derivative(xs, F),
+         lambda: _np_derivative(xs, F, M, p.mass, p.g, I), "NumPy expression"),
+        ("discretize(1e-3) (ZOH)", lambda: s6.discretize(1e-3),
+         lambda: scipy.signal.cont2discrete((s6.A, s6.B, s6.C, s6.D), 1e-3), "scipy cont2discrete"),
+        ("discretize(1e-3) (ZOH)", lambda: s6.discretize(1e-3), lambda: scipy.linalg.expm(blk * 1e-3),
+         "scipy.linalg.expm 16x16"),
+        ("model_6dof(p)", lambda: qr.model_6dof(p), lambda: ref.model_6dof(p), "NumPy reference"),
+    ]
+    for name, fq, fb, base in rows:
+        fq(), fb()
+        tq, tb = paired(per_call(fq), per_call(fb), 7)
+        speed = tb / tq
+        print(f"{name:<46} {tq / calls * 1e6:>10.2f} us {tb / calls * 1e6:>11.2f} us  {base:<26} {speed:>6.1f}x",
+              flush=True)
+        ROWS.append((name, tq / calls, tb / calls, base, 1))
+
+
+def w1(quick):
+    """Issue 12 item 5: one discrete 6DOF ZOH run, all states, against scipy.signal.dlsim on the
+    same run (dlsim timed on a tenth of the steps and scaled; alternated, best of 3)."""
+    p = qr.QuadParams.preset("f450")
+    d = qr.model_6dof(p).discretize(1e-3)
+    T = 100_000 if quick else 1_000_000
+    u = np.random.default_rng(1).normal(scale=1e-3, size=(T, 4))
+    x0 = np.zeros(12)
+    sub = T // 10
+    dl = (d.A, d.B, d.C, d.D, d.dt)
+    tq, tb = paired(lambda: d.simulate(u, x0), lambda: scipy.signal.dlsim(dl, u[:sub], x0=x0), 3, scale=T / sub)
+    row(f"W1 discrete 6DOF, T={T:,}, all states (paired)", tq, tb, "scipy.signal.dlsim", T)
+
+
 def main():
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     ap.add_argument("--quick", action="store_true", help="smaller sizes")
-    ap.add_argument("--only", choices=["core", "nonlinear", "closedloop", "montecarlo"], nargs="*",
+    ap.add_argument("--only", choices=["core", "nonlinear", "closedloop", "montecarlo", "batches", "small", "w1"],
+                    nargs="*",
                     help="run only these groups")
     ap.add_argument("--json", metavar="FILE", help="also write the rows as JSON")
     args = ap.parse_args()
     print(f"machine: {machine()}")
+    if hasattr(os, "getloadavg"):
+        print("load average (1, 5, 15 min) at the start: " + ", ".join(f"{v:.2f}" for v in os.getloadavg()))
     print(f"quadrs {qr.__version__}, default threads {qr.get_num_threads()}")
     print(f"{'workload':<46} {'quadrs':>13} {'baseline':>14}  {'(baseline)':<22} {'speed-up':>9}  {'quadrs rate':>18}")
-    groups = {"core": core, "nonlinear": nonlinear, "closedloop": closedloop, "montecarlo": montecarlo}
+    groups = {"core": core, "nonlinear": nonlinear, "closedloop": closedloop, "montecarlo": montecarlo,
+              "batches": batches, "small": small, "w1": w1}
     for name in args.only or groups:
         groups[name](args.quick)
     if args.json:

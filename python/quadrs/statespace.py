@@ -266,7 +266,7 @@ class StateSpace:
             step = self._rk4_cache["step"] = _core.LinearStep(self._A, self._B)
         return step
 
-    def _prepare(self, u: Any, x0: Any, steps: Optional[int]):
+    def _prepare(self, u: Any, x0: Any, steps: Optional[int], keep_u: bool = True):
         n, m = self.n_states, self.n_inputs
         x0a = np.zeros(n) if x0 is None else as_float_array("x0", x0, (1, 2))
         if x0a.shape[-1] != n:
@@ -298,7 +298,7 @@ class StateSpace:
         runs = nx if nx is not None else (nu if nu is not None else 1)
         if runs == 0:  # an empty batch is refused everywhere, naming the array that carries it
             raise ValueError(f"{'x0' if nx == 0 else 'u'}: the batch is empty (0 runs)")
-        if isinstance(u, np.ndarray) and np.may_share_memory(u_shown, u):
+        if keep_u and isinstance(u, np.ndarray) and np.may_share_memory(u_shown, u):
             u_shown = u_shown.copy()  # the trajectory keeps u: not the caller's array
         batch = nx is not None or nu is not None
         if batch and u_shown.ndim == 2:
@@ -371,7 +371,7 @@ class StateSpace:
             if fast is not None:
                 return fast
         phi, gam, _ = self._step_matrices(dt, method)
-        x0a, ua, T, runs, batch, _ = self._prepare(u, x0, steps)
+        x0a, ua, T, runs, batch, _ = self._prepare(u, x0, steps, keep_u=False)  # u is not kept
         x = _core.propagate_linear(phi, gam, x0a, ua, T, runs, False, _threads(threads))
         return x if batch else x[0]
 

@@ -31,7 +31,7 @@ pub struct PyLinearStep {
 }
 
 /// The data of a float64 array of `ndim` dimensions that is C-contiguous, with its shape.
-fn data<'a>(arr: &'a Bound<'_, PyAny>, ndim: usize) -> Option<(Vec<usize>, Vec<f64>)> {
+fn data(arr: &Bound<'_, PyAny>, ndim: usize) -> Option<(Vec<usize>, Vec<f64>)> {
     match ndim {
         1 => {
             let a = arr.cast::<PyArray1<f64>>().ok()?.try_readonly().ok()?;

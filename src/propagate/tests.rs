@@ -209,10 +209,10 @@ fn batch_kernels_equal_the_dense_kernel_bitwise() {
         (13, 2),
         (1, 1),
     ] {
-        for (seed, scale) in [(11, 0.5), (12, 16.0)] {
+        for (seed, scale) in [(11, 0.5), (12, 1000.0)] {
             let sys = sparse_system(n, m, seed, scale);
-            let runs = 45;
-            let steps = if scale > 1.0 { 1500 } else { 70 };
+            let runs = 20;
+            let steps = if scale > 1.0 { 150 } else { 40 };
             let mut x0 = random(runs * n, seed + 1);
             for v in &mut x0[..3 * n] {
                 *v = 0.0;

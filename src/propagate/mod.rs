@@ -299,9 +299,11 @@ fn run_all(
     }
 }
 
-/// Multiply-adds below which a batch runs on the calling thread (a thread pool's dispatch
-/// costs more than it saves).
-const PARALLEL_WORK: f64 = 2e5;
+/// Multiply-adds below which a batch runs on the calling thread: a pool's dispatch costs more
+/// than a second thread saves. Measured on the shared 2-core VM (f450 ZOH, shared u, T = 100):
+/// 2 threads were no faster than 1 up to N = 64 (3.2e5 terms: 84 vs 64 µs) and gained at
+/// best 15% at N = 128 (6.4e5: 108 vs 127 µs).
+const PARALLEL_WORK: f64 = 1e6;
 
 mod dense;
 mod masked;

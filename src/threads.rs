@@ -28,11 +28,15 @@ struct Pools {
     pools: Vec<(usize, Arc<ThreadPool>)>,
 }
 
-/// The number of logical cores.
+/// The number of logical cores (read once: `available_parallelism` reads the cgroup files on
+/// Linux, about 15 µs, which a 10-step call would otherwise pay on every call).
 pub fn available() -> usize {
-    std::thread::available_parallelism()
-        .map(|n| n.get())
-        .unwrap_or(1)
+    static CORES: OnceLock<usize> = OnceLock::new();
+    *CORES.get_or_init(|| {
+        std::thread::available_parallelism()
+            .map(|n| n.get())
+            .unwrap_or(1)
+    })
 }
 
 /// Set the default thread count for later calls; `0` means all cores.

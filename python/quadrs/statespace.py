@@ -164,7 +164,21 @@ class StateSpace:
         return f"StateSpace(n={self.n_states}, m={self.n_inputs}, p={self.n_outputs}, {kind})"
 
     def _with(self, A, B, C, D, dt) -> "StateSpace":
-        return StateSpace(A, B, C, D, dt, self._states, self._inputs, self._outputs)
+        return StateSpace._from_core(A, B, C, D, dt, self._states, self._inputs, self._outputs)
+
+    @classmethod
+    def _from_core(cls, A, B, C, D, dt, states, inputs, outputs) -> "StateSpace":
+        """A system from arrays the core has just made (new, finite float64 of matching shapes,
+        shared with no one), ``dt`` None or checked, and tuples of names of the right lengths:
+        what ``__init__`` would keep, without its checks and copies (about 20 µs of a 25 µs
+        ``model_6dof``). Keep in step with ``__init__``."""
+        self = cls.__new__(cls)
+        for mat in (A, B, C, D):
+            mat.setflags(write=False)
+        self._A, self._B, self._C, self._D, self._dt = A, B, C, D, dt
+        self._states, self._inputs, self._outputs = states, inputs, outputs
+        self._rk4_cache = {}
+        return self
 
     # -- analysis -------------------------------------------------------------------------
 
@@ -244,7 +258,15 @@ class StateSpace:
         phi, gam = self._rk4_cache[key]
         return phi, gam, dt
 
-    def _prepare(self, u: Any, x0: Any, steps: Optional[int]):
+    def _fast_step(self):
+        """The core's copy of (A, B) of a discrete system, made once, for the one-run
+        small-call path (it answers None for anything it does not take)."""
+        step = self._rk4_cache.get("step")
+        if step is None:
+            step = self._rk4_cache["step"] = _core.LinearStep(self._A, self._B)
+        return step
+
+    def _prepare(self, u: Any, x0: Any, steps: Optional[int], keep_u: bool = True):
         n, m = self.n_states, self.n_inputs
         x0a = np.zeros(n) if x0 is None else as_float_array("x0", x0, (1, 2))
         if x0a.shape[-1] != n:
@@ -276,7 +298,7 @@ class StateSpace:
         runs = nx if nx is not None else (nu if nu is not None else 1)
         if runs == 0:  # an empty batch is refused everywhere, naming the array that carries it
             raise ValueError(f"{'x0' if nx == 0 else 'u'}: the batch is empty (0 runs)")
-        if isinstance(u, np.ndarray) and np.may_share_memory(u_shown, u):
+        if keep_u and isinstance(u, np.ndarray) and np.may_share_memory(u_shown, u):
             u_shown = u_shown.copy()  # the trajectory keeps u: not the caller's array
         batch = nx is not None or nu is not None
         if batch and u_shown.ndim == 2:
@@ -316,6 +338,10 @@ class StateSpace:
         Trajectory
             ``t`` (T+1,), ``x`` (T+1, n) or (N, T+1, n), ``u``, and ``y`` (T, p) or (N, T, p).
         """
+        if dt is None and method is None and steps is None and threads is None and self._dt is not None:
+            fast = self._fast_step().simulate_one(u, x0, self._dt)
+            if fast is not None:
+                return Trajectory(*fast, self._C, self._D)
         phi, gam, h = self._step_matrices(dt, method)
         x0a, ua, T, runs, batch, u_shown = self._prepare(u, x0, steps)
         check_output_size("x", runs, T + 1, self.n_states)
@@ -340,8 +366,12 @@ class StateSpace:
 
         Memory is O(N·n) whatever T; this is the fast path for batches.
         """
+        if dt is None and method is None and steps is None and threads is None and self._dt is not None:
+            fast = self._fast_step().propagate_one(u, x0)
+            if fast is not None:
+                return fast
         phi, gam, _ = self._step_matrices(dt, method)
-        x0a, ua, T, runs, batch, _ = self._prepare(u, x0, steps)
+        x0a, ua, T, runs, batch, _ = self._prepare(u, x0, steps, keep_u=False)  # u is not kept
         x = _core.propagate_linear(phi, gam, x0a, ua, T, runs, False, _threads(threads))
         return x if batch else x[0]
 
@@ -394,7 +424,7 @@ def model_3dof(p: QuadParams) -> StateSpace:
     B rows 3–5 are the mixer's torque rows divided by Ix, Iy, Iz.
     """
     A, B, C, D = _core.model_3dof(_params(p))
-    return StateSpace(A, B, C, D, states=STATES_3DOF, inputs=ROTOR_INPUTS, outputs=OUTPUTS_3DOF)
+    return StateSpace._from_core(A, B, C, D, None, STATES_3DOF, ROTOR_INPUTS, OUTPUTS_3DOF)
 
 
 def model_6dof(p: QuadParams, inputs: str = "wrench") -> StateSpace:
@@ -409,4 +439,4 @@ def model_6dof(p: QuadParams, inputs: str = "wrench") -> StateSpace:
     inputs = choice("inputs", inputs, ("wrench", "rotor"))
     A, B, C, D = _core.model_6dof(_params(p), inputs)
     names = WRENCH_INPUTS if inputs == "wrench" else DELTA_ROTOR_INPUTS
-    return StateSpace(A, B, C, D, states=STATES_6DOF, inputs=names, outputs=OUTPUTS_6DOF)
+    return StateSpace._from_core(A, B, C, D, None, STATES_6DOF, names, OUTPUTS_6DOF)

@@ -12,6 +12,7 @@ mod linear;
 mod montecarlo;
 mod nonlinear;
 mod rules;
+mod step;
 mod stepper;
 
 use pyo3::prelude::*;
@@ -25,6 +26,7 @@ fn _core(m: &Bound<'_, PyModule>) -> PyResult<()> {
     montecarlo::register(m)?;
     nonlinear::register(m)?;
     rules::register(m)?;
+    step::register(m)?;
     stepper::register(m)?;
     Ok(())
 }

@@ -5,7 +5,7 @@ use nalgebra::DMatrix;
 use quadrs::discretize::{discretize, Method};
 use quadrs::integrate::rk4_step_matrices;
 use quadrs::model::{model_6dof, Inputs};
-use quadrs::propagate::{propagate, simulate, Discrete, Drive, Problem, Start};
+use quadrs::propagate::{propagate, simulate, Discrete, InitialStates, InputSeries, Problem};
 use quadrs::QuadParams;
 use std::hint::black_box;
 
@@ -39,8 +39,8 @@ fn w1_w2(c: &mut Criterion) {
             b.iter(|| {
                 let prob = Problem {
                     sys,
-                    x0: Start::One(&x0),
-                    u: Drive::Shared(&u),
+                    x0: InitialStates::One(&x0),
+                    u: InputSeries::Shared(&u),
                     runs: 1,
                     steps,
                 };
@@ -69,8 +69,8 @@ fn w3(c: &mut Criterion) {
                 b.iter(|| {
                     let prob = Problem {
                         sys: &sys,
-                        x0: Start::PerRun(&x0),
-                        u: Drive::Zero,
+                        x0: InitialStates::PerRun(&x0),
+                        u: InputSeries::None,
                         runs,
                         steps,
                     };

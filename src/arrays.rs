@@ -12,6 +12,8 @@ pub enum InitialStates<'a> {
 /// Inputs of a batch, held constant over each step.
 #[derive(Debug, Clone, Copy)]
 pub enum InputSeries<'a> {
+    /// No input (u = 0, or a system with m = 0); the nonlinear model refuses it.
+    None,
     /// The same m values at every step for every run.
     Constant(&'a [f64]),
     /// A sequence T × m shared by all runs.

@@ -211,6 +211,12 @@ fn batch_size(x0: InitialStates, u: InputSeries, dt: f64, steps: usize) -> Resul
         }
     };
     let (nf, data) = match u {
+        InputSeries::None => {
+            return Err(Error::value(
+                "F",
+                "the nonlinear model needs inputs (4 per step)",
+            ))
+        }
         InputSeries::Constant(f) => {
             if f.len() != 4 {
                 return Err(Error::value(
@@ -298,6 +304,7 @@ fn run_batch(
         InitialStates::PerRun(s) => (s, true),
     };
     let (data, layout) = match u {
+        InputSeries::None => return Err(Error::value("F", "the nonlinear model needs inputs")),
         InputSeries::Constant(f) => (f, InputLayout::Constant),
         InputSeries::Shared(f) => (f, InputLayout::Shared),
         InputSeries::PerRun(f) => (f, InputLayout::PerRun),

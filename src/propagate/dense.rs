@@ -2,7 +2,7 @@
 //! [`LANES`] runs (structure of arrays), specialized for the common sizes, AVX-512/AVX2 picked
 //! at run time. Every coefficient is used, zero or not: these kernels define the bits.
 
-use super::{Drive, Problem, LANES};
+use super::{InputSeries, Problem, LANES};
 
 // ---- one run ---------------------------------------------------------------------------------
 
@@ -138,7 +138,7 @@ fn block_impl(
             x[i * LANES + l] = s[i];
         }
     }
-    let has_u = !matches!(prob.u, Drive::Zero);
+    let has_u = !matches!(prob.u, InputSeries::None);
     let m_eff = if has_u { m } else { 0 };
     let record = |out: &mut [f64], k: usize, x: &[f64]| {
         for l in 0..count {

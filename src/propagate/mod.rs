@@ -97,27 +97,7 @@ impl Discrete {
     }
 }
 
-/// Initial state(s).
-#[derive(Debug, Clone, Copy)]
-pub enum Start<'a> {
-    /// One state (n) shared by every run.
-    One(&'a [f64]),
-    /// One state per run (runs × n, row-major).
-    PerRun(&'a [f64]),
-}
-
-/// Input sequence(s).
-#[derive(Debug, Clone, Copy)]
-pub enum Drive<'a> {
-    /// u = 0 (or m = 0).
-    Zero,
-    /// One constant input (m) for every step and run.
-    Const(&'a [f64]),
-    /// One sequence (steps × m) shared by every run.
-    Shared(&'a [f64]),
-    /// One sequence per run (runs × steps × m).
-    PerRun(&'a [f64]),
-}
+pub use crate::arrays::{InitialStates, InputSeries};
 
 /// A propagation problem: a system, starts, inputs, sizes.
 #[derive(Debug, Clone, Copy)]
@@ -125,9 +105,9 @@ pub struct Problem<'a> {
     /// The step.
     pub sys: &'a Discrete,
     /// Initial state(s).
-    pub x0: Start<'a>,
+    pub x0: InitialStates<'a>,
     /// Inputs.
-    pub u: Drive<'a>,
+    pub u: InputSeries<'a>,
     /// Number of runs N ≥ 1.
     pub runs: usize,
     /// Number of steps T.
@@ -158,22 +138,24 @@ impl Problem<'_> {
             Ok(())
         };
         match self.x0 {
-            Start::One(x) => expect("x0", x.len(), &[n], "n")?,
-            Start::PerRun(x) => expect("x0", x.len(), &[self.runs, n], "N x n")?,
+            InitialStates::One(x) => expect("x0", x.len(), &[n], "n")?,
+            InitialStates::PerRun(x) => expect("x0", x.len(), &[self.runs, n], "N x n")?,
         }
         match self.u {
-            Drive::Zero => {}
-            Drive::Const(u) => expect("u", u.len(), &[m], "m")?,
-            Drive::Shared(u) => expect("u", u.len(), &[self.steps, m], "T x m")?,
-            Drive::PerRun(u) => expect("u", u.len(), &[self.runs, self.steps, m], "N x T x m")?,
+            InputSeries::None => {}
+            InputSeries::Constant(u) => expect("u", u.len(), &[m], "m")?,
+            InputSeries::Shared(u) => expect("u", u.len(), &[self.steps, m], "T x m")?,
+            InputSeries::PerRun(u) => {
+                expect("u", u.len(), &[self.runs, self.steps, m], "N x T x m")?
+            }
         }
         match self.x0 {
-            Start::One(x) | Start::PerRun(x) => all_finite("x0", x)?,
+            InitialStates::One(x) | InitialStates::PerRun(x) => all_finite("x0", x)?,
         }
         match self.u {
-            Drive::Zero => {}
-            Drive::Const(u) | Drive::Shared(u) => all_finite("u", u)?,
-            Drive::PerRun(u) => {
+            InputSeries::None => {}
+            InputSeries::Constant(u) | InputSeries::Shared(u) => all_finite("u", u)?,
+            InputSeries::PerRun(u) => {
                 if per_run_u {
                     all_finite("u", u)?
                 }
@@ -185,8 +167,8 @@ impl Problem<'_> {
     fn start(&self, run: usize) -> &[f64] {
         let n = self.sys.n;
         match self.x0 {
-            Start::One(x) => x,
-            Start::PerRun(x) => &x[run * n..(run + 1) * n],
+            InitialStates::One(x) => x,
+            InitialStates::PerRun(x) => &x[run * n..(run + 1) * n],
         }
     }
 
@@ -195,10 +177,10 @@ impl Problem<'_> {
     fn input(&self, run: usize, k: usize) -> Option<&[f64]> {
         let m = self.sys.m;
         match self.u {
-            Drive::Zero => None,
-            Drive::Const(u) => Some(u),
-            Drive::Shared(u) => Some(&u[k * m..(k + 1) * m]),
-            Drive::PerRun(u) => {
+            InputSeries::None => None,
+            InputSeries::Constant(u) => Some(u),
+            InputSeries::Shared(u) => Some(&u[k * m..(k + 1) * m]),
+            InputSeries::PerRun(u) => {
                 let at = (run * self.steps + k) * m;
                 Some(&u[at..at + m])
             }
@@ -285,7 +267,11 @@ fn run_all(
         }
     };
     let (xt, ut) = sparse.terms();
-    let ut = if matches!(prob.u, Drive::Zero) { 0 } else { ut };
+    let ut = if matches!(prob.u, InputSeries::None) {
+        0
+    } else {
+        ut
+    };
     let work = (prob.runs as f64) * (prob.steps as f64) * ((xt + ut + prob.sys.n) as f64);
     if work < PARALLEL_WORK {
         out.chunks_mut(w * per_run).enumerate().for_each(chunk);
@@ -296,7 +282,7 @@ fn run_all(
     }
     match prob.u {
         // A chunk met a non-finite per-run input: name the first one.
-        Drive::PerRun(u) if bad_input.load(Ordering::Relaxed) => all_finite("u", u),
+        InputSeries::PerRun(u) if bad_input.load(Ordering::Relaxed) => all_finite("u", u),
         _ => Ok(()),
     }
 }

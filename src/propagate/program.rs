@@ -20,7 +20,7 @@
 //! met a non-finite state and has the dense bits. Any other run is recomputed with every term
 //! (the full program), which is the dense kernel's arithmetic exactly.
 
-use super::{Drive, Problem};
+use super::{InputSeries, Problem};
 
 /// One product c · z_src of a partial sum.
 #[derive(Debug, Clone, Copy)]
@@ -267,7 +267,7 @@ fn chunk<const W: usize, const N: usize, const M: usize>(
     let (mut x, mut y) = (&mut x[..], &mut y[..]);
     // Per-run inputs, transposed to lanes SPAN steps at a time (each run's inputs are read
     // front to back; one scattered copy per value).
-    let per_run = matches!(prob.u, Drive::PerRun(_));
+    let per_run = matches!(prob.u, InputSeries::PerRun(_));
     let mut ubb = Aligned::new(if per_run { SPAN * m * W } else { 0 });
     let ub = ubb.get();
     for l in 0..count {
@@ -289,10 +289,10 @@ fn chunk<const W: usize, const N: usize, const M: usize>(
     }
     for k in 0..steps {
         let u = match prob.u {
-            Drive::Zero => Step::None,
-            Drive::Const(u) => Step::Uniform(u),
-            Drive::Shared(u) => Step::Uniform(&u[k * m..(k + 1) * m]),
-            Drive::PerRun(u) => {
+            InputSeries::None => Step::None,
+            InputSeries::Constant(u) => Step::Uniform(u),
+            InputSeries::Shared(u) => Step::Uniform(&u[k * m..(k + 1) * m]),
+            InputSeries::PerRun(u) => {
                 let kk = k % SPAN;
                 if kk == 0 {
                     let span = SPAN.min(steps - k);

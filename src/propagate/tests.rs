@@ -56,13 +56,13 @@ fn batch_equals_singles_bitwise() {
         let x0 = random(runs * n, 3);
         let u = random(runs * steps * m, 4);
         let drive = if m == 0 {
-            Drive::Zero
+            InputSeries::None
         } else {
-            Drive::PerRun(&u)
+            InputSeries::PerRun(&u)
         };
         let prob = Problem {
             sys: &sys,
-            x0: Start::PerRun(&x0),
+            x0: InitialStates::PerRun(&x0),
             u: drive,
             runs,
             steps,
@@ -85,11 +85,11 @@ fn batch_equals_singles_bitwise() {
             );
             let one = Problem {
                 sys: &sys,
-                x0: Start::One(&x0[r * n..(r + 1) * n]),
+                x0: InitialStates::One(&x0[r * n..(r + 1) * n]),
                 u: if m == 0 {
-                    Drive::Zero
+                    InputSeries::None
                 } else {
-                    Drive::Shared(&ur)
+                    InputSeries::Shared(&ur)
                 },
                 runs: 1,
                 steps,
@@ -111,8 +111,8 @@ fn long_single_run_with_page_prefault_is_exact() {
     for threads in [1, 2] {
         let prob = Problem {
             sys: &sys,
-            x0: Start::One(&x0),
-            u: Drive::Shared(&u),
+            x0: InitialStates::One(&x0),
+            u: InputSeries::Shared(&u),
             runs: 1,
             steps,
         };
@@ -130,8 +130,8 @@ fn validation_names_arguments() {
     let x0 = [0.0; 3];
     let bad = Problem {
         sys: &sys,
-        x0: Start::One(&x0[..2]),
-        u: Drive::Zero,
+        x0: InitialStates::One(&x0[..2]),
+        u: InputSeries::None,
         runs: 1,
         steps: 3,
     };
@@ -142,8 +142,8 @@ fn validation_names_arguments() {
     let u = [0.0, f64::NAN];
     let bad = Problem {
         sys: &sys,
-        x0: Start::One(&x0),
-        u: Drive::Const(&u),
+        x0: InitialStates::One(&x0),
+        u: InputSeries::Constant(&u),
         runs: 1,
         steps: 3,
     };
@@ -153,8 +153,8 @@ fn validation_names_arguments() {
         .starts_with("u"));
     let huge = Problem {
         sys: &sys,
-        x0: Start::One(&x0),
-        u: Drive::Zero,
+        x0: InitialStates::One(&x0),
+        u: InputSeries::None,
         runs: usize::MAX / 2,
         steps: 10,
     };
@@ -219,13 +219,16 @@ fn batch_kernels_equal_the_dense_kernel_bitwise() {
             }
             let u = random(runs * steps * m, seed + 2);
             let drives = [
-                Drive::Zero,
-                Drive::Const(&u[..m]),
-                Drive::Shared(&u[..steps * m]),
-                Drive::PerRun(&u),
+                InputSeries::None,
+                InputSeries::Constant(&u[..m]),
+                InputSeries::Shared(&u[..steps * m]),
+                InputSeries::PerRun(&u),
             ];
             for drive in drives {
-                for x0s in [Start::PerRun(&x0), Start::One(&x0[5 * n..6 * n])] {
+                for x0s in [
+                    InitialStates::PerRun(&x0),
+                    InitialStates::One(&x0[5 * n..6 * n]),
+                ] {
                     let prob = Problem {
                         sys: &sys,
                         x0: x0s,
@@ -273,11 +276,11 @@ fn paper_models_equal_the_dense_kernel_bitwise() {
         let u = random(runs * steps * sys.m(), 6);
         let prob = Problem {
             sys: &sys,
-            x0: Start::PerRun(&x0),
+            x0: InitialStates::PerRun(&x0),
             u: if sys.m() == 0 {
-                Drive::Zero
+                InputSeries::None
             } else {
-                Drive::PerRun(&u)
+                InputSeries::PerRun(&u)
             },
             runs,
             steps,
@@ -303,8 +306,8 @@ fn non_finite_per_run_input_is_named() {
     u[(35 * steps + 2) * 4] = f64::NAN;
     let prob = Problem {
         sys: &sys,
-        x0: Start::PerRun(&x0),
-        u: Drive::PerRun(&u),
+        x0: InitialStates::PerRun(&x0),
+        u: InputSeries::PerRun(&u),
         runs,
         steps,
     };

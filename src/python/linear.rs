@@ -5,7 +5,7 @@ use crate::discretize::{discretize, Method};
 use crate::error::Error;
 use crate::integrate::rk4_step_matrices;
 use crate::model::{model_3dof, model_6dof, Inputs, StateSpace};
-use crate::propagate::{self, Discrete, Drive, Problem, Start};
+use crate::propagate::{self, Discrete, InitialStates, InputSeries, Problem};
 use crate::threads;
 use numpy::{PyArray2, PyArrayDyn, PyReadonlyArray2, PyReadonlyArrayDyn};
 use pyo3::prelude::*;
@@ -127,8 +127,8 @@ fn propagate_linear<'py>(
     threads::resolve(threads)?;
     let xs = slice("x0", &x0)?;
     let start = match shape(&x0).len() {
-        1 => Start::One(xs),
-        2 => Start::PerRun(xs),
+        1 => InitialStates::One(xs),
+        2 => InitialStates::PerRun(xs),
         k => {
             return Err(
                 Error::value("x0", format!("must be (n,) or (N, n), got {k} dimensions")).into(),
@@ -136,13 +136,13 @@ fn propagate_linear<'py>(
         }
     };
     let drive = match &u {
-        None => Drive::Zero,
+        None => InputSeries::None,
         Some(arr) => {
             let us = slice("u", arr)?;
             match shape(arr).len() {
-                1 => Drive::Const(us),
-                2 => Drive::Shared(us),
-                3 => Drive::PerRun(us),
+                1 => InputSeries::Constant(us),
+                2 => InputSeries::Shared(us),
+                3 => InputSeries::PerRun(us),
                 k => {
                     return Err(Error::value(
                         "u",

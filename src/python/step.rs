@@ -4,7 +4,7 @@
 //! Anything else (or anything wrong) answers None and the caller takes the general path, which
 //! also words the errors; the results are those of the general path, bit for bit.
 
-use crate::propagate::{self, Discrete, Drive, Problem, Start};
+use crate::propagate::{self, Discrete, InitialStates, InputSeries, Problem};
 use crate::validate::all_finite;
 use numpy::ndarray::{Array1, Array2};
 use numpy::{
@@ -73,8 +73,8 @@ impl PyLinearStep {
         all_finite("u", &us).ok()?;
         let prob = Problem {
             sys: &self.sys,
-            x0: Start::One(&xs),
-            u: Drive::Shared(&us),
+            x0: InitialStates::One(&xs),
+            u: InputSeries::Shared(&us),
             runs: 1,
             steps,
         };

@@ -86,7 +86,7 @@ def main() -> None:
         pass
     print(f"machine: {cpu}, {platform.system()} {platform.release()}; threads={a.threads}")
     print(f"this:  {version(sys.executable)}\nother: {version(a.other)}")
-    print(f"| workload | other (s) | this (s) | this / other speed |\n|---|---|---|---|")
+    print("| workload | other (s) | this (s) | this / other speed |\n|---|---|---|---|")
     for name in WORKLOADS:
         mine, theirs = [], []
         for _ in range(a.repeats):

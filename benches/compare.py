@@ -20,9 +20,8 @@ import sys
 import time
 
 import numpy as np
-import scipy.signal
-
 import quadrs as qr
+import scipy.signal
 from quadrs import reference as ref
 
 

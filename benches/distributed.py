@@ -24,7 +24,6 @@ import time
 sys.path[:] = [p for p in sys.path if os.path.abspath(p or ".") != os.path.dirname(os.path.abspath(__file__))]
 
 import numpy as np  # noqa: E402
-
 import quadrs as qr  # noqa: E402
 from quadrs.distributed import default_chunk_runs, make_client, run_distributed  # noqa: E402
 

@@ -43,6 +43,7 @@ fn w1_w2(c: &mut Criterion) {
                     u: InputSeries::Shared(&u),
                     runs: 1,
                     steps,
+                    cancel: None,
                 };
                 black_box(simulate(&prob, None).unwrap())
             })
@@ -73,6 +74,7 @@ fn w3(c: &mut Criterion) {
                         u: InputSeries::None,
                         runs,
                         steps,
+                        cancel: None,
                     };
                     black_box(propagate(&prob, Some(threads)).unwrap())
                 })

@@ -82,6 +82,11 @@ def _interrupt_after(seconds: float) -> threading.Timer:
 
 
 LONG_CALLS = {
+    "linear one run": lambda: qr.model_6dof(F450).discretize(0.01).propagate(None, np.zeros(12), steps=10**12),
+    "linear batch": lambda: qr.model_6dof(F450).discretize(0.01).propagate(np.zeros(4), np.zeros((64, 12)),
+                                                                           steps=10**10),
+    "linear rk4 one run": lambda: qr.model_3dof(F450).propagate(np.zeros(4), np.zeros(6), dt=1e-3, method="rk4",
+                                                                steps=10**12),
     "nonlinear propagate": lambda: qr.NonlinearQuad(F450).propagate(
         np.full(4, F450.hover_force), np.zeros((16, 12)), dt=1e-3, steps=10**9),
     "nonlinear one run": lambda: qr.NonlinearQuad(F450).propagate(np.full(4, F450.hover_force), dt=1e-3,

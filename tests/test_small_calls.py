@@ -3,7 +3,6 @@ results bit for bit, and leaves everything else (errors included) to the general
 
 import numpy as np
 import pytest
-
 import quadrs as qr
 
 

@@ -243,6 +243,7 @@ class StateSpace:
                 raise ValueError(f"method: a discrete system steps exactly; got method={method!r}")
             if dt is not None and positive_float("dt", dt) != self._dt:
                 raise ValueError(f"dt: the system is discrete with dt={self._dt}; got dt={dt}")
+            assert self._dt is not None  # a discrete system has its step
             return self._A, self._B, self._dt
         if dt is None:
             raise ValueError("dt: a continuous system needs a step dt to simulate")
@@ -341,7 +342,8 @@ class StateSpace:
         if dt is None and method is None and steps is None and threads is None and self._dt is not None:
             fast = self._fast_step().simulate_one(u, x0, self._dt)
             if fast is not None:
-                return Trajectory(*fast, self._C, self._D)
+                t, x, u_run = fast
+                return Trajectory(t, x, u_run, self._C, self._D)
         phi, gam, h = self._step_matrices(dt, method)
         x0a, ua, T, runs, batch, u_shown = self._prepare(u, x0, steps)
         check_output_size("x", runs, T + 1, self.n_states)

@@ -63,6 +63,9 @@ fn single_impl(n: usize, m: usize, prob: &Problem, out: &mut [f64], all: bool) {
     if all {
         out[..n].copy_from_slice(prob.start(0));
         for k in 0..prob.steps {
+            if prob.stop_at(k) {
+                return;
+            }
             let (done, rest) = out.split_at_mut((k + 1) * n);
             step1(n, m, phi, gam, &done[k * n..], prob.input(0, k), acc, rest);
         }
@@ -70,6 +73,9 @@ fn single_impl(n: usize, m: usize, prob: &Problem, out: &mut [f64], all: bool) {
         let mut a = prob.start(0).to_vec();
         let mut b = vec![0.0; n];
         for k in 0..prob.steps {
+            if prob.stop_at(k) {
+                return;
+            }
             step1(n, m, phi, gam, &a, prob.input(0, k), acc, &mut b);
             std::mem::swap(&mut a, &mut b);
         }
@@ -152,6 +158,9 @@ fn block_impl(
         record(out, 0, &x);
     }
     for k in 0..steps {
+        if prob.stop_at(k) {
+            return;
+        }
         if has_u {
             for l in 0..count {
                 if let Some(uk) = prob.input(first + l, k) {

@@ -17,6 +17,7 @@
 
 use crate::alloc::alloc_f64;
 use crate::error::{Error, Result};
+use crate::kernel::cancel::Cancel;
 use crate::threads;
 use crate::validate::{all_finite, checked_len};
 use nalgebra::DMatrix;
@@ -112,9 +113,28 @@ pub struct Problem<'a> {
     pub runs: usize,
     /// Number of steps T.
     pub steps: usize,
+    /// Polled every [`CANCEL_EVERY`] steps of every run; the call then ends with
+    /// [`Error::Interrupted`].
+    pub cancel: Option<&'a Cancel>,
 }
 
+/// Steps between two polls of a problem's cancellation token.
+pub const CANCEL_EVERY: usize = 4096;
+
 impl Problem<'_> {
+    /// True when step `k` polls the token and finds it cancelled.
+    #[inline(always)]
+    pub fn stop_at(&self, k: usize) -> bool {
+        k.is_multiple_of(CANCEL_EVERY) && self.cancel.is_some_and(|c| c.is_cancelled())
+    }
+
+    fn interrupted(&self) -> Result<()> {
+        match self.cancel {
+            Some(c) => c.check(),
+            None => Ok(()),
+        }
+    }
+
     /// Check sizes and finiteness of everything.
     pub fn validate(&self) -> Result<()> {
         self.check(true)
@@ -205,9 +225,11 @@ pub fn simulate(prob: &Problem, threads: Option<usize>) -> Result<Vec<f64>> {
                 || crate::alloc::populate(addr, bytes),
             )
         })?;
+        prob.interrupted()?;
         return Ok(out);
     }
     run_all(prob, threads, &mut out, per_run, true)?;
+    prob.interrupted()?;
     Ok(out)
 }
 
@@ -217,6 +239,7 @@ pub fn propagate(prob: &Problem, threads: Option<usize>) -> Result<Vec<f64>> {
     let n = prob.sys.n;
     let mut out = alloc_f64("x", &[prob.runs, n])?;
     run_all(prob, threads, &mut out, n, false)?;
+    prob.interrupted()?;
     Ok(out)
 }
 

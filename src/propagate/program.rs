@@ -288,6 +288,9 @@ fn chunk<const W: usize, const N: usize, const M: usize>(
         record(out, 0, x);
     }
     for k in 0..steps {
+        if prob.stop_at(k) {
+            break;
+        }
         let u = match prob.u {
             InputSeries::None => Step::None,
             InputSeries::Constant(u) => Step::Uniform(u),

@@ -66,6 +66,7 @@ fn batch_equals_singles_bitwise() {
             u: drive,
             runs,
             steps,
+            cancel: None,
         };
         let all = simulate(&prob, Some(2)).unwrap();
         let fin = propagate(&prob, Some(1)).unwrap();
@@ -93,6 +94,7 @@ fn batch_equals_singles_bitwise() {
                 },
                 runs: 1,
                 steps,
+                cancel: None,
             };
             assert_eq!(simulate(&one, None).unwrap(), want);
             assert_eq!(propagate(&one, None).unwrap(), &want[steps * n..]);
@@ -115,6 +117,7 @@ fn long_single_run_with_page_prefault_is_exact() {
             u: InputSeries::Shared(&u),
             runs: 1,
             steps,
+            cancel: None,
         };
         assert_eq!(
             simulate(&prob, Some(threads)).unwrap(),
@@ -134,6 +137,7 @@ fn validation_names_arguments() {
         u: InputSeries::None,
         runs: 1,
         steps: 3,
+        cancel: None,
     };
     assert!(simulate(&bad, None)
         .unwrap_err()
@@ -146,6 +150,7 @@ fn validation_names_arguments() {
         u: InputSeries::Constant(&u),
         runs: 1,
         steps: 3,
+        cancel: None,
     };
     assert!(propagate(&bad, None)
         .unwrap_err()
@@ -157,6 +162,7 @@ fn validation_names_arguments() {
         u: InputSeries::None,
         runs: usize::MAX / 2,
         steps: 10,
+        cancel: None,
     };
     assert!(matches!(simulate(&huge, None), Err(Error::Memory { .. })));
 }
@@ -235,6 +241,7 @@ fn batch_kernels_equal_the_dense_kernel_bitwise() {
                         u: drive,
                         runs,
                         steps,
+                        cancel: None,
                     };
                     let what = format!("n={n} m={m} scale={scale} {drive:?}");
                     for all in [false, true] {
@@ -284,6 +291,7 @@ fn paper_models_equal_the_dense_kernel_bitwise() {
             },
             runs,
             steps,
+            cancel: None,
         };
         assert_eq!(
             bits(&propagate(&prob, Some(2)).unwrap()),
@@ -310,6 +318,7 @@ fn non_finite_per_run_input_is_named() {
         u: InputSeries::PerRun(&u),
         runs,
         steps,
+        cancel: None,
     };
     let want = format!(
         "u: must be finite; element {} is inf",

@@ -1,9 +1,11 @@
 //! Bindings of the linear models, discretization and propagation.
 
 use super::convert::{matrix, shape, shaped, slice, to_numpy, Pair, PyParams};
+use super::interrupt::detach_interruptible;
 use crate::discretize::{discretize, Method};
 use crate::error::Error;
 use crate::integrate::rk4_step_matrices;
+use crate::kernel::cancel::Cancel;
 use crate::model::{model_3dof, model_6dof, Inputs, StateSpace};
 use crate::propagate::{self, Discrete, InitialStates, InputSeries, Problem};
 use crate::threads;
@@ -154,14 +156,17 @@ fn propagate_linear<'py>(
         }
     };
     let n = sys.n();
+    let cancel = Cancel::new();
     let prob = Problem {
         sys: &sys,
         x0: start,
         u: drive,
         runs,
         steps,
+        cancel: Some(&cancel),
     };
-    let out = py.detach(|| {
+    let size = runs as u128 * steps as u128;
+    let out = detach_interruptible(py, size, &cancel, || {
         if full {
             propagate::simulate(&prob, threads)
         } else {

@@ -77,6 +77,7 @@ impl PyLinearStep {
             u: InputSeries::Shared(&us),
             runs: 1,
             steps,
+            cancel: None,
         };
         let x = if all {
             propagate::simulate(&prob, Some(1)).ok()?

@@ -399,6 +399,50 @@ def small(quick):
         ROWS.append((name, tq / calls, tb / calls, base, 1))
 
 
+def stepper(quick):
+    """Issue 12 item 3: one step of qr.Stepper per call, against NumPy doing the same step (best
+    of 7 alternated repeats)."""
+    p = qr.QuadParams.preset("f450")
+    d = qr.model_6dof(p).discretize(1e-2)
+    A, B = d.A, d.B
+    x1, u1 = np.zeros(12), np.full(4, 1e-3)
+    one = qr.Stepper(d, np.zeros(12))
+    calls = 2000 if quick else 20000
+
+    def per_call(fn, n):
+        def run():
+            for _ in range(n):
+                fn()
+        return run
+
+    step1 = one.step
+    tq, tb = paired(per_call(lambda: step1(u1), calls), per_call(lambda: A @ x1 + B @ u1, calls), 7)
+    print(f"{'Stepper.step, N=1, linear 6DOF':<46} {tq / calls * 1e6:>10.2f} us {tb / calls * 1e6:>11.2f} us  "
+          f"{'NumPy A @ x + B @ u':<26} {tb / tq:>6.1f}x", flush=True)
+    ROWS.append(("Stepper.step, N=1, linear 6DOF", tq / calls, tb / calls, "NumPy A @ x + B @ u", 1))
+    n = 1000 if quick else 10_000
+    h = 2e-3
+    X = np.random.default_rng(3).normal(scale=0.1, size=(n, 12))
+    F = np.full((n, 4), p.hover_force)
+    fleet = qr.Stepper(qr.NonlinearQuad(p), X, dt=h)
+
+    def np_rk4():
+        f = lambda x: ref.nl_derivative(p, x, F)
+        k1 = f(X)
+        k2 = f(X + h / 2 * k1)
+        k3 = f(X + h / 2 * k2)
+        k4 = f(X + h * k3)
+        return X + h / 6 * (k1 + 2 * k2 + 2 * k3 + k4)
+
+    reps = 5 if quick else 20
+    tq, tb = paired(per_call(lambda: fleet.step(F), reps), per_call(np_rk4, 2), 5)
+    tq, tb = tq / reps, tb / 2
+    name = f"Stepper.step, N={n:.0e}, nonlinear RK4"
+    print(f"{name:<46} {tq * 1e3:>10.3f} ms {tb * 1e3:>11.3f} ms  {'vectorized NumPy RK4 step':<26} {tb / tq:>6.1f}x",
+          flush=True)
+    ROWS.append((name, tq, tb, "vectorized NumPy RK4 step", n))
+
+
 def w1(quick):
     """Issue 12 item 5: one discrete 6DOF ZOH run, all states, against scipy.signal.dlsim on the
     same run (dlsim timed on a tenth of the steps and scaled; alternated, best of 3)."""
@@ -416,7 +460,8 @@ def w1(quick):
 def main():
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     ap.add_argument("--quick", action="store_true", help="smaller sizes")
-    ap.add_argument("--only", choices=["core", "nonlinear", "closedloop", "montecarlo", "batches", "small", "w1"],
+    ap.add_argument("--only", choices=["core", "nonlinear", "closedloop", "montecarlo", "batches", "small", "stepper",
+                                       "w1"],
                     nargs="*",
                     help="run only these groups")
     ap.add_argument("--json", metavar="FILE", help="also write the rows as JSON")
@@ -427,6 +472,7 @@ def main():
     print(f"quadrs {qr.__version__}, default threads {qr.get_num_threads()}")
     print(f"{'workload':<46} {'quadrs':>13} {'baseline':>14}  {'(baseline)':<22} {'speed-up':>9}  {'quadrs rate':>18}")
     groups = {"core": core, "nonlinear": nonlinear, "closedloop": closedloop, "montecarlo": montecarlo,
+              "stepper": stepper,
               "batches": batches, "small": small, "w1": w1}
     for name in args.only or groups:
         groups[name](args.quick)

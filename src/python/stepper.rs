@@ -131,39 +131,64 @@ impl PyStepper {
                     .cast_into::<PyArrayDyn<f64>>()?
             }
         };
-        // Copied first: ``u`` may be (a view of) the states themselves.
-        let (us, shape): (Vec<f64>, Vec<usize>) = {
-            let ro = arr
-                .try_readonly()
-                .map_err(|_| Error::value("u", "is being written elsewhere"))?;
-            (ro.as_array().iter().copied().collect(), ro.shape().to_vec())
+        // Copied first: ``u`` may be (a view of) the states themselves. A few values go to the
+        // stack, more to the heap.
+        let mut small = [0.0f64; 16];
+        let mut large = Vec::new();
+        let mut dims = [0usize; 2];
+        let nd = arr.ndim();
+        for (d, v) in dims.iter_mut().zip(arr.shape()) {
+            *d = *v;
+        }
+        // SAFETY: the values are read (copied) right here with the GIL held, so no Python code
+        // can change them meanwhile; `arr` is C-contiguous (checked above).
+        let src =
+            unsafe { arr.as_slice() }.map_err(|_| Error::value("u", "must be C-contiguous"))?;
+        let us: &[f64] = if src.len() <= small.len() {
+            small[..src.len()].copy_from_slice(src);
+            &small[..src.len()]
+        } else {
+            large.extend_from_slice(src);
+            &large
         };
         let (runs, m) = (self.inner.runs(), self.inner.n_inputs());
-        let per_run = match shape.as_slice() {
-            [k] if *k == m => false,
-            [r, k] if *r == runs && *k == m => true,
+        let per_run = match (nd, dims) {
+            (1, [k, _]) if k == m => false,
+            (2, [r, k]) if r == runs && k == m => true,
             _ => {
                 return Err(Error::value(
                     "u",
-                    format!("must be ({m},) or ({runs}, {m}), got {shape:?}"),
+                    format!("must be ({m},) or ({runs}, {m}), got {:?}", arr.shape()),
                 )
                 .into())
             }
         };
         let x = self.x.bind(py).clone();
-        {
-            let mut xw = x.try_readwrite().map_err(|_| {
-                Error::value("x", "the state array must stay writeable and not borrowed")
-            })?;
+        // SAFETY: reading the flags of a live array object.
+        let writeable =
+            unsafe { (*x.as_array_ptr()).flags } & numpy::npyffi::NPY_ARRAY_WRITEABLE != 0;
+        if !writeable || !x.is_c_contiguous() {
+            return Err(
+                Error::value("x", "the state array must stay writeable and C-contiguous").into(),
+            );
+        }
+        let (inner, threads) = (&mut self.inner, self.threads);
+        if inner.runs() >= crate::stepper::PARALLEL_FROM {
+            // The GIL is released: borrow the states through rust-numpy's checks.
+            let mut xw = x
+                .try_readwrite()
+                .map_err(|_| Error::value("x", "the state array is borrowed elsewhere"))?;
             let xs = xw
                 .as_slice_mut()
                 .map_err(|_| Error::value("x", "the state array must stay C-contiguous"))?;
-            let (inner, threads) = (&mut self.inner, self.threads);
-            if inner.runs() >= crate::stepper::PARALLEL_FROM {
-                py.detach(|| inner.step(xs, &us, per_run, threads))?;
-            } else {
-                inner.step(xs, &us, per_run, threads)?;
-            }
+            py.detach(|| inner.step(xs, us, per_run, threads))?;
+        } else {
+            // SAFETY: the GIL is held for the whole step, so no Python code runs meanwhile and
+            // nothing else can touch the stepper's own array; it is writeable and C-contiguous
+            // (checked above), and `us` is a copy, so it cannot overlap.
+            let xs = unsafe { x.as_slice_mut() }
+                .map_err(|_| Error::value("x", "the state array must stay C-contiguous"))?;
+            inner.step(xs, us, per_run, threads)?;
         }
         Ok(match &self.ret {
             Some(r) => r.clone_ref(py),

@@ -34,37 +34,55 @@ pub fn simd_level() -> Simd {
 ///
 /// `run` must be `#[inline(always)]` (and so must everything it calls on the hot path): it is
 /// then compiled into each `#[target_feature]` wrapper below with that wrapper's instructions.
-/// (A closure would not do: it is compiled apart, without the wrapper's features.)
+/// (A closure would not do: it is compiled apart, without the wrapper's features.) `WIDE` is the
+/// width in doubles of the level it is compiled for (8 for AVX-512, 4 for AVX2, 2 for SSE2), for
+/// work whose layout follows the register width.
 pub trait Kernel {
     /// What the work returns.
     type Output;
     /// Do the work.
-    fn run(self) -> Self::Output;
+    fn run<const WIDE: usize>(self) -> Self::Output;
 }
 
 #[cfg(target_arch = "x86_64")]
 #[target_feature(enable = "avx512f")]
 fn run_avx512<K: Kernel>(k: K) -> K::Output {
-    k.run()
+    k.run::<8>()
 }
 
 #[cfg(target_arch = "x86_64")]
 #[target_feature(enable = "avx2")]
 fn run_avx2<K: Kernel>(k: K) -> K::Output {
-    k.run()
+    k.run::<4>()
 }
 
 /// Run `k` compiled for the vector level of [`simd_level`] (the one run-time dispatch of the
 /// crate). Every level gives the same bits.
 #[inline]
 pub fn dispatch<K: Kernel>(k: K) -> K::Output {
+    dispatch_up_to(k, Simd::Avx512)
+}
+
+/// [`dispatch`], at most at level `widest` (for work that wider registers do not help: a chain
+/// of dependent steps pays more in lane shuffles than it gains).
+#[inline]
+pub fn dispatch_up_to<K: Kernel>(k: K, widest: Simd) -> K::Output {
     #[cfg(target_arch = "x86_64")]
-    match simd_level() {
-        // SAFETY: simd_level() checked that the CPU has AVX-512F.
-        Simd::Avx512 => return unsafe { run_avx512(k) },
-        // SAFETY: simd_level() checked that the CPU has AVX2.
-        Simd::Avx2 => return unsafe { run_avx2(k) },
-        Simd::Base => {}
+    {
+        let level = match (simd_level(), widest) {
+            (Simd::Avx512, w) => w,
+            (Simd::Avx2, Simd::Base) => Simd::Base,
+            (l, _) => l,
+        };
+        match level {
+            // SAFETY: simd_level() checked that the CPU has AVX-512F.
+            Simd::Avx512 => return unsafe { run_avx512(k) },
+            // SAFETY: simd_level() checked that the CPU has AVX2 (AVX-512 CPUs have it too).
+            Simd::Avx2 => return unsafe { run_avx2(k) },
+            Simd::Base => {}
+        }
     }
-    k.run()
+    #[cfg(not(target_arch = "x86_64"))]
+    let _ = widest;
+    k.run::<2>()
 }

@@ -51,7 +51,7 @@ impl<P: Plant<LANES>, D: Drive<LANES>, X: Disturb<LANES>, O: Observer<LANES>> cr
 {
     type Output = Outcome<LANES>;
     #[inline(always)]
-    fn run(self) -> Outcome<LANES> {
+    fn run<const WIDE: usize>(self) -> Outcome<LANES> {
         fly(
             self.flight,
             &self.plant,

@@ -208,39 +208,50 @@ fn block_dispatch(prob: &Problem, first: usize, count: usize, out: &mut [f64], a
     specialize!(block_impl, prob.sys.n, prob.sys.m, prob, first, count, out, all)
 }
 
-/// Generate a function that runs `$inner` compiled for wider vector units when the CPU has them.
-/// The arithmetic is the same (no FMA), so every version gives the same bits.
-/// `$widest` caps the level: the one-run kernel is a chain of dependent steps, and there
-/// AVX-512's wider registers cost more in lane shuffles than they save (measured: W1 27 ms with
-/// AVX2, 40 ms with AVX-512).
-macro_rules! multiversion {
-    ($name:ident, $inner:ident, $widest:expr, ($($arg:ident: $ty:ty),*)) => {
-        pub(super) fn $name($($arg: $ty),*) {
-            #[cfg(target_arch = "x86_64")]
-            {
-                #[target_feature(enable = "avx512f")]
-                unsafe fn avx512($($arg: $ty),*) { $inner($($arg),*) }
-                #[target_feature(enable = "avx2")]
-                unsafe fn avx2($($arg: $ty),*) { $inner($($arg),*) }
-                let level = crate::simd::simd_level();
-                let level = if level == crate::simd::Simd::Avx512 { $widest } else { level };
-                match level {
-                    // SAFETY: simd_level() checked that the CPU supports AVX-512F.
-                    crate::simd::Simd::Avx512 => return unsafe { avx512($($arg),*) },
-                    // SAFETY: simd_level() checked that the CPU supports AVX2.
-                    crate::simd::Simd::Avx2 => return unsafe { avx2($($arg),*) },
-                    crate::simd::Simd::Base => {}
-                }
-            }
-            $inner($($arg),*)
-        }
-    };
+struct Single<'a, 'p> {
+    prob: &'a Problem<'p>,
+    out: &'a mut [f64],
+    all: bool,
 }
 
-multiversion!(single, single_dispatch, crate::simd::Simd::Avx2, (prob: &Problem, out: &mut [f64], all: bool));
-multiversion!(
-    block,
-    block_dispatch,
-    crate::simd::Simd::Avx512,
-    (prob: &Problem, first: usize, count: usize, out: &mut [f64], all: bool)
-);
+impl crate::simd::Kernel for Single<'_, '_> {
+    type Output = ();
+    #[inline(always)]
+    fn run<const WIDE: usize>(self) {
+        single_dispatch(self.prob, self.out, self.all)
+    }
+}
+
+struct Block<'a, 'p> {
+    prob: &'a Problem<'p>,
+    first: usize,
+    count: usize,
+    out: &'a mut [f64],
+    all: bool,
+}
+
+impl crate::simd::Kernel for Block<'_, '_> {
+    type Output = ();
+    #[inline(always)]
+    fn run<const WIDE: usize>(self) {
+        block_dispatch(self.prob, self.first, self.count, self.out, self.all)
+    }
+}
+
+/// One run, compiled for the CPU's vector level, at most AVX2: the one-run kernel is a chain of
+/// dependent steps, and there AVX-512's wider registers cost more in lane shuffles than they
+/// save (measured: W1 27 ms with AVX2, 40 ms with AVX-512). The arithmetic is the same (no FMA).
+pub(super) fn single(prob: &Problem, out: &mut [f64], all: bool) {
+    crate::simd::dispatch_up_to(Single { prob, out, all }, crate::simd::Simd::Avx2)
+}
+
+/// A block of [`LANES`] runs, compiled for the CPU's vector level.
+pub(super) fn block(prob: &Problem, first: usize, count: usize, out: &mut [f64], all: bool) {
+    crate::simd::dispatch(Block {
+        prob,
+        first,
+        count,
+        out,
+        all,
+    })
+}

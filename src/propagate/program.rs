@@ -367,6 +367,31 @@ fn sized<const W: usize>(
     }
 }
 
+struct Run<'a, 'p> {
+    prog: &'a Program,
+    prob: &'a Problem<'p>,
+    first: usize,
+    count: usize,
+    out: &'a mut [f64],
+    all: bool,
+}
+
+impl crate::simd::Kernel for Run<'_, '_> {
+    type Output = Option<bool>;
+    #[inline(always)]
+    fn run<const WIDE: usize>(self) -> Option<bool> {
+        let (prog, prob, first, count, out, all) = (
+            self.prog, self.prob, self.first, self.count, self.out, self.all,
+        );
+        // Four registers of lanes per chunk: 32, 16 or 8 runs ([`width`]).
+        match WIDE {
+            8 => sized::<32>(prog, prob, first, count, out, all),
+            4 => sized::<16>(prog, prob, first, count, out, all),
+            _ => sized::<8>(prog, prob, first, count, out, all),
+        }
+    }
+}
+
 /// [`chunk`] with W = [`width`], compiled for the current vector level (the arithmetic is the
 /// same at every level: no FMA).
 pub(super) fn run(
@@ -377,39 +402,12 @@ pub(super) fn run(
     out: &mut [f64],
     all: bool,
 ) -> Option<bool> {
-    #[cfg(target_arch = "x86_64")]
-    {
-        #[target_feature(enable = "avx512f")]
-        unsafe fn avx512(
-            prog: &Program,
-            prob: &Problem,
-            first: usize,
-            count: usize,
-            out: &mut [f64],
-            all: bool,
-        ) -> Option<bool> {
-            sized::<32>(prog, prob, first, count, out, all)
-        }
-        #[target_feature(enable = "avx2")]
-        unsafe fn avx2(
-            prog: &Program,
-            prob: &Problem,
-            first: usize,
-            count: usize,
-            out: &mut [f64],
-            all: bool,
-        ) -> Option<bool> {
-            sized::<16>(prog, prob, first, count, out, all)
-        }
-        match crate::simd::simd_level() {
-            // SAFETY: simd_level() checked that the CPU supports AVX-512F.
-            crate::simd::Simd::Avx512 => {
-                return unsafe { avx512(prog, prob, first, count, out, all) }
-            }
-            // SAFETY: simd_level() checked that the CPU supports AVX2.
-            crate::simd::Simd::Avx2 => return unsafe { avx2(prog, prob, first, count, out, all) },
-            crate::simd::Simd::Base => {}
-        }
-    }
-    sized::<8>(prog, prob, first, count, out, all)
+    crate::simd::dispatch(Run {
+        prog,
+        prob,
+        first,
+        count,
+        out,
+        all,
+    })
 }

@@ -127,7 +127,18 @@ pub(super) fn dare_newton(
             last = dn;
         }
     }
-    let Some((mut res, denom, mut acl)) = dare_res(a, f, q, &s) else {
+    descend(s, |x| dare_res(a, f, q, x), stein_smith)
+}
+
+/// Newton steps on a DARE taken while they lower the relative residual (at most six, and none
+/// once it is at rounding level): `residual(S)` gives (Res, its scale, A_c) and
+/// `correction(A_c, Res)` the step Δ. Shared by the standard and the general solvers.
+pub(super) fn descend(
+    mut s: DMatrix<f64>,
+    residual: impl Fn(&DMatrix<f64>) -> Option<(DMatrix<f64>, f64, DMatrix<f64>)>,
+    correction: impl Fn(&DMatrix<f64>, &DMatrix<f64>) -> Option<DMatrix<f64>>,
+) -> DMatrix<f64> {
+    let Some((mut res, denom, mut acl)) = residual(&s) else {
         return s;
     };
     let mut r = rel(res.norm(), denom);
@@ -135,12 +146,12 @@ pub(super) fn dare_newton(
         if r <= 4.0 * EPS {
             break;
         }
-        let Some(delta) = stein_smith(&acl, &res) else {
+        let Some(delta) = correction(&acl, &res) else {
             break;
         };
         let mut s_new = &s + delta;
         symmetrize(&mut s_new);
-        let Some((res_new, denom_new, acl_new)) = dare_res(a, f, q, &s_new) else {
+        let Some((res_new, denom_new, acl_new)) = residual(&s_new) else {
             break;
         };
         let r_new = rel(res_new.norm(), denom_new);

@@ -20,7 +20,7 @@ use nalgebra::DMatrix;
 
 use super::care::{care_newton, care_sign};
 use super::checks::{all_finite, check_args_with, check_finite, check_magnitude, is_psd, shape};
-use super::dare::stein_smith;
+use super::dare::{descend, stein_smith};
 use super::linalg::{rel, symmetrize};
 use super::scaling::balance;
 use super::sign::{sign_graph, Names, Subspace};
@@ -407,40 +407,20 @@ fn dare_refine(
     a: &DMatrix<f64>,
     f: &DMatrix<f64>,
     q: &DMatrix<f64>,
-    mut s: DMatrix<f64>,
+    s: DMatrix<f64>,
     stabilizing: bool,
 ) -> DMatrix<f64> {
-    let Some((mut res, denom, mut acl)) = dare_res_lu(a, f, q, &s) else {
-        return s;
-    };
-    let mut r = rel(res.norm(), denom);
-    for _ in 0..6 {
-        if r <= 4.0 * EPS {
-            break;
-        }
-        let delta = if stabilizing {
-            stein_smith(&acl, &res)
-        } else {
-            acl.clone()
-                .try_inverse()
-                .and_then(|m| stein_smith(&m, &(-(m.transpose() * &res * &m))))
-        };
-        let Some(delta) = delta else {
-            break;
-        };
-        let mut s_new = &s + delta;
-        symmetrize(&mut s_new);
-        let Some((res_new, denom_new, acl_new)) = dare_res_lu(a, f, q, &s_new) else {
-            break;
-        };
-        let r_new = rel(res_new.norm(), denom_new);
-        if r_new.is_nan() || r_new >= r {
-            break;
-        }
-        s = s_new;
-        res = res_new;
-        acl = acl_new;
-        r = r_new;
-    }
-    s
+    descend(
+        s,
+        |x| dare_res_lu(a, f, q, x),
+        |acl, res| {
+            if stabilizing {
+                stein_smith(acl, res)
+            } else {
+                acl.clone()
+                    .try_inverse()
+                    .and_then(|m| stein_smith(&m, &(-(m.transpose() * res * &m))))
+            }
+        },
+    )
 }

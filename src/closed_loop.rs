@@ -19,6 +19,7 @@ use crate::error::{Error, Result};
 use crate::kernel::cancel::Cancel;
 use crate::kernel::fleet::block_lanes;
 use crate::kernel::fly::{Calm, Command, Flight, Nothing, Observer};
+use crate::kernel::motors::Instant;
 use crate::kernel::plant::State;
 use crate::kernel::{fly_block, LANES};
 use crate::threads;
@@ -250,7 +251,15 @@ pub fn closed_loop(
                         s: sb,
                     };
                     fly_block(
-                        prob.model, &flight, &pl, x0, lanes, &mut drive, &mut Calm, &mut rec,
+                        prob.model,
+                        &flight,
+                        &pl,
+                        x0,
+                        lanes,
+                        &mut drive,
+                        &mut Calm,
+                        &mut rec,
+                        &mut Instant,
                     )
                 } else {
                     let o = fly_block(
@@ -262,6 +271,7 @@ pub fn closed_loop(
                         &mut drive,
                         &mut Calm,
                         &mut Nothing,
+                        &mut Instant,
                     );
                     for i in 0..lanes {
                         for j in 0..12 {

@@ -20,6 +20,7 @@ pub mod alloc;
 pub mod arrays;
 pub mod closed_loop;
 pub mod discretize;
+pub mod effects;
 pub mod error;
 pub mod integrate;
 pub mod kernel;
@@ -33,6 +34,7 @@ pub mod simd;
 pub mod stepper;
 pub mod threads;
 pub mod validate;
+pub mod wind;
 
 #[cfg(feature = "python")]
 mod python;

@@ -38,6 +38,7 @@ use crate::kernel::cancel::Cancel;
 use crate::kernel::fleet::PlantKind;
 use crate::kernel::fly::{Calm, Flight, Observer};
 use crate::kernel::lanes::gather;
+use crate::kernel::motors::Instant;
 use crate::kernel::open_loop::{FromArrays, InputLayout};
 use crate::kernel::plant::{rigid_derivative, RigidBody, State};
 use crate::kernel::step::rk4;
@@ -333,6 +334,7 @@ fn run_batch(
                 &mut drive,
                 &mut Calm,
                 &mut rows,
+                &mut Instant,
             )
         } else {
             let o = fly_block(
@@ -344,6 +346,7 @@ fn run_batch(
                 &mut drive,
                 &mut Calm,
                 &mut crate::kernel::fly::Nothing,
+                &mut Instant,
             );
             Rows { out, row }.state(0, &o.x, &[true; LANES]);
             o

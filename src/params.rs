@@ -1,5 +1,6 @@
 //! Physical parameters of a quadcopter, the presets (README, "Presets"), validation and the mixer.
 
+use crate::effects::Effects;
 use crate::error::{Error, Result};
 use crate::validate::positive;
 use nalgebra::Matrix4;
@@ -52,6 +53,8 @@ pub struct QuadParams {
     pub max_rotor_force: Option<f64>,
     /// Rotor layout.
     pub layout: Layout,
+    /// Motor lag, drag, angular damping (all zero by default: off).
+    pub effects: Effects,
 }
 
 /// Names of the built-in presets.
@@ -76,6 +79,7 @@ impl QuadParams {
             g,
             max_rotor_force,
             layout,
+            effects: Effects::NONE,
         };
         p.validate()?;
         p.check_rigid_body()?;
@@ -93,6 +97,7 @@ impl QuadParams {
                 g: 9.81,
                 max_rotor_force: None,
                 layout: Layout::Plus,
+                effects: Effects::NONE,
             }),
             "crazyflie" => Ok(QuadParams {
                 mass: 0.027,
@@ -102,6 +107,7 @@ impl QuadParams {
                 g: 9.81,
                 max_rotor_force: Some(0.1125),
                 layout: Layout::Plus,
+                effects: Effects::NONE,
             }),
             _ => Err(Error::value(
                 "preset",
@@ -134,6 +140,7 @@ impl QuadParams {
         derived(names[0], "arm / Ix", self.arm / ix)?;
         derived(names[1], "arm / Iy", self.arm / iy)?;
         derived(names[2], "yaw_coeff / Iz", self.yaw_coeff / iz)?;
+        self.effects.validate()?;
         if let Some(f) = self.max_rotor_force {
             positive("max_rotor_force", f)?;
             if 4.0 * f < self.mass * self.g {

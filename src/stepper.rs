@@ -14,6 +14,7 @@ use crate::kernel::cancel::Cancel;
 use crate::kernel::fleet::PlantKind;
 use crate::kernel::fly::{Calm, Flight, Nothing};
 use crate::kernel::lanes::gather;
+use crate::kernel::motors::Instant;
 use crate::kernel::open_loop::{FromArrays, InputKind, InputLayout};
 use crate::kernel::plant::State;
 use crate::kernel::status::RunStatus;
@@ -217,6 +218,7 @@ impl Stepper {
                         &mut drive,
                         &mut Calm,
                         &mut Nothing,
+                        &mut Instant,
                     );
                     for i in 0..lanes {
                         if status[first + i] != RunStatus::Ok {

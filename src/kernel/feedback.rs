@@ -20,15 +20,25 @@ pub struct Controller {
     pub thrust0: f64,
     /// Control period in plant steps (≥ 1).
     pub every: usize,
+    /// The gain on the produced rotor forces (columns 12..16 of a 4 × 16 gain), if any: the
+    /// controller then feeds back `F − F_hover,nom` of lagged motors.
+    pub k_motors: Option<[[f64; 4]; 4]>,
+    /// The nominal hover force of one rotor, m g / 4 (the produced forces' setpoint).
+    pub force0: f64,
 }
 
 impl Controller {
-    /// From a 4 × 12 gain (`u = −K (x − x_ref)`), the nominal vehicle and the control period.
+    /// From a 4 × 12 gain (`u = −K (x − x_ref)`) or a 4 × 16 gain that also feeds back the
+    /// produced rotor forces (lagged motors), the nominal vehicle and the control period.
     pub fn new(k: &DMatrix<f64>, nominal: &QuadParams, every: usize) -> Result<Self> {
-        if k.nrows() != 4 || k.ncols() != 12 {
+        if k.nrows() != 4 || !(k.ncols() == 12 || k.ncols() == 16) {
             return Err(Error::value(
                 "K",
-                format!("must be 4 x 12, got {} x {}", k.nrows(), k.ncols()),
+                format!(
+                    "must be 4 x 12 (or 4 x 16 with motor states), got {} x {}",
+                    k.nrows(),
+                    k.ncols()
+                ),
             ));
         }
         all_finite("K", k.as_slice())?;
@@ -42,6 +52,9 @@ impl Controller {
             minv: std::array::from_fn(|i| std::array::from_fn(|j| mi[(i, j)])),
             thrust0: nominal.mass * nominal.g,
             every,
+            k_motors: (k.ncols() == 16)
+                .then(|| std::array::from_fn(|i| std::array::from_fn(|j| k[(i, 12 + j)]))),
+            force0: nominal.hover_force(),
         })
     }
 }
@@ -104,25 +117,16 @@ impl<'a, const W: usize> Feedback<'a, W> {
     }
 }
 
-#[inline(always)]
-fn splat12<const W: usize>(r: &[f64]) -> State<W> {
-    let mut out = [Lanes::splat(0.0); 12];
-    for j in 0..12 {
-        out[j] = Lanes::splat(r[j]);
-    }
-    out
-}
-
-impl<const W: usize> Drive<W> for Feedback<'_, W> {
-    const COUNT_FAILED_STEPS: bool = true;
-
+impl<const W: usize> Feedback<'_, W> {
+    /// Recompute the command at a control instant (every `every` steps; held between).
     #[inline(always)]
-    fn command(
+    fn update(
         &mut self,
         k: usize,
         x: &State<W>,
+        produced: Option<&[Lanes<W>; 4]>,
         pl: &VehicleLanes<W>,
-    ) -> ([Lanes<W>; 4], [bool; W]) {
+    ) {
         let ctrl = self.ctrl;
         let cmd = &mut self.cmd;
         if k.is_multiple_of(ctrl.every) {
@@ -146,6 +150,11 @@ impl<const W: usize> Drive<W> for Feedback<'_, W> {
                 for j in 0..12 {
                     s = s + Lanes::splat(row[j]) * e[j];
                 }
+                if let (Some(km), Some(f)) = (&ctrl.k_motors, produced) {
+                    for j in 0..4 {
+                        s = s + Lanes::splat(km[a][j]) * (f[j] - Lanes::splat(ctrl.force0));
+                    }
+                }
                 u[a] = Lanes::splat(ff[a]) - s;
             }
             let shifted = [u[0] + Lanes::splat(ctrl.thrust0), u[1], u[2], u[3]];
@@ -164,7 +173,42 @@ impl<const W: usize> Drive<W> for Feedback<'_, W> {
                 self.any_sat[i] = cmd.sat[0][i] || cmd.sat[1][i] || cmd.sat[2][i] || cmd.sat[3][i];
             }
         }
+    }
+}
+
+#[inline(always)]
+fn splat12<const W: usize>(r: &[f64]) -> State<W> {
+    let mut out = [Lanes::splat(0.0); 12];
+    for j in 0..12 {
+        out[j] = Lanes::splat(r[j]);
+    }
+    out
+}
+
+impl<const W: usize> Drive<W> for Feedback<'_, W> {
+    const COUNT_FAILED_STEPS: bool = true;
+
+    #[inline(always)]
+    fn command(
+        &mut self,
+        k: usize,
+        x: &State<W>,
+        pl: &VehicleLanes<W>,
+    ) -> ([Lanes<W>; 4], [bool; W]) {
+        self.update(k, x, None, pl);
         (mix_lanes(pl, &self.cmd.f), self.any_sat)
+    }
+
+    #[inline(always)]
+    fn rotors(
+        &mut self,
+        k: usize,
+        x: &State<W>,
+        produced: &[Lanes<W>; 4],
+        pl: &VehicleLanes<W>,
+    ) -> ([Lanes<W>; 4], [bool; W]) {
+        self.update(k, x, Some(produced), pl);
+        (self.cmd.f, self.any_sat)
     }
 
     fn last(&self, _: &VehicleLanes<W>) -> Command<W> {

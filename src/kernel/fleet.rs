@@ -106,6 +106,7 @@ pub fn fleet_from_table(
                     Some(r[7])
                 },
                 layout,
+                effects: crate::effects::Effects::NONE,
             };
             Vehicle::new(&p).map_err(|e| match e {
                 Error::Value { arg: a, msg } => Error::value(format!("{arg}[{i}].{a}"), msg),

@@ -16,10 +16,11 @@
 use super::cancel::Cancel;
 use super::envelope::Envelope;
 use super::lanes::Lanes;
+use super::motors::Rotors;
 use super::plant::{Plant, State};
 use super::status::RunStatus;
-use super::step::{apply_step, rk4, StepStatus};
-use super::vehicle::VehicleLanes;
+use super::step::{apply_step, rk4, rk4_staged, StepStatus};
+use super::vehicle::{mix_lanes, VehicleLanes};
 
 /// Steps between two polls of the cancellation token inside one block.
 pub const CANCEL_EVERY: usize = 256;
@@ -60,14 +61,31 @@ pub trait Drive<const W: usize> {
     ) -> ([Lanes<W>; 4], [bool; W]);
     /// The last command in full (asked only by observers that record inputs).
     fn last(&self, v: &VehicleLanes<W>) -> Command<W>;
+    /// The rotor forces commanded over step `k` (clipped, as the wrench of [`Drive::command`]
+    /// is made of) and the clipping mask, for lagged motors; `produced` are the rotors' forces
+    /// at the start of the step (state feedback may read them).
+    fn rotors(
+        &mut self,
+        k: usize,
+        x: &State<W>,
+        produced: &[Lanes<W>; 4],
+        v: &VehicleLanes<W>,
+    ) -> ([Lanes<W>; 4], [bool; W]);
 }
 
 /// Disturbances drawn per lane per step.
 pub trait Disturb<const W: usize> {
     /// True when it adds anything (else the loop skips it at compile time).
     const ACTIVE: bool;
+    /// True when it blows a wind (else the plant sees still air).
+    const WIND: bool = false;
     /// World-frame force (N) and body torque (N m) of lane `i` at step `k`.
     fn draw(&mut self, k: usize, i: usize) -> ([f64; 3], [f64; 3]);
+    /// The wind's world velocity per lane over step `k` (asked after the step's draws).
+    #[inline(always)]
+    fn wind(&mut self, _k: usize) -> [Lanes<W>; 3] {
+        [Lanes::splat(0.0); 3]
+    }
 }
 
 /// No disturbance.
@@ -93,6 +111,9 @@ pub trait Observer<const W: usize> {
     /// The command held over step k.
     #[inline(always)]
     fn input(&mut self, _k: usize, _cmd: &Command<W>) {}
+    /// The produced rotor forces at step k (lagged motors only; after [`Observer::state`]).
+    #[inline(always)]
+    fn motors(&mut self, _k: usize, _f: &[Lanes<W>; 4]) {}
 }
 
 /// Records nothing.
@@ -115,6 +136,8 @@ pub struct Outcome<const W: usize> {
     pub sat_steps: [u64; W],
     /// True when the token was cancelled before the last step (the outcome is incomplete).
     pub cancelled: bool,
+    /// Final produced rotor forces (lagged motors; else zero).
+    pub f: [Lanes<W>; 4],
 }
 
 /// The fixed part of a flight: step, number of steps, envelope, token.
@@ -130,10 +153,18 @@ pub struct Flight<'a> {
     pub cancel: &'a Cancel,
 }
 
-/// Fly one block: lanes `0 .. lanes` from `x0` (the others are padding and do not fly).
+/// Fly one block: lanes `0 .. lanes` from `x0` (the others are padding and do not fly), with
+/// the rotors `motors` (instant, or lagged with their produced forces).
 #[allow(clippy::too_many_arguments)]
 #[inline(always)]
-pub fn fly<const W: usize, P: Plant<W>, D: Drive<W>, X: Disturb<W>, O: Observer<W>>(
+pub fn fly<
+    const W: usize,
+    P: Plant<W>,
+    D: Drive<W>,
+    X: Disturb<W>,
+    O: Observer<W>,
+    M: Rotors<W>,
+>(
     flight: &Flight,
     plant: &P,
     v: &VehicleLanes<W>,
@@ -142,6 +173,7 @@ pub fn fly<const W: usize, P: Plant<W>, D: Drive<W>, X: Disturb<W>, O: Observer<
     drive: &mut D,
     disturb: &mut X,
     obs: &mut O,
+    motors: &mut M,
 ) -> Outcome<W> {
     let mut x = x0;
     let mut status = [RunStatus::Ok; W];
@@ -152,6 +184,9 @@ pub fn fly<const W: usize, P: Plant<W>, D: Drive<W>, X: Disturb<W>, O: Observer<
         env.check(&x, 0, &mut active, &mut status);
     }
     obs.state(0, &x, &active);
+    if M::LAG {
+        obs.motors(0, motors.produced());
+    }
     let mut cancelled = false;
     for k in 0..flight.steps {
         if k.is_multiple_of(CANCEL_EVERY) && flight.cancel.is_cancelled() {
@@ -166,6 +201,56 @@ pub fn fly<const W: usize, P: Plant<W>, D: Drive<W>, X: Disturb<W>, O: Observer<
                 obs.input(k, &drive.last(v));
             }
             obs.state(k + 1, &x, &active);
+            if M::LAG {
+                obs.motors(k + 1, motors.produced());
+            }
+            continue;
+        }
+        if M::LAG {
+            // Lagged rotors: the exact produced forces at the stage times, their wrenches,
+            // the disturbance torque added to each, the wind held over the step.
+            let (fc, any_sat) = drive.rotors(k, &x, motors.produced(), v);
+            if O::INPUTS {
+                obs.input(k, &drive.last(v));
+            }
+            let f = motors.stages(&fc);
+            let mut w = [
+                mix_lanes(v, &f[0]),
+                mix_lanes(v, &f[1]),
+                mix_lanes(v, &f[2]),
+            ];
+            let mut acc = [Lanes::splat(0.0); 3];
+            if X::ACTIVE {
+                for i in 0..W {
+                    let (force, torque) = disturb.draw(k, i);
+                    for j in 0..3 {
+                        acc[j].0[i] = force[j] * v.inv_mass.0[i];
+                        for ws in w.iter_mut() {
+                            ws[1 + j].0[i] += torque[j];
+                        }
+                    }
+                }
+            }
+            let wind = if X::WIND {
+                disturb.wind(k)
+            } else {
+                [Lanes::splat(0.0); 3]
+            };
+            let extra = if X::ACTIVE { Some(&acc) } else { None };
+            let (xn, code) =
+                rk4_staged(plant, v, &x, [&w[0], &w[1], &w[2]], extra, &wind, flight.dt);
+            count_saturated::<W, D>(&mut sat_steps, &active, &code, &any_sat);
+            let mut take = [false; W];
+            for i in 0..W {
+                take[i] = active[i] && code[i] == StepStatus::Ok;
+            }
+            motors.take(&f[2], &take);
+            finish_step(&mut x, &xn, &code, &mut active, &mut status, k);
+            if let Some(env) = &flight.envelope {
+                env.check(&x, k + 1, &mut active, &mut status);
+            }
+            obs.state(k + 1, &x, &active);
+            obs.motors(k + 1, motors.produced());
             continue;
         }
         let (wrench, any_sat) = drive.command(k, &x, v);
@@ -186,22 +271,8 @@ pub fn fly<const W: usize, P: Plant<W>, D: Drive<W>, X: Disturb<W>, O: Observer<
         } else {
             rk4(plant, v, &x, &wrench, None, flight.dt)
         };
-        for i in 0..W {
-            let counted = if D::COUNT_FAILED_STEPS {
-                active[i]
-            } else {
-                active[i] & (code[i] == StepStatus::Ok)
-            };
-            sat_steps[i] += (counted & any_sat[i]) as u64;
-        }
-        if apply_step(&mut x, &xn, &code, &active) {
-            for i in 0..W {
-                if active[i] && code[i] != StepStatus::Ok {
-                    active[i] = false;
-                    status[i] = RunStatus::failed(code[i], k);
-                }
-            }
-        }
+        count_saturated::<W, D>(&mut sat_steps, &active, &code, &any_sat);
+        finish_step(&mut x, &xn, &code, &mut active, &mut status, k);
         if let Some(env) = &flight.envelope {
             env.check(&x, k + 1, &mut active, &mut status);
         }
@@ -212,5 +283,44 @@ pub fn fly<const W: usize, P: Plant<W>, D: Drive<W>, X: Disturb<W>, O: Observer<
         status,
         sat_steps,
         cancelled,
+        f: *motors.produced(),
+    }
+}
+
+/// Count the step as saturated in the lanes whose command clipped a rotor (and that flew it).
+#[inline(always)]
+fn count_saturated<const W: usize, D: Drive<W>>(
+    sat_steps: &mut [u64; W],
+    active: &[bool; W],
+    code: &[StepStatus; W],
+    any_sat: &[bool; W],
+) {
+    for i in 0..W {
+        let counted = if D::COUNT_FAILED_STEPS {
+            active[i]
+        } else {
+            active[i] & (code[i] == StepStatus::Ok)
+        };
+        sat_steps[i] += (counted & any_sat[i]) as u64;
+    }
+}
+
+/// Take the step where it succeeded; stop (and record) the active lanes where it failed.
+#[inline(always)]
+fn finish_step<const W: usize>(
+    x: &mut State<W>,
+    xn: &State<W>,
+    code: &[StepStatus; W],
+    active: &mut [bool; W],
+    status: &mut [RunStatus; W],
+    k: usize,
+) {
+    if apply_step(x, xn, code, active) {
+        for i in 0..W {
+            if active[i] && code[i] != StepStatus::Ok {
+                active[i] = false;
+                status[i] = RunStatus::failed(code[i], k);
+            }
+        }
     }
 }

@@ -21,21 +21,24 @@ pub mod feedback;
 pub mod fleet;
 pub mod fly;
 pub mod lanes;
+pub mod motors;
 pub mod open_loop;
 pub mod plant;
 pub mod sincos;
 pub mod status;
 pub mod step;
 pub mod vehicle;
+pub mod weather;
 
 pub use lanes::{Lanes, LANES};
 
 use fleet::PlantKind;
 use fly::{fly, Disturb, Drive, Flight, Observer, Outcome};
-use plant::{Linear6, Plant, RigidBody, State};
+use motors::Rotors;
+use plant::{Plant, State};
 use vehicle::VehicleLanes;
 
-struct Block<'f, 'c, P, D, X, O> {
+struct Block<'f, 'c, P, D, X, O, M> {
     flight: &'f Flight<'c>,
     plant: P,
     v: &'f VehicleLanes<LANES>,
@@ -44,10 +47,11 @@ struct Block<'f, 'c, P, D, X, O> {
     drive: &'f mut D,
     disturb: &'f mut X,
     obs: &'f mut O,
+    motors: &'f mut M,
 }
 
-impl<P: Plant<LANES>, D: Drive<LANES>, X: Disturb<LANES>, O: Observer<LANES>> crate::simd::Kernel
-    for Block<'_, '_, P, D, X, O>
+impl<P: Plant<LANES>, D: Drive<LANES>, X: Disturb<LANES>, O: Observer<LANES>, M: Rotors<LANES>>
+    crate::simd::Kernel for Block<'_, '_, P, D, X, O, M>
 {
     type Output = Outcome<LANES>;
     #[inline(always)]
@@ -61,14 +65,17 @@ impl<P: Plant<LANES>, D: Drive<LANES>, X: Disturb<LANES>, O: Observer<LANES>> cr
             self.drive,
             self.disturb,
             self.obs,
+            self.motors,
         )
     }
 }
 
 /// Fly one block of [`LANES`] runs (`lanes` of them real) with the plant `kind`, compiled for the
-/// CPU's best vector level.
+/// CPU's best vector level. Lagged rotors ([`motors::Lagged`], the vehicle effects on) fly the
+/// plant with its effects ([`plant::RigidAero`], [`plant::LinearAero`]); instant rotors the
+/// ideal one.
 #[allow(clippy::too_many_arguments)]
-pub fn fly_block<D: Drive<LANES>, X: Disturb<LANES>, O: Observer<LANES>>(
+pub fn fly_block<D: Drive<LANES>, X: Disturb<LANES>, O: Observer<LANES>, M: Rotors<LANES>>(
     kind: PlantKind,
     flight: &Flight,
     v: &VehicleLanes<LANES>,
@@ -77,28 +84,26 @@ pub fn fly_block<D: Drive<LANES>, X: Disturb<LANES>, O: Observer<LANES>>(
     drive: &mut D,
     disturb: &mut X,
     obs: &mut O,
+    motors: &mut M,
 ) -> Outcome<LANES> {
     use crate::simd::dispatch;
+    macro_rules! go {
+        ($plant:expr) => {
+            dispatch(Block {
+                flight,
+                plant: $plant,
+                v,
+                x0,
+                lanes,
+                drive,
+                disturb,
+                obs,
+                motors,
+            })
+        };
+    }
     match kind {
-        PlantKind::Nonlinear => dispatch(Block {
-            flight,
-            plant: RigidBody,
-            v,
-            x0,
-            lanes,
-            drive,
-            disturb,
-            obs,
-        }),
-        PlantKind::Linear => dispatch(Block {
-            flight,
-            plant: Linear6,
-            v,
-            x0,
-            lanes,
-            drive,
-            disturb,
-            obs,
-        }),
+        PlantKind::Nonlinear => go!(M::Rigid::default()),
+        PlantKind::Linear => go!(M::Linear::default()),
     }
 }

@@ -126,6 +126,33 @@ impl<const W: usize> Drive<W> for FromArrays<'_, W> {
         self.wrench(&u, v)
     }
 
+    #[inline(always)]
+    fn rotors(
+        &mut self,
+        k: usize,
+        _: &State<W>,
+        _: &[Lanes<W>; 4],
+        v: &VehicleLanes<W>,
+    ) -> ([Lanes<W>; 4], [bool; W]) {
+        self.last = k;
+        let u = self.read(if self.layout == InputLayout::Constant {
+            0
+        } else {
+            k
+        });
+        if self.kind == InputKind::RotorForces {
+            clip_lanes(v, &u)
+        } else {
+            // a wrench input is used as given: its rotor forces M⁻¹ w, not clipped
+            let m = &v.fx.mixer_inv;
+            let mut f = [Lanes::splat(0.0); 4];
+            for r in 0..4 {
+                f[r] = (m[r][0] * u[0] + m[r][1] * u[1]) + (m[r][2] * u[2] + m[r][3] * u[3]);
+            }
+            (f, [false; W])
+        }
+    }
+
     fn last(&self, v: &VehicleLanes<W>) -> Command<W> {
         let u = self.read(self.last);
         let mut cmd = Command {

@@ -18,7 +18,8 @@ pub type State<const W: usize> = [Lanes<W>; 12];
 
 /// A plant: the derivative the RK4 step integrates.
 pub trait Plant<const W: usize>: Copy {
-    /// ẋ at `x` under the wrench `w` (and `extra`, a world-frame acceleration added to v̇), and
+    /// ẋ at `x` under the wrench `w` (and `extra`, a world-frame acceleration added to v̇, and
+    /// `wind`, the air's world velocity, felt through drag by the plants with effects), and
     /// the regularity of `x` (a value whose magnitude below [`super::step::SINGULAR_COS`], or
     /// whose sign change within a step, marks the step singular).
     fn derivative(
@@ -27,6 +28,7 @@ pub trait Plant<const W: usize>: Copy {
         x: &State<W>,
         w: &[Lanes<W>; 4],
         extra: Option<&[Lanes<W>; 3]>,
+        wind: &[Lanes<W>; 3],
     ) -> (State<W>, Lanes<W>);
 
     /// The regularity of a new state (checked with those of the four stages).
@@ -59,6 +61,7 @@ impl<const W: usize> Plant<W> for RigidBody {
         x: &State<W>,
         w: &[Lanes<W>; 4],
         extra: Option<&[Lanes<W>; 3]>,
+        _wind: &[Lanes<W>; 3],
     ) -> (State<W>, Lanes<W>) {
         let (mut d, c) = rigid_derivative(v, x, w);
         if let Some(acc) = extra {
@@ -141,6 +144,7 @@ impl<const W: usize> Plant<W> for Linear6 {
         x: &State<W>,
         w: &[Lanes<W>; 4],
         extra: Option<&[Lanes<W>; 3]>,
+        _wind: &[Lanes<W>; 3],
     ) -> (State<W>, Lanes<W>) {
         let zero = [Lanes::splat(0.0); 3];
         let acc = extra.unwrap_or(&zero);
@@ -162,6 +166,100 @@ impl<const W: usize> Plant<W> for Linear6 {
             d[3 + j] = d[3 + j] + acc[j];
         }
         (d, Lanes::splat(1.0))
+    }
+
+    #[inline(always)]
+    fn regularity(&self, _: &State<W>) -> Lanes<W> {
+        Lanes::splat(1.0)
+    }
+}
+
+/// The rigid body with the vehicle effects of its lanes: rotor drag `−R diag(k) Rᵀ v_rel`,
+/// parasitic drag `−c |v_rel| v_rel` (v_rel = v − wind) and angular damping `−k_ω ∘ ω`
+/// (`docs/effects.md`). Zero coefficients make it the rigid body up to the rounding of the
+/// added zeros.
+#[derive(Debug, Clone, Copy, Default)]
+pub struct RigidAero;
+
+impl<const W: usize> Plant<W> for RigidAero {
+    #[inline(always)]
+    fn derivative(
+        &self,
+        pl: &VehicleLanes<W>,
+        x: &State<W>,
+        w: &[Lanes<W>; 4],
+        extra: Option<&[Lanes<W>; 3]>,
+        wind: &[Lanes<W>; 3],
+    ) -> (State<W>, Lanes<W>) {
+        let (mut d, c) = rigid_derivative(pl, x, w);
+        let fx = &pl.fx;
+        let (sf, cf) = sincos_lanes(x[6]);
+        let (st, ct) = sincos_lanes(x[7]);
+        let (ss, cs) = sincos_lanes(x[8]);
+        // R = Rz(ψ) Ry(θ) Rx(φ), row-major.
+        let r = [
+            [ct * cs, sf * st * cs - cf * ss, cf * st * cs + sf * ss],
+            [ct * ss, sf * st * ss + cf * cs, cf * st * ss - sf * cs],
+            [-st, sf * ct, cf * ct],
+        ];
+        let rel = [x[3] - wind[0], x[4] - wind[1], x[5] - wind[2]];
+        let mut vb = [Lanes::splat(0.0); 3];
+        for j in 0..3 {
+            vb[j] = (r[0][j] * rel[0] + r[1][j] * rel[1]) + r[2][j] * rel[2];
+            vb[j] = fx.drag[j] * vb[j];
+        }
+        let mut speed = (rel[0] * rel[0] + rel[1] * rel[1]) + rel[2] * rel[2];
+        for i in 0..W {
+            speed.0[i] = speed.0[i].sqrt();
+        }
+        let quad = fx.drag_quadratic * speed;
+        for i in 0..3 {
+            let rot = (r[i][0] * vb[0] + r[i][1] * vb[1]) + r[i][2] * vb[2];
+            d[3 + i] = d[3 + i] - (rot + quad * rel[i]);
+        }
+        for j in 0..3 {
+            d[9 + j] = d[9 + j] - fx.angular_drag[j] * x[9 + j] * pl.inv_inertia[j];
+        }
+        if let Some(acc) = extra {
+            for j in 0..3 {
+                d[3 + j] = d[3 + j] + acc[j];
+            }
+        }
+        (d, c)
+    }
+
+    #[inline(always)]
+    fn regularity(&self, x: &State<W>) -> Lanes<W> {
+        <RigidBody as Plant<W>>::regularity(&RigidBody, x)
+    }
+
+    #[inline(always)]
+    fn leaps(&self, x: &State<W>, xn: &State<W>) -> [bool; W] {
+        <RigidBody as Plant<W>>::leaps(&RigidBody, x, xn)
+    }
+}
+
+/// The linear 6DOF plant with the linear forms of the effects (R = I, no quadratic drag):
+/// `v̇ −= diag(k) (v − wind) / m`, rate rows `−= k_ω ∘ (ṗ, q̇, ṙ) / I` (`docs/effects.md`).
+#[derive(Debug, Clone, Copy, Default)]
+pub struct LinearAero;
+
+impl<const W: usize> Plant<W> for LinearAero {
+    #[inline(always)]
+    fn derivative(
+        &self,
+        pl: &VehicleLanes<W>,
+        x: &State<W>,
+        w: &[Lanes<W>; 4],
+        extra: Option<&[Lanes<W>; 3]>,
+        wind: &[Lanes<W>; 3],
+    ) -> (State<W>, Lanes<W>) {
+        let (mut d, c) = Linear6.derivative(pl, x, w, extra, wind);
+        for j in 0..3 {
+            d[3 + j] = d[3 + j] - pl.fx.drag[j] * (x[3 + j] - wind[j]);
+            d[9 + j] = d[9 + j] - pl.fx.angular_drag[j] * x[9 + j] * pl.inv_inertia[j];
+        }
+        (d, c)
     }
 
     #[inline(always)]

@@ -49,9 +49,25 @@ pub fn rk4<const W: usize, P: Plant<W>>(
     extra: Option<&[Lanes<W>; 3]>,
     dt: f64,
 ) -> (State<W>, [StepStatus; W]) {
+    let calm = [Lanes::splat(0.0); 3];
+    rk4_staged(plant, pl, x, [w, w, w], extra, &calm, dt)
+}
+
+/// [`rk4`] with a wrench per stage time (`w[0]` at t = 0, `w[1]` at dt/2 for stages 2 and 3,
+/// `w[2]` at dt: a lagged motor's exact forces) and the wind held over the step.
+#[inline(always)]
+pub fn rk4_staged<const W: usize, P: Plant<W>>(
+    plant: &P,
+    pl: &VehicleLanes<W>,
+    x: &State<W>,
+    w: [&[Lanes<W>; 4]; 3],
+    extra: Option<&[Lanes<W>; 3]>,
+    wind: &[Lanes<W>; 3],
+    dt: f64,
+) -> (State<W>, [StepStatus; W]) {
     let two = Lanes::splat(2.0);
     // The sum ((k1 + 2 k2) + 2 k3) + k4 is accumulated stage by stage (same operation order).
-    let (mut k, c1) = plant.derivative(pl, x, w, extra);
+    let (mut k, c1) = plant.derivative(pl, x, w[0], extra, wind);
     let mut acc = k;
     let mut cos = [c1; 5];
     // Stages 2..4 as a loop that is not unrolled (an opaque trip count): one copy of the stage
@@ -64,7 +80,8 @@ pub fn rk4<const W: usize, P: Plant<W>>(
                 acc[j] = acc[j] + two * k[j];
             }
         }
-        let (kn, c) = plant.derivative(pl, &axpy(x, Lanes::splat(h[s]), &k), w, extra);
+        let ws = w[[1, 1, 2][s]];
+        let (kn, c) = plant.derivative(pl, &axpy(x, Lanes::splat(h[s]), &k), ws, extra, wind);
         k = kn;
         cos[s + 1] = c;
     }

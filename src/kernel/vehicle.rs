@@ -2,6 +2,7 @@
 //! mixer and rotor-force clipping.
 
 use super::lanes::Lanes;
+use crate::effects::Effects;
 use crate::error::Result;
 use crate::params::QuadParams;
 
@@ -25,6 +26,12 @@ pub struct Vehicle {
     pub g: f64,
     /// Upper rotor-force limit, N (`f64::INFINITY` when the parameters set none).
     pub fmax: f64,
+    /// Inverse mixer M⁻¹, row-major (wrench inputs of a lagged motor).
+    pub mixer_inv: [[f64; 4]; 4],
+    /// Hover force of one rotor m g / 4 (the produced forces' default start).
+    pub hover_force: f64,
+    /// The effect coefficients (motor lag, drag, angular damping).
+    pub effects: Effects,
 }
 
 impl Vehicle {
@@ -50,12 +57,9 @@ impl Vehicle {
         }
         let [ix, iy, iz] = p.inertia;
         let m = p.mixer();
-        let mut mixer = [[0.0; 4]; 4];
-        for (i, row) in mixer.iter_mut().enumerate() {
-            for (j, v) in row.iter_mut().enumerate() {
-                *v = m[(i, j)];
-            }
-        }
+        let mi = p.mixer_inverse();
+        let mixer: [[f64; 4]; 4] = std::array::from_fn(|i| std::array::from_fn(|j| m[(i, j)]));
+        let mixer_inv: [[f64; 4]; 4] = std::array::from_fn(|i| std::array::from_fn(|j| mi[(i, j)]));
         Ok(Vehicle {
             mass: p.mass,
             inv_mass,
@@ -65,6 +69,9 @@ impl Vehicle {
             mixer,
             g: p.g,
             fmax: p.max_rotor_force.unwrap_or(f64::INFINITY),
+            mixer_inv,
+            hover_force: p.hover_force(),
+            effects: p.effects,
         })
     }
 }
@@ -84,6 +91,56 @@ pub struct VehicleLanes<const W: usize> {
     pub mixer: [[Lanes<W>; 4]; 4],
     /// Upper rotor-force limit (`inf`: none).
     pub fmax: Lanes<W>,
+    /// The effects' lanes (read only by the plants and motors with effects).
+    pub fx: EffectLanes<W>,
+}
+
+/// The effect coefficients of `W` vehicles.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct EffectLanes<const W: usize> {
+    /// Motor time constant τ, s.
+    pub motor_tau: Lanes<W>,
+    /// Rotor drag (kx, ky, kz) / m, per kg.
+    pub drag: [Lanes<W>; 3],
+    /// Parasitic drag c / m.
+    pub drag_quadratic: Lanes<W>,
+    /// Angular damping (kp, kq, kr).
+    pub angular_drag: [Lanes<W>; 3],
+    /// Inverse mixer, row-major.
+    pub mixer_inv: [[Lanes<W>; 4]; 4],
+    /// Hover force of one rotor.
+    pub hover_force: Lanes<W>,
+}
+
+impl<const W: usize> EffectLanes<W> {
+    fn splat(p: &Vehicle) -> Self {
+        let s = Lanes::splat;
+        let e = &p.effects;
+        EffectLanes {
+            motor_tau: s(e.motor_tau),
+            drag: e.drag.map(|k| s(k * p.inv_mass)),
+            drag_quadratic: s(e.drag_quadratic * p.inv_mass),
+            angular_drag: e.angular_drag.map(s),
+            mixer_inv: p.mixer_inv.map(|r| r.map(s)),
+            hover_force: s(p.hover_force),
+        }
+    }
+
+    fn set_lane(&mut self, i: usize, p: &Vehicle) {
+        let e = &p.effects;
+        self.motor_tau.0[i] = e.motor_tau;
+        for k in 0..3 {
+            self.drag[k].0[i] = e.drag[k] * p.inv_mass;
+            self.angular_drag[k].0[i] = e.angular_drag[k];
+        }
+        self.drag_quadratic.0[i] = e.drag_quadratic * p.inv_mass;
+        for r in 0..4 {
+            for c in 0..4 {
+                self.mixer_inv[r][c].0[i] = p.mixer_inv[r][c];
+            }
+        }
+        self.hover_force.0[i] = p.hover_force;
+    }
 }
 
 impl<const W: usize> VehicleLanes<W> {
@@ -97,6 +154,7 @@ impl<const W: usize> VehicleLanes<W> {
             gyro: p.gyro.map(s),
             mixer: p.mixer.map(|r| r.map(s)),
             fmax: s(p.fmax),
+            fx: EffectLanes::splat(p),
         }
     }
 
@@ -114,6 +172,7 @@ impl<const W: usize> VehicleLanes<W> {
             }
         }
         self.fmax.0[i] = p.fmax;
+        self.fx.set_lane(i, p);
     }
 }
 

@@ -29,6 +29,7 @@ use crate::kernel::envelope::Envelope;
 use crate::kernel::feedback::{Controller, Feedback, Feedforward, Setpoint};
 use crate::kernel::fleet::{block_lanes, Fleet, PlantKind};
 use crate::kernel::fly::{Calm, Disturb, Flight, Observer};
+use crate::kernel::motors::Instant;
 use crate::kernel::plant::State;
 use crate::kernel::status::RunStatus;
 use crate::kernel::vehicle::Vehicle;
@@ -265,6 +266,7 @@ fn fly_unit(
                 &mut drive,
                 &mut noise,
                 &mut obs,
+                &mut Instant,
             )
         } else {
             fly_block(
@@ -276,6 +278,7 @@ fn fly_unit(
                 &mut drive,
                 &mut Calm,
                 &mut obs,
+                &mut Instant,
             )
         };
         if out.cancelled {

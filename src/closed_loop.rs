@@ -17,13 +17,20 @@
 use crate::alloc::alloc_f64;
 use crate::error::{Error, Result};
 use crate::kernel::cancel::Cancel;
+use crate::kernel::feedback::Feedback as Drive;
 use crate::kernel::fleet::block_lanes;
-use crate::kernel::fly::{Calm, Command, Flight, Nothing, Observer};
-use crate::kernel::motors::Instant;
+use crate::kernel::fly::{Calm, Command, Disturb, Flight, Nothing, Observer, Outcome};
+use crate::kernel::lanes::{lane_run, Lanes};
+use crate::kernel::motors::{Instant, Lagged, Rotors};
 use crate::kernel::plant::State;
+use crate::kernel::vehicle::VehicleLanes;
+use crate::kernel::weather::{LaneAir, Weather};
 use crate::kernel::{fly_block, LANES};
+use crate::montecarlo::stream;
+use crate::nonlinear::gather_with_motors;
 use crate::threads;
 use crate::validate::{all_finite, checked_len, positive};
+use crate::wind::{Filters, Wind};
 use rayon::prelude::*;
 
 pub use crate::kernel::envelope::Envelope;
@@ -40,8 +47,12 @@ pub struct Problem<'a> {
     pub model: PlantKind,
     /// Vehicles flown.
     pub fleet: Fleet<'a>,
-    /// Initial states: 12 (shared) or N × 12.
+    /// Initial states: `x0_width` (shared) or N × `x0_width`.
     pub x0: &'a [f64],
+    /// Columns of an initial state: 12, or 16 with lagged motors (the produced forces last).
+    pub x0_width: usize,
+    /// The wind (felt through drag only), if any.
+    pub wind: Option<&'a Wind>,
     /// Number of runs N.
     pub runs: usize,
     /// Setpoints.
@@ -57,6 +68,28 @@ pub struct Problem<'a> {
 }
 
 impl Problem<'_> {
+    /// The vehicles flown.
+    fn vehicles(&self) -> &[crate::kernel::vehicle::Vehicle] {
+        match self.fleet {
+            Fleet::One(v) => std::slice::from_ref(v),
+            Fleet::PerRun(vs) => vs,
+        }
+    }
+
+    /// True when some vehicle has an effect on (the runs then fly the plant with effects).
+    pub fn effects(&self) -> bool {
+        self.vehicles().iter().any(|v| !v.effects.is_off())
+    }
+
+    /// Columns of a state: 16 when some vehicle's rotors lag, else 12.
+    pub fn width(&self) -> usize {
+        if self.vehicles().iter().any(|v| v.effects.has_motors()) {
+            16
+        } else {
+            12
+        }
+    }
+
     /// Check sizes and values.
     pub fn validate(&self) -> Result<()> {
         positive("dt", self.dt)?;
@@ -64,15 +97,32 @@ impl Problem<'_> {
         if self.runs == 0 {
             return Err(Error::value("x0", "the batch is empty (0 runs)"));
         }
-        if self.x0.len() != 12 && self.x0.len() != checked_len("x0", &[self.runs, 12])? {
+        let w = self.x0_width;
+        if !(w == 12 || w == self.width()) {
+            return Err(Error::value(
+                "x0",
+                format!("states have {} columns, got {w}", self.width()),
+            ));
+        }
+        if self.x0.len() != w && self.x0.len() != checked_len("x0", &[self.runs, w])? {
             return Err(Error::value(
                 "x0",
                 format!(
-                    "expected 12 or N x 12 = {} values, got {}",
-                    self.runs * 12,
+                    "expected {w} or N x {w} = {} values, got {}",
+                    self.runs * w,
                     self.x0.len()
                 ),
             ));
+        }
+        if self.ctrl.k_motors.is_some() && self.width() != 16 {
+            return Err(Error::value(
+                "K",
+                "a 4 x 16 gain feeds back the produced rotor forces, but no vehicle has lagged \
+                 motors (motor_tau = 0)",
+            ));
+        }
+        if let Some(wind) = self.wind {
+            wind.validate()?;
         }
         all_finite("x0", self.x0)?;
         if let Fleet::PerRun(ps) = self.fleet {
@@ -129,7 +179,8 @@ impl Problem<'_> {
 /// Result of [`closed_loop`].
 #[derive(Debug, Clone, PartialEq)]
 pub struct ClosedLoop {
-    /// States: N × (T+1) × 12 (or N × 12 when only final states were asked for).
+    /// States: N × (T+1) × n (or N × n when only final states were asked for), n = 12, or 16
+    /// with lagged motors.
     pub x: Vec<f64>,
     /// Commanded inputs U held over each step: N × T × 4 (empty when final only).
     pub u: Vec<f64>,
@@ -141,11 +192,14 @@ pub struct ClosedLoop {
     pub sat_steps: Vec<u64>,
     /// Per run: how it ended.
     pub status: Vec<RunStatus>,
+    /// Columns of a state (12 or 16).
+    pub width: usize,
 }
 
 struct Recorder<'a> {
     steps: usize,
     lanes: usize,
+    width: usize,
     x: &'a mut [f64],
     u: &'a mut [f64],
     f: &'a mut [f64],
@@ -157,9 +211,21 @@ impl<const W: usize> Observer<W> for Recorder<'_> {
     #[inline(always)]
     fn state(&mut self, k: usize, x: &State<W>, _: &[bool; W]) {
         for i in 0..self.lanes {
-            let at = (i * (self.steps + 1) + k) * 12;
+            let at = (i * (self.steps + 1) + k) * self.width;
             for j in 0..12 {
                 self.x[at + j] = x[j].0[i];
+            }
+        }
+    }
+    #[inline(always)]
+    fn motors(&mut self, k: usize, f: &[Lanes<W>; 4]) {
+        if self.width != 16 {
+            return; // effects without lagged motors: no motor columns
+        }
+        for i in 0..self.lanes {
+            let at = (i * (self.steps + 1) + k) * self.width + 12;
+            for j in 0..4 {
+                self.x[at + j] = f[j].0[i];
             }
         }
     }
@@ -186,10 +252,11 @@ pub fn closed_loop(
 ) -> Result<ClosedLoop> {
     prob.validate()?;
     let (n, t) = (prob.runs, prob.steps);
+    let width = prob.width();
     let mut x = if full {
-        alloc_f64("x", &[n, t + 1, 12])?
+        alloc_f64("x", &[n, t + 1, width])?
     } else {
-        alloc_f64("x", &[n, 12])?
+        alloc_f64("x", &[n, width])?
     };
     let mut u = if full {
         alloc_f64("u", &[n, t, 4])?
@@ -212,14 +279,22 @@ pub fn closed_loop(
     }
     let mut sat_steps = vec![0u64; n];
     let mut status = vec![RunStatus::Ok; n];
-    let per_run = prob.x0.len() != 12;
+    let w0 = prob.x0_width;
+    let per_run = prob.x0.len() != w0;
     let flight = Flight {
         dt: prob.dt,
         steps: prob.steps,
         envelope: Some(prob.envelope),
         cancel,
     };
-    let xs = if full { (t + 1) * 12 } else { 12 };
+    let effects = prob.effects();
+    let calm = Wind::default();
+    let wind = prob.wind.unwrap_or(&calm);
+    let filters = match (&wind.turbulence, effects) {
+        (Some(tb), true) => Some(Filters::new(tb, &wind.mean, 1.0, prob.dt)?),
+        _ => None,
+    };
+    let xs = if full { (t + 1) * width } else { width };
     let us = if full { t * 4 } else { 0 };
     let cancelled = threads::install(threads, || {
         let xc = x.par_chunks_mut(LANES * xs);
@@ -240,45 +315,45 @@ pub fn closed_loop(
                 let lanes = stb.len();
                 let mut drive =
                     Feedback::new(prob.ctrl, prob.setpoint, prob.feedforward, first, lanes);
-                let (pl, x0) = block_lanes(prob.fleet, prob.x0, per_run, first, lanes);
-                let out = if full {
-                    let mut rec = Recorder {
-                        steps: t,
+                let mut rec = Recorder {
+                    steps: t,
+                    lanes,
+                    width,
+                    x: xb,
+                    u: ub,
+                    f: fb,
+                    s: sb,
+                };
+                let out = if effects {
+                    let (pl, _) = block_lanes(prob.fleet, &[0.0; 12], false, first, lanes);
+                    let (x0, f0) = gather_with_motors(prob.x0, w0, per_run, first, lanes, &pl);
+                    let mut motors = Lagged::new(&pl, f0, prob.dt);
+                    let rngs = (0..LANES)
+                        .map(|i| stream(wind.seed, lane_run(first, lanes, i)))
+                        .collect();
+                    let air = [LaneAir {
+                        mean: wind.mean,
+                        turbulence: filters,
+                    }; LANES];
+                    let mut weather = Weather::new(rngs, 0.0, 0.0, air, &wind.gusts, prob.dt);
+                    let blk = Blk {
+                        prob,
+                        flight: &flight,
+                        pl: &pl,
+                        x0,
                         lanes,
-                        x: xb,
-                        u: ub,
-                        f: fb,
-                        s: sb,
                     };
-                    fly_block(
-                        prob.model,
-                        &flight,
-                        &pl,
-                        x0,
-                        lanes,
-                        &mut drive,
-                        &mut Calm,
-                        &mut rec,
-                        &mut Instant,
-                    )
+                    blk.fly(&mut drive, &mut weather, &mut motors, &mut rec, full)
                 } else {
-                    let o = fly_block(
-                        prob.model,
-                        &flight,
-                        &pl,
+                    let (pl, x0) = block_lanes(prob.fleet, prob.x0, per_run, first, lanes);
+                    let blk = Blk {
+                        prob,
+                        flight: &flight,
+                        pl: &pl,
                         x0,
                         lanes,
-                        &mut drive,
-                        &mut Calm,
-                        &mut Nothing,
-                        &mut Instant,
-                    );
-                    for i in 0..lanes {
-                        for j in 0..12 {
-                            xb[i * 12 + j] = o.x[j].0[i];
-                        }
-                    }
-                    o
+                    };
+                    blk.fly(&mut drive, &mut Calm, &mut Instant, &mut rec, full)
                 };
                 satb.copy_from_slice(&out.sat_steps[..lanes]);
                 stb.copy_from_slice(&out.status[..lanes]);
@@ -296,7 +371,65 @@ pub fn closed_loop(
         saturated: s,
         sat_steps,
         status,
+        width,
     })
+}
+
+/// One block of the closed loop, flown with a disturbance and rotors.
+struct Blk<'a, 'b> {
+    prob: &'a Problem<'a>,
+    flight: &'a Flight<'b>,
+    pl: &'a VehicleLanes<LANES>,
+    x0: State<LANES>,
+    lanes: usize,
+}
+
+impl Blk<'_, '_> {
+    /// Fly, recording trajectories (`full`) or only the final states into the recorder's rows.
+    fn fly<X: Disturb<LANES>, M: Rotors<LANES>>(
+        self,
+        drive: &mut Drive<'_, LANES>,
+        disturb: &mut X,
+        motors: &mut M,
+        rec: &mut Recorder,
+        full: bool,
+    ) -> Outcome<LANES> {
+        let Blk {
+            prob,
+            flight,
+            pl,
+            x0,
+            lanes,
+        } = self;
+        if full {
+            return fly_block(
+                prob.model, flight, pl, x0, lanes, drive, disturb, rec, motors,
+            );
+        }
+        let o = fly_block(
+            prob.model,
+            flight,
+            pl,
+            x0,
+            lanes,
+            drive,
+            disturb,
+            &mut Nothing,
+            motors,
+        );
+        let w = rec.width;
+        for i in 0..lanes {
+            for j in 0..12 {
+                rec.x[i * w + j] = o.x[j].0[i];
+            }
+            if w == 16 {
+                for j in 0..4 {
+                    rec.x[i * w + 12 + j] = o.f[j].0[i];
+                }
+            }
+        }
+        o
+    }
 }
 
 /// Split `v` into `count` chunks of `size` (all empty when `v` is empty).

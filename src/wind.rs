@@ -349,7 +349,7 @@ mod tests {
             assert!((var / (t.sigma[1 + c] * t.sigma[1 + c]) - 1.0).abs() < 1e-12);
         }
         let [ad, ld, c, li] = f.u;
-        assert!((ad * ad * li * li + ld * ld - li * li).abs() < 1e-15);
+        assert!(((ad * ad * li * li + ld * ld) / (li * li) - 1.0).abs() < 1e-13);
         assert!((c * c * li * li / (t.sigma[0] * t.sigma[0]) - 1.0).abs() < 1e-12);
     }
 

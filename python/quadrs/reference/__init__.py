@@ -20,6 +20,10 @@ modules, one concern each:
   derivative, :func:`nl_rk4`, :func:`nl_propagate`, :func:`nl_jacobian`.
 * ``loop``: :func:`closed_loop`, :func:`closed_loop_final`.
 * ``mc``: :func:`montecarlo`.
+* ``effects``: the vehicle effects of ``docs/effects.md`` (motors, drag, wind): drag and motor
+  pieces, gusts, Dryden turbulence (:func:`wind_series`), and the effects code paths of the
+  functions above. Its public names are importable from the package too but are listed in
+  ``effects.__all__``, not in the package's ``__all__`` (which stays the rigid body's).
 * ``_common``: private helpers shared by the modules above.
 
 Conventions (the README's "Conventions" section)
@@ -47,6 +51,12 @@ parameters: any of ``mass (N,)``, ``arm (N,)``, ``yaw_coeff (N,)``, ``g (N,)``,
 ``max_rotor_force (N,)`` and ``inertia (N, 3)`` may be arrays with one entry per run
 (see :func:`vehicle_arrays`). ``max_rotor_force`` of ``None`` or ``inf`` means "no upper limit".
 
+Vehicle effects (``docs/effects.md``): ``p`` may also carry ``motor_tau`` (s), ``drag``
+(3 values, N s/m), ``drag_quadratic`` (kg/m) and ``angular_drag`` (3 values, N m s/rad), absent
+meaning 0 (off), per run ``(N,)`` / ``(N, 3)``; the nonlinear, closed-loop and Monte Carlo
+functions take a ``wind=`` air-velocity series. When none of these is given the functions run
+exactly the code they ran before the effects existed.
+
 Floating-point warnings
 -----------------------
 The nonlinear functions, the closed loop and the Monte Carlo reference run under
@@ -58,6 +68,21 @@ produces, silently. Only :func:`montecarlo` with ``envelope=...`` freezes such r
 
 # Private, re-exported as before the split (the tests build a wrench RK4 from it).
 from ._common import _rk4_step as _rk4_step
+
+# The effects module's public names (listed in effects.__all__, not in __all__ below).
+from .effects import FOOT as FOOT
+from .effects import INTENSITY_W20_KNOTS as INTENSITY_W20_KNOTS
+from .effects import KNOT as KNOT
+from .effects import DrydenFilter as DrydenFilter
+from .effects import drag_wrench as drag_wrench
+from .effects import dryden_filter as dryden_filter
+from .effects import dryden_low_altitude as dryden_low_altitude
+from .effects import dryden_psd as dryden_psd
+from .effects import dryden_turbulence as dryden_turbulence
+from .effects import gust_velocity as gust_velocity
+from .effects import linear_drag as linear_drag
+from .effects import motor_response as motor_response
+from .effects import wind_series as wind_series
 from .linear import (
     discretize,
     dsim,
@@ -82,6 +107,7 @@ from .nonlinear import (
     nl_rk4,
     rotation_matrix,
 )
+from .params import EFFECT_FIELDS as EFFECT_FIELDS  # not in __all__ (see the effects module)
 from .params import VehicleArrays as VehicleArrays  # public class, not in __all__ (as before the split)
 from .params import hover_force, mixer, vehicle_arrays
 

@@ -3,14 +3,20 @@ the derivative (rotor forces or wrench), RK4 with the forces held over each step
 propagation and the central-difference Jacobian.
 
 The column-layout kernels :func:`_wrench_derivative`, :func:`_apply_mixer` and
-:func:`_clip_columns` are also the plant of the closed loop (:mod:`.loop`)."""
+:func:`_clip_columns` are also the plant of the closed loop (:mod:`.loop`).
+
+Vehicle effects (docs/effects.md): when ``p`` carries an effect field (``motor_tau``, ``drag``,
+``drag_quadratic``, ``angular_drag``, even a zero one), a ``wind=`` is given or
+``inputs="wrench"``, the public functions below hand over to :mod:`.effects` (imported there, in
+the function, since :mod:`.effects` builds on this module's kernels); otherwise they run the code
+below unchanged."""
 
 from __future__ import annotations
 
 import numpy as np
 
 from ._common import _batch_inputs, _rk4_step, _RunMatrices
-from .params import _as_vehicle, hover_force
+from .params import _as_vehicle, _effects_given, hover_force
 
 __all__ = [
     "rotation_matrix",
@@ -146,13 +152,20 @@ def _clip_columns(v, F):
     return F_c, (F < 0.0) | (F > v.fmax)
 
 
+def _effects():
+    """The :mod:`.effects` module (imported on first use: it imports this module)."""
+    from . import effects
+
+    return effects
+
+
 def _batch2(a, width):
     a = np.asarray(a, dtype=float)
     single = a.ndim == 1
     return np.atleast_2d(a).reshape(-1, width), single
 
 
-def nl_derivative_wrench(p, x, W):
+def nl_derivative_wrench(p, x, W, wind=None):
     """Nonlinear Newton-Euler derivative with wrench input ``W = [T, tau_x, tau_y, tau_z]``.
 
     ``T`` is the *total* thrust (not ``T - m g``). With ``R = Rz(psi) Ry(theta) Rx(phi)``::
@@ -164,16 +177,22 @@ def nl_derivative_wrench(p, x, W):
 
     Near ``cos(theta) = 0`` the result is huge / non-finite; it is returned as is (no warning).
 
+    With effects (docs/effects.md): drag with ``v_rel = v - wind``; with ``motor_tau > 0`` the
+    state has 16 values, the body feels ``M x[12:16]`` and ``F' = (M^-1 W - x[12:16]) / tau``.
+
     Parameters
     ----------
     p : params (scalar or per-run)
-    x : (12,) or (N, 12)
+    x : (12,) or (N, 12); (16,) or (N, 16) with motors
     W : (4,) or (N, 4)
+    wind : None, (3,) or (N, 3), the air velocity (NED, m/s)
 
     Returns
     -------
-    xdot : (12,) or (N, 12) (a batch if ``x``, ``W`` or ``p`` is one)
+    xdot : (12|16,) or (N, 12|16) (a batch if ``x``, ``W``, ``wind`` or ``p`` is one)
     """
+    if wind is not None or _effects_given(p):
+        return _effects()._derivative(p, x, W, wind, wrench=True)
     v = _as_vehicle(p)
     x2, sx = _batch2(x, 12)
     W2, sw = _batch2(W, 4)
@@ -185,20 +204,27 @@ def nl_derivative_wrench(p, x, W):
     return dx[0] if (sx and sw and v.n is None) else dx
 
 
-def nl_derivative(p, x, F):
+def nl_derivative(p, x, F, wind=None):
     """Nonlinear derivative with rotor forces ``F`` (N, no clipping): ``W = M F`` then
     :func:`nl_derivative_wrench`.
+
+    With effects (docs/effects.md): drag with ``v_rel = v - wind``; with ``motor_tau > 0`` the
+    state has 16 values, ``F`` is the command, the body feels ``M x[12:16]`` and
+    ``F' = (F - x[12:16]) / tau``.
 
     Parameters
     ----------
     p : params (scalar or per-run)
-    x : (12,) or (N, 12)
+    x : (12,) or (N, 12); (16,) or (N, 16) with motors
     F : (4,) or (N, 4)
+    wind : None, (3,) or (N, 3), the air velocity (NED, m/s)
 
     Returns
     -------
-    xdot : (12,) or (N, 12)
+    xdot : (12|16,) or (N, 12|16)
     """
+    if wind is not None or _effects_given(p):
+        return _effects()._derivative(p, x, F, wind, wrench=False)
     v = _as_vehicle(p)
     F2, sf = _batch2(F, 4)
     W = _apply_mixer(v, F2.T).T
@@ -234,23 +260,34 @@ def _nl_steps(v, F, T, X, n, h, out=None):
     return X
 
 
-def nl_rk4(p, F, x0, dt, steps=None):
+def nl_rk4(p, F, x0, dt, steps=None, wind=None, inputs="rotor"):
     """RK4 of the nonlinear model with rotor forces held over each step, clipped each step.
 
     Per step ``k``: ``Fc = clip_forces(p, F[k])``, ``W = M Fc`` (held), then one RK4 step of
     :func:`nl_derivative_wrench`. Vectorised over runs.
 
+    With effects (docs/effects.md): drag, the wind of step k held over step k; with
+    ``motor_tau > 0`` 16 states, the clipped command held and the produced forces
+    ``F(t) = F_c + (F(0) - F_c) exp(-t / tau)`` at the stage times ``0, dt/2, dt/2, dt``, the step
+    ending with ``F(dt)``; the produced forces start at ``x0[12:16]`` or (12-column ``x0``) at
+    ``m g / 4``. ``inputs="wrench"``: ``F`` is ``[T, tau_x, tau_y, tau_z]``, used as given
+    (no clipping; with motors the rotor command is ``M^-1 w``).
+
     Parameters
     ----------
     p : params (scalar or per-run)
     F : (T, 4) shared, (N, T, 4) per run, or (4,) constant with ``steps=T``
-    x0 : (12,) or (N, 12)
+    x0 : (12,) or (N, 12); with motors also (16,) or (N, 16)
     dt : float
+    wind : None, (3,) constant, (T, 3) shared or (N, T, 3) per run (NED air velocity, m/s)
+    inputs : "rotor" (default) or "wrench"
 
     Returns
     -------
-    x : (T+1, 12), or (N, T+1, 12) if any of ``F``, ``x0``, ``p`` is a batch.
+    x : (T+1, 12|16), or (N, T+1, 12|16) if any of ``F``, ``x0``, ``p``, ``wind`` is a batch.
     """
+    if wind is not None or inputs != "rotor" or _effects_given(p):
+        return _effects()._propagate(p, F, x0, dt, steps, wind, inputs, keep=True)
     v, F, T, X, n, batch = _nl_setup(p, F, x0, steps)
     out = np.empty((n, T + 1, 12))
     out[:, 0] = X.T
@@ -259,21 +296,23 @@ def nl_rk4(p, F, x0, dt, steps=None):
     return out if batch else out[0]
 
 
-def nl_propagate(p, F, x0, dt, steps=None):
+def nl_propagate(p, F, x0, dt, steps=None, wind=None, inputs="rotor"):
     """Final states only of :func:`nl_rk4` (memory O(N)); the benchmark's vectorised NumPy
-    reference (N = 10,000, T = 1000).
+    reference (N = 10,000, T = 1000). Effects, ``wind`` and ``inputs`` as :func:`nl_rk4`.
 
     Returns
     -------
-    x_T : (12,) or (N, 12)
+    x_T : (12|16,) or (N, 12|16)
     """
+    if wind is not None or inputs != "rotor" or _effects_given(p):
+        return _effects()._propagate(p, F, x0, dt, steps, wind, inputs, keep=False)
     v, F, T, X, n, batch = _nl_setup(p, F, x0, steps)
     with np.errstate(all="ignore"):
         X = _nl_steps(v, F, T, X, n, float(dt))
     return X.T.copy() if batch else X[:, 0].copy()
 
 
-def nl_jacobian(p, x_eq=None, F_eq=None, eps=1e-6):
+def nl_jacobian(p, x_eq=None, F_eq=None, eps=1e-6, wind=None, inputs="rotor"):
     """Central-difference Jacobians of :func:`nl_derivative` (no clipping).
 
     ``A[:, j] = (f(x + eps_j e_j, F) - f(x - eps_j e_j, F)) / (2 eps_j)`` with
@@ -281,10 +320,18 @@ def nl_jacobian(p, x_eq=None, F_eq=None, eps=1e-6):
     Defaults: hover at the origin, ``x_eq = 0``, ``F_eq = m g / 4`` each.
     Accuracy O(eps^2) truncation plus O(1e-16 / eps) rounding (about 1e-9 relative).
 
+    With effects (docs/effects.md), of the effects derivative at any state: drag (with the air
+    velocity ``wind`` (3,) if given); with motors 16 states, ``x_eq`` (16,) or (12,) (then the
+    produced forces at the command), default hover with ``x_eq[12:16] = F_eq``.
+    ``inputs="wrench"``: ``B`` with respect to ``W = [T, tau]`` of :func:`nl_derivative_wrench`,
+    ``F_eq`` then the wrench (default ``[m g, 0, 0, 0]``).
+
     Returns
     -------
-    A : (12, 12), B : (12, 4)
+    A : (12, 12), B : (12, 4); with motors (16, 16), (16, 4)
     """
+    if wind is not None or inputs != "rotor" or _effects_given(p):
+        return _effects()._jacobian(p, x_eq, F_eq, eps, wind, inputs)
     x_eq = np.zeros(12) if x_eq is None else np.asarray(x_eq, dtype=float)
     F_eq = np.full(4, hover_force(p)) if F_eq is None else np.asarray(F_eq, dtype=float)
     A = np.empty((12, 12))

@@ -7,7 +7,7 @@ from collections import namedtuple
 
 import numpy as np
 
-from .loop import _ClosedLoop
+from .loop import _make_closed_loop
 from .params import _get
 
 __all__ = ["MonteCarloResult", "montecarlo"]
@@ -19,20 +19,22 @@ MonteCarloResult = namedtuple(
 )
 MonteCarloResult.__doc__ = """Result of :func:`montecarlo`.
 
-final : (N, 12) final states (a diverged run: its frozen state)
+final : (N, 12) final states (a diverged run: its frozen state); (N, 16) with motors
 t : (T+1,)
-mean, std (ddof=0), min, max : (T+1, 12) over the runs active at each step (NaN if none)
+mean, std (ddof=0), min, max : (T+1, 12) over the runs active at each step (NaN if none), of the
+    first 12 states (also with motors)
 count : (T+1,) int, number of runs in the statistics of each step
 diverged : (N,) bool
 diverged_step : (N,) int, first step at which the run was out of the envelope, -1 if never
 saturated_steps : (N,) int, number of plant steps during which at least one rotor was clipped
 """
 
-_SAMPLE_KEYS = ("mass", "inertia", "arm", "yaw_coeff", "max_rotor_force", "g", "x0")
+_SAMPLE_KEYS = ("mass", "inertia", "arm", "yaw_coeff", "max_rotor_force", "g", "x0",
+                "motor_tau", "drag", "drag_quadratic", "angular_drag", "wind")
 
 
 def montecarlo(p_nom, K, samples, x_ref, dt, steps, plant="nonlinear", control_every=1,
-               feedforward=None, linear_method="rk4", envelope=None):
+               feedforward=None, linear_method="rk4", envelope=None, wind=None):
     """Reference Monte Carlo with given per-run samples and no noise.
 
     Each run is the closed loop of :func:`closed_loop` (controller on ``p_nom``, nominal mixer,
@@ -43,12 +45,15 @@ def montecarlo(p_nom, K, samples, x_ref, dt, steps, plant="nonlinear", control_e
     ----------
     p_nom : params
         Nominal vehicle (controller design and allocation; defaults for missing sample keys).
-    K : (4, 12)
+    K : (4, 12), or (4, 16) with motors (see :func:`closed_loop`)
     samples : mapping of per-run arrays
         ``"mass" (N,)``, ``"inertia" (N, 3)``, ``"arm" (N,)``, ``"yaw_coeff" (N,)``,
-        ``"max_rotor_force" (N,)`` (inf = no limit), optionally ``"g" (N,)``, and ``"x0" (N, 12)``.
+        ``"max_rotor_force" (N,)`` (inf = no limit), optionally ``"g" (N,)``, and ``"x0" (N, 12)``
+        (or (N, 16) with motors). Effects (docs/effects.md): ``"motor_tau" (N,)``,
+        ``"drag" (N, 3)``, ``"drag_quadratic" (N,)``, ``"angular_drag" (N, 3)``, and
+        ``"wind" (N, T, 3)`` a per-run wind series (not together with ``wind=``).
         Missing parameters come from ``p_nom``; a missing ``x0`` means zeros.
-    x_ref, dt, steps, plant, control_every, feedforward, linear_method
+    x_ref, dt, steps, plant, control_every, feedforward, linear_method, wind
         As :func:`closed_loop`.
     envelope : None or mapping, optional
         None (default): no divergence handling, every run is in every statistic.
@@ -62,13 +67,13 @@ def montecarlo(p_nom, K, samples, x_ref, dt, steps, plant="nonlinear", control_e
     Returns
     -------
     MonteCarloResult
-        ``final (N, 12)``, ``t (T+1,)``, ``mean/std/min/max (T+1, 12)``, ``count (T+1,)``,
+        ``final (N, 12|16)``, ``t (T+1,)``, ``mean/std/min/max (T+1, 12)``, ``count (T+1,)``,
         ``diverged (N,)``, ``diverged_step (N,)``, ``saturated_steps (N,)``.
     """
     unknown = set(samples) - set(_SAMPLE_KEYS)
     if unknown:
         raise ValueError(f"samples[{sorted(unknown)[0]!r}]: unknown key (unknown: {sorted(unknown)})")
-    p_true = {k: np.asarray(val, dtype=float) for k, val in samples.items() if k != "x0"}
+    p_true = {k: np.asarray(val, dtype=float) for k, val in samples.items() if k not in ("x0", "wind")}
     sizes = {np.asarray(val).shape[0] for val in samples.values()}
     if len(sizes) != 1:
         raise ValueError(f"samples: arrays have different numbers of runs {sorted(sizes)}")
@@ -78,8 +83,14 @@ def montecarlo(p_nom, K, samples, x_ref, dt, steps, plant="nonlinear", control_e
         p_true["layout"] = _get(p_nom, "layout")
     else:
         p_true = None
-    cl = _ClosedLoop(p_nom, K, x0, x_ref, dt, steps, plant, p_true, control_every,
-                     feedforward, linear_method)
+    if "wind" in samples:
+        if wind is not None:
+            raise ValueError("wind: give a wind either as samples['wind'] or as wind=, not both")
+        wind = np.asarray(samples["wind"], dtype=float)
+        if wind.ndim != 3:
+            raise ValueError(f"samples['wind']: must be a per-run series (N, T, 3), got shape {wind.shape}")
+    cl = _make_closed_loop(p_nom, K, x0, x_ref, dt, steps, plant, p_true, control_every,
+                           feedforward, linear_method, wind)
     T = cl.steps
     mean = np.empty((T + 1, 12))
     std = np.empty((T + 1, 12))
@@ -108,7 +119,7 @@ def montecarlo(p_nom, K, samples, x_ref, dt, steps, plant="nonlinear", control_e
             diverged_step[newly] = j
             active[newly] = False
             frozen[:, newly] = X[:, newly]
-        Xa = X[:, active]
+        Xa = X[:12, active]  # the statistics are of the first 12 states (also with motors)
         count[j] = Xa.shape[1]
         if Xa.shape[1] == 0:
             mean[j] = std[j] = mn[j] = mx[j] = np.nan

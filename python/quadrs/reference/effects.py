@@ -519,15 +519,29 @@ a : (3,) ``V / L`` of (u, v, w) [1/s]
 
 
 def _van_loan(A, B, dt):
-    """(e^(A dt), int_0^dt e^(As) B B^T e^(A^T s) ds) by Van Loan's augmented exponential."""
+    """(e^(A dt), int_0^dt e^(As) B B^T e^(A^T s) ds) by Van Loan's augmented exponential.
+
+    The augmented matrix holds ``-A``, whose exponential grows like ``e^(|A| dt)``: for a long
+    step (``|A| dt > 1/2``) the exponential is taken over ``h = dt / 2^j`` and the step doubled
+    ``j`` times, ``Q(2h) = Ad(h) Q(h) Ad(h)^T + Q(h)``, ``Ad(2h) = Ad(h)^2`` (exact, and a sum of
+    positive semi-definite terms, so without cancellation)."""
     n = A.shape[0]
+    j = 0
+    scale = np.max(np.abs(A)) * dt
+    while scale / 2.0 ** j > 0.5:
+        j += 1
+    h = dt / 2.0 ** j
     M = np.zeros((2 * n, 2 * n))
     M[:n, :n] = -A
     M[:n, n:] = B @ B.T
     M[n:, n:] = A.T
-    E = expm(M * dt)
+    E = expm(M * h)
     Ad = E[n:, n:].T
     Q = Ad @ E[:n, n:]
+    Q = 0.5 * (Q + Q.T)
+    for _ in range(j):
+        Q = Ad @ Q @ Ad.T + Q
+        Ad = Ad @ Ad
     return Ad, 0.5 * (Q + Q.T)
 
 
@@ -539,8 +553,8 @@ def dryden_filter(sigma, length, airspeed, dt):
         u:    x' = -a x + eta,                             u = sigma_u sqrt(2a) x
         v, w: x' = [[0, 1], [-a^2, -2a]] x + [0, 1]^T eta,  v = (sigma / sqrt(a)) (a^2 x1 + sqrt(3) a x2)
 
-    discretized ``x_{k+1} = Ad x_k + Ld z_{k+1}`` with Van Loan's method (``scipy.linalg.expm``)
-    and started at ``x_0 = Linf z_0``.
+    discretized ``x_{k+1} = Ad x_k + Ld z_{k+1}`` with Van Loan's method (``scipy.linalg.expm``;
+    long steps ``a dt > 1/2`` by exact step doubling) and started at ``x_0 = Linf z_0``.
 
     Parameters
     ----------

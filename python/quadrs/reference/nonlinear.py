@@ -286,7 +286,7 @@ def nl_rk4(p, F, x0, dt, steps=None, wind=None, inputs="rotor"):
     -------
     x : (T+1, 12|16), or (N, T+1, 12|16) if any of ``F``, ``x0``, ``p``, ``wind`` is a batch.
     """
-    if wind is not None or inputs != "rotor" or _effects_given(p):
+    if wind is not None or inputs != "rotor" or _effects_given(p) or np.shape(x0)[-1:] == (16,):
         return _effects()._propagate(p, F, x0, dt, steps, wind, inputs, keep=True)
     v, F, T, X, n, batch = _nl_setup(p, F, x0, steps)
     out = np.empty((n, T + 1, 12))
@@ -304,7 +304,7 @@ def nl_propagate(p, F, x0, dt, steps=None, wind=None, inputs="rotor"):
     -------
     x_T : (12|16,) or (N, 12|16)
     """
-    if wind is not None or inputs != "rotor" or _effects_given(p):
+    if wind is not None or inputs != "rotor" or _effects_given(p) or np.shape(x0)[-1:] == (16,):
         return _effects()._propagate(p, F, x0, dt, steps, wind, inputs, keep=False)
     v, F, T, X, n, batch = _nl_setup(p, F, x0, steps)
     with np.errstate(all="ignore"):

@@ -91,6 +91,13 @@ impl Stepper {
     /// A nonlinear stepper: one vehicle per run (`vehicles.len()` runs), step `dt`.
     pub fn nonlinear(vehicles: &[Vehicle], kind: InputKind, dt: f64) -> Result<Self> {
         crate::validate::positive("dt", dt)?;
+        if vehicles.iter().any(|v| !v.effects.is_off()) {
+            return Err(crate::Error::value(
+                "params",
+                "the stepper flies the ideal rigid body: vehicle effects (motor_tau, drag, \
+                 angular_drag) are flown by simulate, propagate, closed_loop and MonteCarlo",
+            ));
+        }
         let runs = vehicles.len();
         let blocks = vehicles
             .chunks(LANES)

@@ -33,6 +33,7 @@ from .params import PRESETS, QuadParams, presets
 from .statespace import StateSpace, Trajectory, ctrb, model_3dof, model_6dof, obsv
 from .stepper import Stepper
 from .validity import ValidityResult, validity
+from .wind import Dryden, Gust, Wind
 
 __version__: str = _core.__version__
 
@@ -48,6 +49,9 @@ def set_num_threads(n: int) -> None:
 
 
 __all__ = [
+    "Wind",
+    "Dryden",
+    "Gust",
     "ArgumentError",
     "LQR",
     "CancelToken",

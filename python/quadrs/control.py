@@ -13,7 +13,7 @@ Closed loop, per control period (zero-order hold, every ``control_every`` plant 
 from __future__ import annotations
 
 import dataclasses
-from typing import Any, Optional, Sequence, Tuple
+from typing import Any, List, Optional, Sequence, Tuple
 
 import numpy as np
 
@@ -21,6 +21,7 @@ from . import _core
 from ._validate import as_float_array, as_matrix, check_output_size, choice, count, flag, positive_float
 from ._validate import threads as _threads
 from .params import QuadParams
+from .wind import as_wind
 from .riccati import ArgumentError, DimensionError, SlycotError, care, dare, dlqe, dlqr, lqe, lqr
 from .statespace import StateSpace
 
@@ -152,9 +153,22 @@ def _setpoint(reference: Any, steps: int, runs: Optional[int]) -> Tuple[np.ndarr
     return np.ascontiguousarray(r[:, 0, :]), True
 
 
-# Fields of a per-run vehicle table and their widths, in the Rust core's column order.
-_FLEET_WIDTH = {"inertia" if c == "Ix" else c: (3 if c == "Ix" else 1)
-                for c in _core.FLEET_COLUMNS if c not in ("Iy", "Iz")}
+# Fields of a per-run vehicle table and their widths, in the Rust core's column order (the
+# columns of a 3-vector field are named after its first: Ix, drag_x, angular_drag_p).
+_FIRSTS = {"Ix": "inertia", "drag_x": "drag", "angular_drag_p": "angular_drag"}
+_MEMBERS = {"Iy", "Iz", "drag_y", "drag_z", "angular_drag_q", "angular_drag_r"}
+_FLEET_WIDTH = {_FIRSTS.get(c, c): (3 if c in _FIRSTS else 1) for c in _core.FLEET_COLUMNS if c not in _MEMBERS}
+
+
+def _fleet_row(q: QuadParams) -> List[float]:
+    """One row of the vehicle table from a QuadParams (max_rotor_force None: inf)."""
+    row: List[float] = []
+    for name, width in _FLEET_WIDTH.items():
+        v = getattr(q, name)
+        if name == "max_rotor_force" and v is None:
+            v = np.inf
+        row.extend([float(a) for a in v] if width == 3 else [float(v)])
+    return row
 
 
 def _fleet_size(p_true: Any) -> Optional[int]:
@@ -181,18 +195,19 @@ def _fleet(p_true: Any, nominal: QuadParams, runs: int, arg: str = "p_true") -> 
     if isinstance(p_true, QuadParams):
         plist = [p_true] * runs
     elif isinstance(p_true, dict):
-        unknown = sorted(set(p_true) - {"mass", "inertia", "arm", "yaw_coeff", "g", "max_rotor_force"}, key=str)
+        unknown = sorted(set(p_true) - set(_FLEET_WIDTH), key=str)
         if unknown:
             raise ValueError(f"{arg}[{unknown[0]!r}]: unknown key (unknown: {unknown})")
-        base = np.array([[nominal.mass, *nominal.inertia, nominal.arm, nominal.yaw_coeff, nominal.g,
-                          np.inf if nominal.max_rotor_force is None else nominal.max_rotor_force]] * runs)
-        cols = {"mass": [0], "inertia": [1, 2, 3], "arm": [4], "yaw_coeff": [5], "g": [6], "max_rotor_force": [7]}
-        for key, idx in cols.items():
+        base = np.array([_fleet_row(nominal)] * runs)
+        at = 0
+        for key, width in _FLEET_WIDTH.items():
+            idx = list(range(at, at + width))
+            at += width
             if key in p_true:
                 given = as_float_array(f"{arg}[{key!r}]", p_true[key], (0, 1, 2), finite=False)
-                if given.size != runs * len(idx):
-                    raise ValueError(f"{arg}[{key!r}]: must have {runs} x {len(idx)} values")
-                v = given.reshape(runs, len(idx))
+                if given.size != runs * width:
+                    raise ValueError(f"{arg}[{key!r}]: must have {runs} x {width} values")
+                v = given.reshape(runs, width)
                 base[:, idx] = np.where(np.isnan(v), np.inf, v) if key == "max_rotor_force" else v
         return np.ascontiguousarray(base)
     else:
@@ -202,8 +217,7 @@ def _fleet(p_true: Any, nominal: QuadParams, runs: int, arg: str = "p_true") -> 
         for i, q in enumerate(plist):
             if not isinstance(q, QuadParams):
                 raise TypeError(f"{arg}[{i}]: must be a QuadParams, got {type(q).__name__}")
-    return np.array([[q.mass, *q.inertia, q.arm, q.yaw_coeff, q.g,
-                      np.inf if q.max_rotor_force is None else q.max_rotor_force] for q in plist])
+    return np.array([_fleet_row(q) for q in plist])
 
 
 def closed_loop(
@@ -220,6 +234,7 @@ def closed_loop(
     envelope: Optional[Envelope] = None,
     full: bool = True,
     threads: Optional[int] = None,
+    wind: Any = None,
 ) -> ClosedLoopResult:
     """Fly the closed loop (see the module docstring for the four steps).
 
@@ -227,8 +242,10 @@ def closed_loop(
     ----------
     p : QuadParams
         The nominal vehicle the controller was designed for (its mixer and m g are used).
-    K : array_like, (4, 12)
-        Gain on the 6DOF state: U = −K (x − x_ref).
+    K : array_like, (4, 12) or (4, 16)
+        Gain on the 6DOF state: U = −K (x − x_ref). With lagged motors a (4, 16) gain also
+        feeds back the produced rotor forces (their setpoint: the nominal hover force m g / 4);
+        a (4, 12) gain ignores the lag.
     plant : {"nonlinear", "linear"}
     x0 : (12,) or (N, 12), optional
         Initial state(s); default hover at the origin. (N, 12) makes a batch.
@@ -248,12 +265,20 @@ def closed_loop(
     envelope : Envelope, optional
         Divergence bounds (default ``Envelope()``: tilt 1.4 rad, position 1000 m).
     full : bool
-        Return trajectories (default) or final states only (then ``x`` is (N, 12) and
+        Return trajectories (default) or final states only (then ``x`` is (N, n) and
         u/F/saturated are None; memory O(N)).
+    wind : Wind, optional
+        The wind, felt through the flown vehicles' drag; run i's turbulence draws from the
+        stream (wind.seed, i).
+
+    With vehicle effects on (``p_true``'s, or ``p``'s when ``p_true`` is None), the runs fly the
+    plant with them; with lagged motors the states have n = 16 columns (the produced forces
+    last; ``x0`` may have 12 columns, the rotors then start at hover).
     """
     if not isinstance(p, QuadParams):
         raise TypeError(f"p: must be a QuadParams, got {type(p).__name__}")
-    K = as_matrix("K", K, (4, 12))
+    Ka = as_float_array("K", K, (2,))
+    K = as_matrix("K", K, (4, 16 if Ka.shape == (4, 16) else 12))
     plant = choice("plant", plant, ("nonlinear", "linear"))
     dt = positive_float("dt", dt)
     steps = count("steps", steps, 0)
@@ -263,20 +288,21 @@ def closed_loop(
     if not isinstance(env, Envelope):
         raise TypeError(f"envelope: must be an Envelope, got {type(envelope).__name__}")
     x0a = np.zeros(12) if x0 is None else as_float_array("x0", x0, (1, 2))
-    if x0a.shape[-1] != 12:
-        raise ValueError(f"x0: last axis must have 12 states, got shape {x0a.shape}")
+    if x0a.shape[-1] not in (12, 16):
+        raise ValueError(f"x0: last axis must have 12 states (16 with lagged motors), got shape {x0a.shape}")
+    width = x0a.shape[-1]
     batch = x0a.ndim == 2
     ref, per_run = _setpoint(reference, steps, x0a.shape[0] if batch else None)
     carrier = "x0"  # the argument whose batch axis sets the number of runs
     if per_run and not batch:
-        x0a = np.broadcast_to(x0a, (ref.shape[0], 12))
+        x0a = np.broadcast_to(x0a, (ref.shape[0], width))
         batch, carrier = True, "reference"
     fleet = _fleet_size(p_true)
     if fleet == 0:
         raise ValueError("p_true: the batch is empty (0 vehicles)")
     if not batch and fleet is not None and fleet > 0:
         # one initial state, N vehicles: every vehicle starts from it (like per-run setpoints)
-        x0a = np.broadcast_to(x0a, (fleet, 12))
+        x0a = np.broadcast_to(x0a, (fleet, width))
         batch = True
     X0 = np.ascontiguousarray(np.atleast_2d(x0a))
     runs = X0.shape[0]
@@ -292,9 +318,9 @@ def closed_loop(
             raise ValueError(f"feedforward: must be (4,) or (T={steps}, 4), got {ff.shape}")
         ff = np.ascontiguousarray(ff.reshape(1, 4) if ff.ndim == 1 else ff)
     if full:
-        check_output_size("x", runs, steps + 1, 12)
+        check_output_size("x", runs, steps + 1, 16)
     out = _core.closed_loop(K, p, table, plant, X0, ref, per_run, ff, dt, steps, control_every,
-                            env.max_tilt, env.max_position, bool(full), _threads(threads))
+                            env.max_tilt, env.max_position, bool(full), _threads(threads), as_wind(wind))
     status = np.array(STATUS, dtype=object)[out["status"]].astype(str)
     pick = (lambda a: a) if batch else (lambda a: a[0])
     res = dict(

@@ -16,6 +16,7 @@ import numpy as np
 from . import _core
 from .mc_result import MonteCarloResult
 from .params import QuadParams
+from .wind import Wind
 
 #: Runs per statistics block; chunks of a study start on multiples of it.
 STAT_BLOCK: int = _core.mc_block()
@@ -65,6 +66,7 @@ def core_study(cfg: Mapping[str, Any], samples: Optional[Mapping[str, np.ndarray
         control_every=cfg["control_every"],
         samples=dict(samples) if samples else None,
         samples_start=first_run,
+        wind=Wind.from_dict(cfg["wind"]) if cfg.get("wind") else None,
     )
 
 

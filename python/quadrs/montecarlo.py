@@ -24,6 +24,7 @@ from .control import Envelope, default_weights, dlqr, lqr
 from .mc_engine import STAT_BLOCK, Accumulator, chunk_size, core_study, progress_bar
 from .mc_result import MonteCarloResult
 from .params import QuadParams
+from .wind import Wind, as_wind
 from .statespace import model_6dof
 
 __all__ = ["Dispersion", "InitialState", "Disturbance", "LQR", "MonteCarlo", "MonteCarloResult", "STAT_BLOCK"]
@@ -172,6 +173,14 @@ class MonteCarlo:
         A run leaving it is marked diverged, frozen, and left out of later statistics.
     control_every : int
         Control period in plant steps.
+    wind : Wind, optional
+        The wind every run flies in (felt through drag only: ``params`` needs drag). Each run's
+        turbulence draws from the run's own stream, after its step's disturbances.
+
+    Vehicle effects on in ``params`` (motor lag, drag, angular damping) are flown by every
+    run (the dispersed vehicles keep the nominal effect coefficients); statistics, final states
+    and kept trajectories cover the 12 rigid-body states. ``controller`` may be a (4, 16) gain
+    with lagged motors (it then feeds back the produced rotor forces).
     """
 
     def __init__(
@@ -190,6 +199,7 @@ class MonteCarlo:
         samples: Optional[Mapping[str, Any]] = None,
         envelope: Optional[Envelope] = None,
         control_every: int = 1,
+        wind: Any = None,
     ) -> None:
         if not isinstance(params, QuadParams):
             raise TypeError(f"params: must be a QuadParams, got {type(params).__name__}")
@@ -205,6 +215,7 @@ class MonteCarlo:
         self.initial = InitialState() if initial is None else initial
         self.disturbance = Disturbance() if disturbance is None else disturbance
         self.envelope = Envelope() if envelope is None else envelope
+        self.wind = as_wind(wind)
         for name, v, cls in (("dispersion", self.dispersion, Dispersion), ("initial", self.initial, InitialState),
                              ("disturbance", self.disturbance, Disturbance), ("envelope", self.envelope, Envelope)):
             if not isinstance(v, cls):
@@ -227,7 +238,8 @@ class MonteCarlo:
         if isinstance(controller, LQR):
             self.K = controller.gain(params, self.dt * self.control_every)
         else:
-            self.K = as_matrix("controller", controller, (4, 12)).copy()  # a copy: we keep it
+            cols = 16 if params.motor_tau > 0 and np.shape(controller) == (4, 16) else 12
+            self.K = as_matrix("controller", controller, (4, cols)).copy()  # a copy: we keep it
         cfg = self.config()
         cfg["params"] = params
         self._study = core_study(cfg, self.samples)  # validated once, in Rust
@@ -280,6 +292,7 @@ class MonteCarlo:
             envelope=dataclasses.asdict(self.envelope),
             control_every=self.control_every,
             samples=sorted(self.samples),
+            wind=None if self.wind is None else self.wind.to_dict(),
         )
 
     @classmethod
@@ -301,6 +314,7 @@ class MonteCarlo:
             samples=samples or None,
             envelope=Envelope(**cfg["envelope"]),
             control_every=cfg["control_every"],
+            wind=cfg.get("wind"),
         )
 
     @classmethod

@@ -26,6 +26,7 @@ from ._validate import as_float_array, check_output_size, choice, count, flag, p
 from ._validate import threads as _threads
 from .params import QuadParams
 from .statespace import DELTA_ROTOR_INPUTS, OUTPUTS_6DOF, STATES_6DOF, StateSpace
+from .wind import as_wind
 
 __all__ = ["NonlinearQuad", "NonlinearTrajectory", "QuadrsWarning", "linearize", "STATES_NONLINEAR"]
 
@@ -87,10 +88,18 @@ class NonlinearQuad:
             return np.full(4, self.p.hover_force)
         return np.array([self.p.mass * self.p.g, 0.0, 0.0, 0.0])
 
-    def derivative(self, x: Any, F: Any) -> np.ndarray:
-        """ẋ = f(x, F) (no clipping), for x (12,) and F (4,), or batches (N, 12) and (N, 4)."""
-        if (type(x) is np.ndarray and type(F) is np.ndarray and x.shape == (12,) and F.shape == (4,)
-                and x.dtype == np.float64 and F.dtype == np.float64):
+    @property
+    def n_states(self) -> int:
+        """Columns of the state: 16 with lagged motors (the produced rotor forces last), else 12."""
+        return self.p.n_states
+
+    def derivative(self, x: Any, F: Any, wind: Any = None) -> np.ndarray:
+        """ẋ = f(x, F) (no clipping), for x (n,) and F (4,), or batches (N, n) and (N, 4); n = 12,
+        or 16 with lagged motors (then the wrench is that of the produced forces x[12:16] and
+        Ḟ = (F − x[12:16]) / τ). ``wind``: the air's velocity (3,) or (N, 3), felt through drag."""
+        n = self.p.n_states
+        if (wind is None and type(x) is np.ndarray and type(F) is np.ndarray and x.shape == (12,) and F.shape == (4,)
+                and x.dtype == np.float64 and F.dtype == np.float64 and n == 12):
             # One state as float64 arrays: straight to the core (same call as below). Anything
             # it refuses (non-finite, strided) goes the general way, which words the error.
             try:
@@ -99,8 +108,8 @@ class NonlinearQuad:
                 pass
         xa = as_float_array("x", x, (1, 2))
         Fa = as_float_array("F", F, (1, 2))
-        if xa.shape[-1] != 12:
-            raise ValueError(f"x: last axis must have 12 states, got shape {xa.shape}")
+        if xa.shape[-1] != n:
+            raise ValueError(f"x: last axis must have {n} states, got shape {xa.shape}")
         if Fa.shape[-1] != 4:
             raise ValueError(f"F: last axis must have 4 inputs, got shape {Fa.shape}")
         for name, a in (("x", xa), ("F", Fa)):
@@ -110,9 +119,15 @@ class NonlinearQuad:
         N = max(xa.shape[0] if xa.ndim == 2 else 1, Fa.shape[0] if Fa.ndim == 2 else 1)
         if (xa.ndim == 2 and xa.shape[0] != N) or (Fa.ndim == 2 and Fa.shape[0] != N):
             raise ValueError(f"x: batch of {xa.shape[0] if xa.ndim == 2 else 1} states does not match F's {Fa.shape}")
-        X = np.ascontiguousarray(np.broadcast_to(xa, (N, 12)))
+        X = np.ascontiguousarray(np.broadcast_to(xa, (N, n)))
         U = np.ascontiguousarray(np.broadcast_to(Fa, (N, 4)))
-        out = _core.nl_derivative(self.p, X, U, self.inputs == "wrench")
+        Wa = None
+        if wind is not None:
+            Wa = as_float_array("wind", wind, (1, 2))
+            if Wa.shape[-1] != 3 or (Wa.ndim == 2 and Wa.shape[0] != N):
+                raise ValueError(f"wind: must be (3,) or (N={N}, 3), got shape {Wa.shape}")
+            Wa = np.ascontiguousarray(np.broadcast_to(Wa, (N, 3)))
+        out = _core.nl_derivative(self.p, X, U, self.inputs == "wrench", Wa)
         return out if batch else out[0]
 
     def _prepare(self, F: Any, x0: Any, dt: Any, method: str, steps: Optional[int]):
@@ -120,8 +135,9 @@ class NonlinearQuad:
             raise ValueError(f"method: only 'rk4' is available for the nonlinear model, got {method!r}")
         dt = positive_float("dt", dt)
         x0a = np.zeros(12) if x0 is None else as_float_array("x0", x0, (1, 2))
-        if x0a.shape[-1] != 12:
-            raise ValueError(f"x0: last axis must have 12 states, got shape {x0a.shape}")
+        if x0a.shape[-1] not in (12, self.p.n_states):
+            raise ValueError(f"x0: last axis must have {self.p.n_states} states"
+                             f"{' (or 12: rotors at hover)' if self.p.n_states == 16 else ''}, got shape {x0a.shape}")
         Fa = as_float_array("F", F, (1, 2, 3))
         if Fa.shape[-1] != 4:
             raise ValueError(f"F: last axis must have 4 inputs, got shape {Fa.shape}")
@@ -156,21 +172,25 @@ class NonlinearQuad:
             )
 
     def simulate(self, F: Any, x0: Any = None, *, dt: float, method: str = "rk4", steps: Optional[int] = None,
-                 threads: Optional[int] = None) -> NonlinearTrajectory:
+                 threads: Optional[int] = None, wind: Any = None) -> NonlinearTrajectory:
         """RK4 with the inputs held over each step; every state returned.
 
         Parameters
         ----------
         F : (T, 4), (N, T, 4), or (4,) with ``steps``
             Rotor forces (or wrenches, see ``inputs``), one sequence for all runs or one per run.
-        x0 : (12,) or (N, 12), optional
-            Initial state(s), default zeros (hover at the origin).
+        x0 : (n,) or (N, n), optional
+            Initial state(s), default zeros (hover at the origin); n = 12, or with lagged motors
+            16 (the produced rotor forces last; 12 starts them at hover, m g / 4).
         dt : float
             Step (s).
+        wind : Wind, optional
+            The wind (felt through drag only); run i's turbulence draws from (wind.seed, i).
         """
         x0a, Fa, dt, T, batch, runs = self._prepare(F, x0, dt, method, steps)
-        check_output_size("x", runs, T + 1, 12)
-        out = _core.nl_propagate(self.p, x0a, Fa, dt, T, self.inputs == "wrench", True, _threads(threads))
+        check_output_size("x", runs, T + 1, self.p.n_states)
+        out = _core.nl_propagate(self.p, x0a, Fa, dt, T, self.inputs == "wrench", True, _threads(threads),
+                                 as_wind(wind))
         if isinstance(F, np.ndarray) and np.may_share_memory(Fa, F):
             Fa = Fa.copy()  # the trajectory keeps the inputs: not the caller's array
         status = np.array([_STATUS[int(c)] for c in out["status"]])
@@ -181,8 +201,9 @@ class NonlinearQuad:
                                    int(out["sat_steps"][0]))
 
     def propagate(self, F: Any, x0: Any = None, *, dt: float, method: str = "rk4", steps: Optional[int] = None,
-                  threads: Optional[int] = None, return_status: bool = False):
-        """Final state(s) only, (12,) or (N, 12); memory O(N), GIL released, all cores.
+                  threads: Optional[int] = None, return_status: bool = False, wind: Any = None):
+        """Final state(s) only, (n,) or (N, n); memory O(N), GIL released, all cores. ``x0`` and
+        ``wind`` as in :meth:`simulate`.
 
         A run that stopped early (singular or non-finite) keeps its last valid state and a
         :class:`QuadrsWarning` is issued, unless ``return_status=True``, which returns
@@ -190,7 +211,8 @@ class NonlinearQuad:
         """
         x0a, Fa, dt, T, batch, runs = self._prepare(F, x0, dt, method, steps)
         return_status = flag("return_status", return_status)
-        out = _core.nl_propagate(self.p, x0a, Fa, dt, T, self.inputs == "wrench", False, _threads(threads))
+        out = _core.nl_propagate(self.p, x0a, Fa, dt, T, self.inputs == "wrench", False, _threads(threads),
+                                 as_wind(wind))
         x = out["x"] if batch else out["x"][0]
         if return_status:
             status = np.array([_STATUS[int(c)] for c in out["status"]])
@@ -201,27 +223,40 @@ class NonlinearQuad:
         return x
 
 
-def linearize(p: QuadParams, x_eq: Any = None, u_eq: Any = None, inputs: str = "rotor") -> StateSpace:
+def linearize(p: QuadParams, x_eq: Any = None, u_eq: Any = None, inputs: str = "rotor",
+              wind: Any = None) -> StateSpace:
     """The Jacobian of the nonlinear model at (x_eq, u_eq), as a continuous StateSpace.
 
     Analytic derivatives (no finite differences). Default: hover at the origin with yaw 0,
     u_eq = m g / 4 per rotor (``inputs="rotor"``; the inputs are then the deviations δF) or
     [m g, 0, 0, 0] (``inputs="wrench"``; B is then the paper's B_U). At hover this is exactly
     ``model_6dof(p, inputs="rotor")`` (resp. ``model_6dof(p)``); outputs are x, y, z, φ, θ, ψ.
+
+    With vehicle effects on, they are in the model: drag adds ∂F_drag/∂(v, φ, θ, ψ)/m to the
+    velocity rows (−diag(k)/m at hover in still air) in the air velocity ``wind`` (3,); angular
+    damping −k_ω/I to the rate rows; lagged motors give 16 states (the produced forces, whose
+    equilibrium is u_eq's forces; x_eq may have 12 or 16 values) with the inputs entering
+    through the motors, B = [0; N/τ] (N = I for rotor inputs, M⁻¹ for the wrench).
     """
     p = _params(p)
     inputs = choice("inputs", inputs, ("rotor", "wrench"))
+    n = p.n_states
     xe = np.zeros(12) if x_eq is None else as_float_array("x_eq", x_eq, (1,))
-    if xe.shape != (12,):
-        raise ValueError(f"x_eq: must have 12 states, got shape {xe.shape}")
+    if xe.shape not in ((12,), (n,)):
+        raise ValueError(f"x_eq: must have {n} states, got shape {xe.shape}")
     if u_eq is None:
         ue = np.full(4, p.hover_force) if inputs == "rotor" else np.array([p.mass * p.g, 0.0, 0.0, 0.0])
     else:
         ue = as_float_array("u_eq", u_eq, (1,))
         if ue.shape != (4,):
             raise ValueError(f"u_eq: must have 4 inputs, got shape {ue.shape}")
-    A, B = _core.nl_linearize(p, [float(v) for v in xe], [float(v) for v in ue], inputs == "wrench")
-    C = np.zeros((6, 12))
+    we = np.zeros(3) if wind is None else as_float_array("wind", wind, (1,))
+    if we.shape != (3,):
+        raise ValueError(f"wind: must be the air velocity (3,), got shape {we.shape}")
+    A, B = _core.nl_linearize(p, [float(v) for v in xe], [float(v) for v in ue], inputs == "wrench",
+                              [float(v) for v in we])
+    C = np.zeros((6, n))
     C[np.arange(6), [0, 1, 2, 6, 7, 8]] = 1.0
     names = DELTA_ROTOR_INPUTS if inputs == "rotor" else ("dT", "tau_x", "tau_y", "tau_z")
-    return StateSpace(A, B, C, np.zeros((6, 4)), states=STATES_6DOF, inputs=names, outputs=OUTPUTS_6DOF)
+    states = STATES_6DOF if n == 12 else tuple(STATES_6DOF) + ("F1", "F2", "F3", "F4")
+    return StateSpace(A, B, C, np.zeros((6, 4)), states=states, inputs=names, outputs=OUTPUTS_6DOF)

@@ -31,7 +31,25 @@ PRESET_SOURCES: Dict[str, str] = {
     "ETH Zürich, 2015, as in the Bitcraze firmware defaults",
 }
 
-_FIELDS = ("mass", "arm", "inertia", "yaw_coeff", "g", "max_rotor_force", "layout")
+#: The vehicle-effect fields (all zero by default: off), as the Rust core names them.
+EFFECT_FIELDS: Tuple[str, ...] = tuple(_core.EFFECT_FIELDS)
+
+#: Sourced effect values of the presets (README, "Presets"; ``preset(name, effects=True)``).
+PRESET_EFFECTS: Dict[str, Dict[str, Any]] = {name: dict(d) for name, d in _core.preset_effects().items()}
+
+_FIELDS = ("mass", "arm", "inertia", "yaw_coeff", "g", "max_rotor_force", "layout") + EFFECT_FIELDS
+_VECTORS = ("inertia", "drag", "angular_drag")
+
+
+def _three(name: str, value: Any) -> Tuple[float, float, float]:
+    """Three finite numbers (a 3-vector field), each checked and named."""
+    if isinstance(value, (str, bytes)) or np.ndim(value) == 0:
+        raise TypeError(f"{name}: must be three numbers, got {value!r}")
+    items = tuple(np.asarray(value, dtype=object).ravel().tolist())
+    if len(items) != 3:
+        raise ValueError(f"{name}: must be three numbers, got {len(items)}")
+    a, b, c = (real(f"{name}[{i}]", v) for i, v in enumerate(items))
+    return (a, b, c)
 
 
 def presets() -> Tuple[str, ...]:
@@ -59,6 +77,18 @@ class QuadParams:
         Upper limit of one rotor's force, N; None: only F ≥ 0 is enforced.
     layout : {"plus", "x"}
         Rotor layout; "plus" is the paper's.
+    motor_tau : float
+        Time constant of every rotor's first-order lag, s (≥ 0; 0: instant rotors). With τ > 0
+        the state has 16 columns, the produced rotor forces last.
+    drag : (float, float, float)
+        Rotor-drag coefficients (kx, ky, kz) on the body-frame air-relative velocity, N·s/m (≥ 0).
+    drag_quadratic : float
+        Parasitic drag ½ ρ C_d A, kg/m (≥ 0): force −c |v_rel| v_rel.
+    angular_drag : (float, float, float)
+        Damping torque −(kp p, kq q, kr r), N·m·s/rad (≥ 0).
+
+    The effects are off by default (all zero); the equations are in the README's "Vehicle
+    effects" section. The wind is felt through drag only.
     """
 
     mass: float
@@ -68,18 +98,19 @@ class QuadParams:
     g: float = 9.81
     max_rotor_force: Optional[float] = None
     layout: str = "plus"
+    motor_tau: float = 0.0
+    drag: Tuple[float, float, float] = (0.0, 0.0, 0.0)
+    drag_quadratic: float = 0.0
+    angular_drag: Tuple[float, float, float] = (0.0, 0.0, 0.0)
 
     def __post_init__(self) -> None:
         set_ = lambda k, v: object.__setattr__(self, k, v)  # noqa: E731 (frozen dataclass)
         set_("mass", real("mass", self.mass))
         set_("arm", real("arm", self.arm))
-        inertia = self.inertia
-        if np.ndim(inertia) == 0:
-            raise TypeError(f"inertia: must be three numbers (Ix, Iy, Iz), got {inertia!r}")
-        inertia = tuple(np.asarray(inertia).ravel().tolist()) if not isinstance(inertia, tuple) else inertia
-        if len(inertia) != 3:
-            raise ValueError(f"inertia: must be three numbers (Ix, Iy, Iz), got {len(inertia)}")
-        set_("inertia", tuple(real(f"inertia[{i}]", v) for i, v in enumerate(inertia)))
+        for name in _VECTORS:
+            set_(name, _three(name, getattr(self, name)))
+        set_("motor_tau", real("motor_tau", self.motor_tau))
+        set_("drag_quadratic", real("drag_quadratic", self.drag_quadratic))
         set_("yaw_coeff", real("yaw_coeff", self.yaw_coeff))
         set_("g", real("g", self.g))
         if self.max_rotor_force is not None:
@@ -92,15 +123,29 @@ class QuadParams:
     # -- construction ---------------------------------------------------------------------
 
     @classmethod
-    def preset(cls, name: str, **overrides: Any) -> "QuadParams":
+    def preset(cls, name: str, effects: bool = False, **overrides: Any) -> "QuadParams":
         """A built-in preset (``"f450"`` or ``"crazyflie"``), optionally with fields overridden,
-        e.g. ``QuadParams.preset("crazyflie", layout="x")``."""
+        e.g. ``QuadParams.preset("crazyflie", layout="x")``. ``effects=True`` adds the preset's
+        sourced motor lag and drag (README, "Presets"; off by default)."""
         if not isinstance(name, str) or name not in PRESETS:
             raise ValueError(f"name: unknown preset {name!r}; known presets: {', '.join(PRESETS)}")
+        if not isinstance(effects, (bool, np.bool_)):
+            raise TypeError(f"effects: must be True or False, got {effects!r}")
         unknown = sorted(set(overrides) - set(_FIELDS))
         if unknown:
             raise ValueError(f"{unknown[0]}: unknown parameter (unknown: {unknown}); fields are {_FIELDS}")
-        return cls(**{**PRESETS[name], **overrides})
+        base = {**PRESETS[name], **(PRESET_EFFECTS[name] if effects else {})}
+        return cls(**{**base, **overrides})
+
+    @property
+    def has_effects(self) -> bool:
+        """True when some vehicle effect is on (motor lag, drag or angular damping)."""
+        return self.motor_tau > 0 or any(self.drag) or self.drag_quadratic > 0 or any(self.angular_drag)
+
+    @property
+    def n_states(self) -> int:
+        """Columns of the nonlinear state: 16 with lagged motors (the produced forces last), else 12."""
+        return 16 if self.motor_tau > 0 else 12
 
     @classmethod
     def from_dict(cls, d: Mapping[str, Any]) -> "QuadParams":
@@ -142,7 +187,8 @@ class QuadParams:
     def to_dict(self) -> Dict[str, Any]:
         """The fields as a plain dict (inertia as a list), suitable for JSON/TOML."""
         d = dataclasses.asdict(self)
-        d["inertia"] = list(self.inertia)
+        for name in _VECTORS:
+            d[name] = list(getattr(self, name))
         return d
 
     def replace(self, **changes: Any) -> "QuadParams":

@@ -65,7 +65,7 @@ pub fn block_lanes(
 }
 
 /// The columns of a per-run vehicle table (closed loop `p_true`), in order.
-pub const FLEET_COLUMNS: [&str; 8] = [
+pub const FLEET_COLUMNS: [&str; 16] = [
     "mass",
     "Ix",
     "Iy",
@@ -74,6 +74,14 @@ pub const FLEET_COLUMNS: [&str; 8] = [
     "yaw_coeff",
     "g",
     "max_rotor_force",
+    "motor_tau",
+    "drag_x",
+    "drag_y",
+    "drag_z",
+    "drag_quadratic",
+    "angular_drag_p",
+    "angular_drag_q",
+    "angular_drag_r",
 ];
 
 /// Vehicles from a row-major table of [`FLEET_COLUMNS`] (`max_rotor_force` inf: none) with the
@@ -106,7 +114,12 @@ pub fn fleet_from_table(
                     Some(r[7])
                 },
                 layout,
-                effects: crate::effects::Effects::NONE,
+                effects: crate::effects::Effects {
+                    motor_tau: r[8],
+                    drag: [r[9], r[10], r[11]],
+                    drag_quadratic: r[12],
+                    angular_drag: [r[13], r[14], r[15]],
+                },
             };
             Vehicle::new(&p).map_err(|e| match e {
                 Error::Value { arg: a, msg } => Error::value(format!("{arg}[{i}].{a}"), msg),

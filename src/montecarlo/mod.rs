@@ -30,13 +30,16 @@ use crate::kernel::feedback::{Controller, Feedback, Feedforward, Setpoint};
 use crate::kernel::fleet::{block_lanes, Fleet, PlantKind};
 use crate::kernel::fly::{Calm, Disturb, Flight, Observer};
 use crate::kernel::motors::Instant;
+use crate::kernel::motors::Lagged;
 use crate::kernel::plant::State;
 use crate::kernel::status::RunStatus;
 use crate::kernel::vehicle::Vehicle;
+use crate::kernel::weather::{LaneAir, Weather};
 use crate::kernel::{fly_block, LANES};
 use crate::params::QuadParams;
 use crate::threads;
 use crate::validate::{all_finite, checked_len, positive};
+use crate::wind::{Filters, Wind};
 use rand::Rng;
 use rand_chacha::ChaCha8Rng;
 use rand_distr::StandardNormal;
@@ -78,6 +81,9 @@ pub struct Study<'a> {
     pub envelope: Envelope,
     /// Runs whose trajectories are kept in full (the first `keep`).
     pub keep: usize,
+    /// The wind (felt through the vehicles' drag), if any; each run's turbulence draws from
+    /// its own stream, after its step's force and torque disturbances.
+    pub wind: Option<&'a Wind>,
 }
 
 impl Study<'_> {
@@ -92,6 +98,16 @@ impl Study<'_> {
         }
         if self.steps == 0 {
             return Err(Error::value("steps", "must be >= 1"));
+        }
+        if let Some(w) = self.wind {
+            w.validate()?;
+        }
+        if self.ctrl.k_motors.is_some() && !self.nominal.effects.has_motors() {
+            return Err(Error::value(
+                "K",
+                "a 4 x 16 gain feeds back the produced rotor forces, but the vehicle has no \
+                 lagged motors (motor_tau = 0)",
+            ));
         }
         all_finite("initial.mean", &self.x0_mean)?;
         all_finite("initial.std", &self.x0_std)?;
@@ -225,6 +241,7 @@ fn fly_unit(
     x0: &[f64],
     len: usize,
     noisy: bool,
+    air: Option<&LaneAir>,
     unit: Unit,
     stats: &mut Stats,
 ) -> Result<()> {
@@ -248,7 +265,33 @@ fn fly_unit(
             steps: len - 1,
         };
         let mut lane_rngs: Vec<ChaCha8Rng> = rg.by_ref().take(lanes).collect();
-        let out = if noisy {
+        let out = if let Some(air) = air {
+            // Vehicle effects on: lagged rotors (from hover) and the weather of each run.
+            while lane_rngs.len() < LANES {
+                lane_rngs.push(lane_rngs[0].clone());
+            }
+            let gusts = study.wind.map_or(&[][..], |w| &w.gusts[..]);
+            let mut weather = Weather::new(
+                lane_rngs,
+                study.force_std,
+                study.torque_std,
+                [*air; LANES],
+                gusts,
+                study.dt,
+            );
+            let mut motors = Lagged::new(&pl, Lagged::hover(&pl), study.dt);
+            fly_block(
+                study.model,
+                flight,
+                &pl,
+                xs,
+                lanes,
+                &mut drive,
+                &mut weather,
+                &mut obs,
+                &mut motors,
+            )
+        } else if noisy {
             while lane_rngs.len() < LANES {
                 lane_rngs.push(lane_rngs[0].clone());
             }
@@ -405,6 +448,21 @@ pub fn run_chunk(
         cancel,
     };
     let noisy = study.force_std > 0.0 || study.torque_std > 0.0;
+    // With vehicle effects on, every run flies the plant with them in the study's air.
+    let air = if study.nominal.effects.is_off() {
+        None
+    } else {
+        let calm = Wind::default();
+        let w = study.wind.unwrap_or(&calm);
+        let turbulence = match &w.turbulence {
+            Some(t) => Some(Filters::new(t, &w.mean, 1.0, study.dt)?),
+            None => None,
+        };
+        Some(LaneAir {
+            mean: w.mean,
+            turbulence,
+        })
+    };
     // Work unit: a sub-block of SUB runs. A block's statistics are its units' statistics folded
     // in unit order, so they do not depend on the thread count or on which thread flew a unit
     // (and blocks do not depend on the chunking). With enough blocks to keep every thread busy,
@@ -449,7 +507,17 @@ pub fn run_chunk(
         }
     }
     let fly = |unit: Unit, stats: &mut Stats| {
-        fly_unit(study, &flight, &plants, &x0, len, noisy, unit, stats)
+        fly_unit(
+            study,
+            &flight,
+            &plants,
+            &x0,
+            len,
+            noisy,
+            air.as_ref(),
+            unit,
+            stats,
+        )
     };
     let blocks: Vec<Stats> = threads::install(threads, || {
         if nblocks >= 2 * rayon::current_num_threads() {

@@ -46,7 +46,7 @@ pub use crate::kernel::status::RunStatus;
 pub use crate::kernel::step::{StepStatus, SINGULAR_COS};
 pub use crate::kernel::vehicle::Vehicle;
 pub use batch::{gather_with_motors, propagate, simulate, Batch, BatchResult};
-pub use jacobian::{linearize, linearize_wrench};
+pub use jacobian::{linearize, linearize_effects, linearize_wrench};
 
 // ---------------------------------------------------------------------------------------------
 // Single-run API

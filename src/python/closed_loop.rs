@@ -17,7 +17,7 @@ use pyo3::types::PyDict;
 /// Fly the closed loop. Returns a dict with x, u, F, saturated (when `full`), sat_steps,
 /// status, status_step.
 #[pyfunction(name = "closed_loop")]
-#[pyo3(signature = (k, nominal, p_true, plant, x0, reference, reference_per_run, feedforward, dt, steps, control_every, max_tilt, max_position, full, threads=None))]
+#[pyo3(signature = (k, nominal, p_true, plant, x0, reference, reference_per_run, feedforward, dt, steps, control_every, max_tilt, max_position, full, threads=None, wind=None))]
 #[allow(clippy::too_many_arguments)]
 fn py_closed_loop<'py>(
     py: Python<'py>,
@@ -36,8 +36,10 @@ fn py_closed_loop<'py>(
     max_position: f64,
     full: bool,
     threads: Option<usize>,
+    wind: Option<super::wind::PyWind>,
 ) -> PyResult<Bound<'py, PyDict>> {
     let nominal = nominal.to_params()?;
+    let wind = wind.map(|w| w.to_wind()).transpose()?;
     let ctrl = Controller::new(&matrix(&k), &nominal, control_every)?;
     let model = PlantKind::parse(plant)?;
     let nominal_plant = Vehicle::new(&nominal)?;
@@ -85,6 +87,8 @@ fn py_closed_loop<'py>(
         model,
         fleet,
         x0: x0s,
+        x0_width: x0.shape()[1],
+        wind: wind.as_ref(),
         runs,
         setpoint,
         feedforward: ff,
@@ -101,8 +105,9 @@ fn py_closed_loop<'py>(
         cl::closed_loop(&prob, full, threads, &cancel)
     })?;
     let d = PyDict::new(py);
+    let w = out.width;
     if full {
-        d.set_item("x", shaped(py, out.x, &[runs, steps + 1, 12])?)?;
+        d.set_item("x", shaped(py, out.x, &[runs, steps + 1, w])?)?;
         d.set_item("u", shaped(py, out.u, &[runs, steps, 4])?)?;
         d.set_item("F", shaped(py, out.f, &[runs, steps, 4])?)?;
         let s = numpy::ndarray::ArrayD::from_shape_vec(
@@ -112,7 +117,7 @@ fn py_closed_loop<'py>(
         .map_err(|e| Error::Numerical(e.to_string()))?;
         d.set_item("saturated", s.into_pyarray(py))?;
     } else {
-        d.set_item("x", shaped(py, out.x, &[runs, 12])?)?;
+        d.set_item("x", shaped(py, out.x, &[runs, w])?)?;
     }
     d.set_item("sat_steps", Array1::from(out.sat_steps).into_pyarray(py))?;
     d.set_item(

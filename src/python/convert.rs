@@ -1,5 +1,6 @@
 //! Conversions between NumPy arrays / Python objects and the core's types, and error mapping.
 
+use crate::effects::Effects;
 use crate::error::Error;
 use crate::params::{Layout, QuadParams};
 use nalgebra::DMatrix;
@@ -37,12 +38,20 @@ pub struct PyParams {
     max_rotor_force: Option<f64>,
     #[pyo3(attribute("layout"))]
     layout: String,
+    #[pyo3(attribute("motor_tau"), default)]
+    motor_tau: f64,
+    #[pyo3(attribute("drag"), default)]
+    drag: [f64; 3],
+    #[pyo3(attribute("drag_quadratic"), default)]
+    drag_quadratic: f64,
+    #[pyo3(attribute("angular_drag"), default)]
+    angular_drag: [f64; 3],
 }
 
 impl PyParams {
     /// Convert and validate.
     pub fn to_params(&self) -> Result<QuadParams, Error> {
-        QuadParams::new(
+        let mut p = QuadParams::new(
             self.mass,
             self.arm,
             self.inertia,
@@ -50,7 +59,15 @@ impl PyParams {
             self.g,
             self.max_rotor_force,
             Layout::parse(&self.layout)?,
-        )
+        )?;
+        p.effects = Effects {
+            motor_tau: self.motor_tau,
+            drag: self.drag,
+            drag_quadratic: self.drag_quadratic,
+            angular_drag: self.angular_drag,
+        };
+        p.effects.validate()?;
+        Ok(p)
     }
 }
 

@@ -14,6 +14,7 @@ mod nonlinear;
 mod rules;
 mod step;
 mod stepper;
+mod wind;
 
 use pyo3::prelude::*;
 
@@ -28,5 +29,6 @@ fn _core(m: &Bound<'_, PyModule>) -> PyResult<()> {
     rules::register(m)?;
     step::register(m)?;
     stepper::register(m)?;
+    wind::register(m)?;
     Ok(())
 }

@@ -37,6 +37,8 @@ pub struct PyStudy {
     samples: Vec<(&'static str, usize, Vec<f64>)>,
     /// The run of the first sample row.
     samples_start: usize,
+    /// The wind, if any.
+    wind: Option<crate::wind::Wind>,
     /// Sample rows (0 without samples).
     sample_rows: usize,
 }
@@ -63,6 +65,7 @@ impl PyStudy {
             torque_std: self.torque_std,
             envelope: self.envelope,
             keep,
+            wind: self.wind.as_ref(),
         }
     }
 
@@ -158,7 +161,7 @@ impl PyStudy {
     #[new]
     #[pyo3(signature = (*, params, gain, plant, reference, dt, steps, runs, seed, dispersion, kind,
                         initial_mean, initial_std, force_std, torque_std, max_tilt, max_position,
-                        control_every, samples=None, samples_start=0))]
+                        control_every, samples=None, samples_start=0, wind=None))]
     #[allow(clippy::too_many_arguments)]
     fn new(
         params: PyParams,
@@ -180,6 +183,7 @@ impl PyStudy {
         control_every: usize,
         samples: Option<Bound<'_, PyDict>>,
         samples_start: usize,
+        wind: Option<super::wind::PyWind>,
     ) -> PyResult<Self> {
         let sample_rows = match &samples {
             Some(d) if !d.is_empty() => {
@@ -254,6 +258,7 @@ impl PyStudy {
             samples: sample_columns(samples.as_ref(), sample_rows)?,
             samples_start,
             sample_rows,
+            wind: wind.map(|w| w.to_wind()).transpose()?,
         };
         me.study(0).validate()?;
         Ok(me)

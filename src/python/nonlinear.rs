@@ -2,6 +2,7 @@
 
 use super::convert::{shape, shaped, slice, to_numpy, Pair, PyParams};
 use super::interrupt::detach_interruptible;
+use super::wind::PyWind;
 use crate::arrays::{InitialStates, InputSeries};
 use crate::error::Error;
 use crate::kernel::cancel::Cancel;
@@ -19,51 +20,90 @@ fn kind(wrench: bool) -> InputKind {
     }
 }
 
-/// ẋ for states (N, 12) and inputs (N, 4) (rotor forces, or the wrench [T, τx, τy, τz]).
+/// ẋ for states (N, n) and inputs (N, 4) (rotor forces, or the wrench [T, τx, τy, τz]); n = 12,
+/// or 16 with lagged motors; `wind` (N, 3) the air's velocity (felt through drag), or None.
 #[pyfunction]
+#[pyo3(signature = (p, x, u, wrench, wind=None))]
 fn nl_derivative<'py>(
     py: Python<'py>,
     p: PyParams,
     x: PyReadonlyArrayDyn<'py, f64>,
     u: PyReadonlyArrayDyn<'py, f64>,
     wrench: bool,
+    wind: Option<PyReadonlyArrayDyn<'py, f64>>,
 ) -> PyResult<Bound<'py, PyArrayDyn<f64>>> {
     let plant = Vehicle::new(&p.to_params()?)?;
+    let nx = if plant.effects.has_motors() { 16 } else { 12 };
     let (xs, us) = (slice("x", &x)?, slice("F", &u)?);
-    if xs.len() % 12 != 0 || us.len() % 4 != 0 || xs.len() / 12 != us.len() / 4 {
+    if xs.len() % nx != 0 || us.len() % 4 != 0 || xs.len() / nx != us.len() / 4 {
         return Err(Error::value(
             "x",
             format!(
-                "states {:?} and inputs {:?} do not pair up",
+                "states {:?} ({nx} per state) and inputs {:?} do not pair up",
                 shape(&x),
                 shape(&u)
             ),
         )
         .into());
     }
-    let n = xs.len() / 12;
+    let n = xs.len() / nx;
+    let ws = match &wind {
+        Some(w) => {
+            let s = slice("wind", w)?;
+            if s.len() != 3 * n {
+                return Err(Error::value(
+                    "wind",
+                    format!(
+                        "expected one air velocity (3) per state, got shape {:?}",
+                        shape(w)
+                    ),
+                )
+                .into());
+            }
+            Some(s)
+        }
+        None => None,
+    };
+    let effects = !plant.effects.is_off();
     let out = py.detach(|| -> Result<Vec<f64>, Error> {
-        let mut out = crate::alloc::alloc_f64("xdot", &[n, 12])?;
+        let mut out = crate::alloc::alloc_f64("xdot", &[n, nx])?;
         for i in 0..n {
-            let xi: [f64; 12] = std::array::from_fn(|j| xs[i * 12 + j]);
             let ui: [f64; 4] = std::array::from_fn(|j| us[i * 4 + j]);
-            let d =
-                nonlinear::derivative_checked(&plant, &xi, &ui, wrench).map_err(|e| match e {
-                    Error::Value { arg, msg } if n > 1 => Error::value(format!("{arg}[{i}]"), msg),
-                    other => other,
-                })?;
-            out[i * 12..i * 12 + 12].copy_from_slice(&d);
+            let name = |e: Error| match e {
+                Error::Value { arg, msg } if n > 1 => Error::value(format!("{arg}[{i}]"), msg),
+                other => other,
+            };
+            if effects {
+                let wi: [f64; 3] = ws.map_or([0.0; 3], |w| std::array::from_fn(|j| w[i * 3 + j]));
+                let d = nonlinear::derivative_effects(
+                    &plant,
+                    &xs[i * nx..i * nx + nx],
+                    &ui,
+                    wrench,
+                    &wi,
+                )
+                .map_err(name)?;
+                out[i * nx..i * nx + nx].copy_from_slice(&d);
+            } else {
+                if let Some(w) = ws {
+                    crate::validate::all_finite("wind", &w[i * 3..i * 3 + 3]).map_err(name)?;
+                }
+                let xi: [f64; 12] = std::array::from_fn(|j| xs[i * 12 + j]);
+                let d = nonlinear::derivative_checked(&plant, &xi, &ui, wrench).map_err(name)?;
+                out[i * 12..i * 12 + 12].copy_from_slice(&d);
+            }
         }
         Ok(out)
     })?;
-    shaped(py, out, &[n, 12])
+    shaped(py, out, &[n, nx])
 }
 
-/// Propagate the nonlinear model with RK4. `x0`: (12,) or (N, 12); `u`: (4,), (T, 4) or
-/// (N, T, 4). Returns a dict: x ((N, T+1, 12) when `full`, else (N, 12)), sat_steps, status
-/// (0 ok, 2 singular, 3 non-finite), status_step.
+/// Propagate the nonlinear model with RK4. `x0`: (n,) or (N, n), n = 12 (or 16 with lagged
+/// motors); `u`: (4,), (T, 4) or (N, T, 4); `wind`: a `quadrs.Wind` or None. Returns a dict:
+/// x ((N, T+1, n) when `full`, else (N, n)), sat_steps, status (0 ok, 2 singular, 3
+/// non-finite), status_step.
 #[pyfunction]
-#[pyo3(signature = (p, x0, u, dt, steps, wrench, full, threads=None))]
+#[pyo3(signature = (p, x0, u, dt, steps, wrench, full, threads=None, wind=None))]
 #[allow(clippy::too_many_arguments)]
 fn nl_propagate<'py>(
     py: Python<'py>,
@@ -75,8 +115,11 @@ fn nl_propagate<'py>(
     wrench: bool,
     full: bool,
     threads: Option<usize>,
+    wind: Option<PyWind>,
 ) -> PyResult<Bound<'py, PyDict>> {
     let plant = Vehicle::new(&p.to_params()?)?;
+    let wind = wind.map(|w| w.to_wind()).transpose()?;
+    let x0_width = *shape(&x0).last().unwrap_or(&12);
     let (xs, us) = (slice("x0", &x0)?, slice("F", &u)?);
     let states = match shape(&x0).len() {
         1 => InitialStates::One(xs),
@@ -103,7 +146,7 @@ fn nl_propagate<'py>(
     };
     let cancel = Cancel::new();
     let runs = match (states, inputs) {
-        (InitialStates::PerRun(x), _) => x.len() / 12,
+        (InitialStates::PerRun(x), _) => x.len() / x0_width.max(1),
         (_, InputSeries::PerRun(f)) => f.len() / (4 * steps.max(1)),
         _ => 1,
     };
@@ -114,23 +157,23 @@ fn nl_propagate<'py>(
         } else {
             nonlinear::propagate
         };
-        run(
-            &plant,
-            states,
-            inputs,
-            kind(wrench),
+        let batch = nonlinear::Batch {
+            x0: states,
+            x0_width,
+            u: inputs,
+            input: kind(wrench),
             dt,
             steps,
-            threads,
-            &cancel,
-        )
+            wind: wind.as_ref(),
+        };
+        run(&plant, &batch, threads, &cancel)
     })?;
-    let n = res.runs;
+    let (n, w) = (res.runs, res.width);
     let d = PyDict::new(py);
     if full {
-        d.set_item("x", shaped(py, res.states, &[n, steps + 1, 12])?)?;
+        d.set_item("x", shaped(py, res.states, &[n, steps + 1, w])?)?;
     } else {
-        d.set_item("x", shaped(py, res.states, &[n, 12])?)?;
+        d.set_item("x", shaped(py, res.states, &[n, w])?)?;
     }
     d.set_item(
         "sat_steps",
@@ -147,21 +190,20 @@ fn nl_propagate<'py>(
     Ok(d)
 }
 
-/// Analytic Jacobian (A 12×12, B 12×4) at (x_eq, u_eq); `wrench`: u = [T, τx, τy, τz].
+/// Analytic Jacobian (A n×n, B n×4) at (x_eq, u_eq) with the effects that are on (n = 16 with
+/// lagged motors) in the wind `wind`; `wrench`: u = [T, τx, τy, τz].
 #[pyfunction]
+#[pyo3(signature = (p, x_eq, u_eq, wrench, wind=[0.0; 3]))]
 fn nl_linearize<'py>(
     py: Python<'py>,
     p: PyParams,
-    x_eq: [f64; 12],
+    x_eq: Vec<f64>,
     u_eq: [f64; 4],
     wrench: bool,
+    wind: [f64; 3],
 ) -> PyResult<Pair<'py>> {
     let q = p.to_params()?;
-    let (a, b) = if wrench {
-        nonlinear::linearize_wrench(&q, &x_eq, &u_eq)?
-    } else {
-        nonlinear::linearize(&q, &x_eq, &u_eq)?
-    };
+    let (a, b) = nonlinear::linearize_effects(&q, &x_eq, &u_eq, wrench, &wind)?;
     Ok((to_numpy(py, &a), to_numpy(py, &b)))
 }
 

@@ -15,6 +15,25 @@ use pyo3::prelude::*;
 use pyo3::types::PyDict;
 
 /// The presets as dicts of their fields (SI units).
+/// The sourced effect values of each preset (README, "Presets"), for `preset(name, effects=True)`.
+#[pyfunction]
+fn preset_effects(py: Python<'_>) -> PyResult<Bound<'_, PyDict>> {
+    let out = PyDict::new(py);
+    for name in PRESETS {
+        let e = crate::effects::Effects::preset(name)?;
+        let d = PyDict::new(py);
+        d.set_item("motor_tau", e.motor_tau)?;
+        d.set_item("drag", (e.drag[0], e.drag[1], e.drag[2]))?;
+        d.set_item("drag_quadratic", e.drag_quadratic)?;
+        d.set_item(
+            "angular_drag",
+            (e.angular_drag[0], e.angular_drag[1], e.angular_drag[2]),
+        )?;
+        out.set_item(name, d)?;
+    }
+    Ok(out)
+}
+
 #[pyfunction]
 fn presets(py: Python<'_>) -> PyResult<Bound<'_, PyDict>> {
     let out = PyDict::new(py);
@@ -80,6 +99,7 @@ pub fn register(m: &Bound<'_, PyModule>) -> PyResult<()> {
     m.add("MAX_THREADS", crate::threads::MAX_THREADS)?;
     m.add("MAX_POOLS", crate::threads::MAX_POOLS)?;
     m.add_function(wrap_pyfunction!(presets, m)?)?;
+    m.add_function(wrap_pyfunction!(preset_effects, m)?)?;
     m.add_function(wrap_pyfunction!(expand_reference, m)?)?;
     m.add_function(wrap_pyfunction!(check_envelope, m)?)?;
     Ok(())

@@ -479,6 +479,8 @@ mod tests {
             model,
             fleet: Fleet::One(plant),
             x0,
+            x0_width: 12,
+            wind: None,
             runs,
             setpoint: Setpoint::Fixed(&[0.0; 12]),
             feedforward: Feedforward::Zero,

@@ -46,6 +46,7 @@ fn study(runs: usize, keep: usize) -> Study<'static> {
             max_position: 100.0,
         },
         keep,
+        wind: None,
     }
 }
 

@@ -1,7 +1,41 @@
 //! Unit tests of the nonlinear model (a sibling of `nonlinear.rs`).
 
 use super::*;
-use crate::params::Layout;
+use crate::arrays::{InitialStates, InputSeries};
+use crate::kernel::cancel::Cancel;
+use crate::params::{Layout, QuadParams};
+use nalgebra::DMatrix;
+
+// The batch calls in the argument order of their first version (no wind, 12-column x0).
+#[allow(clippy::too_many_arguments)]
+fn propagate(
+    v: &Vehicle,
+    x0: InitialStates,
+    u: InputSeries,
+    input: InputKind,
+    dt: f64,
+    steps: usize,
+    threads: Option<usize>,
+    cancel: &Cancel,
+) -> Result<BatchResult> {
+    let b = Batch { x0, x0_width: 12, u, input, dt, steps, wind: None };
+    super::propagate(v, &b, threads, cancel)
+}
+
+#[allow(clippy::too_many_arguments)]
+fn simulate(
+    v: &Vehicle,
+    x0: InitialStates,
+    u: InputSeries,
+    input: InputKind,
+    dt: f64,
+    steps: usize,
+    threads: Option<usize>,
+    cancel: &Cancel,
+) -> Result<BatchResult> {
+    let b = Batch { x0, x0_width: 12, u, input, dt, steps, wind: None };
+    super::simulate(v, &b, threads, cancel)
+}
 
 struct Rng(u64);
 impl Rng {

@@ -272,6 +272,34 @@ mc = qr.MonteCarlo(qr.QuadParams.preset("f450"), runs={N}, steps=1000, seed=7,
           f"(O(N T 12) would be {N * 1001 * 12 * 8 / 2**30:.1f} GiB)")
 
 
+# ---- issue 13: vehicle effects ------------------------------------------------------------
+
+
+def effects(quick):
+    """Monte Carlo with motors, drag and Dryden turbulence on vs the same study with the effects
+    off (alternated), and vs the NumPy reference with the same effects (same wind series)."""
+    T, dt = 1000, 2e-3
+    N = 10_000 if quick else 100_000
+    std = [0.5] * 3 + [0.0] * 3 + [0.2] * 3 + [0.0] * 3
+    off = qr.QuadParams.preset("f450")
+    on = qr.QuadParams.preset("f450", effects=True, motor_tau=0.02)
+    wind = qr.Wind(mean=(5.0, 0.0, 0.0), turbulence=qr.Dryden(intensity="moderate"))
+    kw = dict(dt=dt, steps=T, runs=N, seed=7, dispersion=qr.Dispersion(mass=0.1, inertia=0.1),
+              initial=qr.InitialState(std=std))
+    mc_off = qr.MonteCarlo(off, **kw)
+    mc_on = qr.MonteCarlo(on, controller=mc_off.K, wind=wind, **kw)
+    t_on, t_off = paired(lambda: mc_on.run(threads=2, keep=0), lambda: mc_off.run(threads=2, keep=0), 2)
+    row(f"MC effects on N={N:,} T={T}, 2 threads", t_on, t_off, "same study, effects off", N * T)
+    res = mc_on.run(keep=0)
+    n_ref, sub = 2_000, 50
+    samples = {k: v[:n_ref] for k, v in res.samples.items() if k != "max_rotor_force"}
+    series = wind.series(dt, sub, n_ref)  # the reference flies a given wind series
+    base = lambda: ref.montecarlo(on, mc_on.K, samples, np.zeros(4), dt, sub, wind=series)
+    mc_small = qr.MonteCarlo(on, controller=mc_off.K, wind=wind, **{**kw, "runs": n_ref})
+    t_q, t_b = paired(lambda: mc_small.run(threads=2, keep=0), base, 2, T / sub)
+    row(f"MC effects on N={n_ref:,} T={T}, 2 threads", t_q, t_b, "NumPy reference, same effects", n_ref * T)
+
+
 # ---- issue 12: the paths users call (batches with inputs, small calls, one long run) --------
 
 
@@ -461,7 +489,7 @@ def main():
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     ap.add_argument("--quick", action="store_true", help="smaller sizes")
     ap.add_argument("--only", choices=["core", "nonlinear", "closedloop", "montecarlo", "batches", "small", "stepper",
-                                       "w1"],
+                                       "w1", "effects"],
                     nargs="*",
                     help="run only these groups")
     ap.add_argument("--json", metavar="FILE", help="also write the rows as JSON")
@@ -473,7 +501,7 @@ def main():
     print(f"{'workload':<46} {'quadrs':>13} {'baseline':>14}  {'(baseline)':<22} {'speed-up':>9}  {'quadrs rate':>18}")
     groups = {"core": core, "nonlinear": nonlinear, "closedloop": closedloop, "montecarlo": montecarlo,
               "stepper": stepper,
-              "batches": batches, "small": small, "w1": w1}
+              "batches": batches, "small": small, "w1": w1, "effects": effects}
     for name in args.only or groups:
         groups[name](args.quick)
     if args.json:

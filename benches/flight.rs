@@ -11,7 +11,7 @@ use quadrs::discretize::{discretize, Method};
 use quadrs::kernel::cancel::Cancel;
 use quadrs::model::{model_6dof, Inputs as ModelInputs};
 use quadrs::montecarlo::{run_chunk, Dispersion, Kind, Samples, Study};
-use quadrs::nonlinear::{propagate, InputKind, Vehicle};
+use quadrs::nonlinear::{propagate, Batch, InputKind, Vehicle};
 use quadrs::riccati::dlqr;
 use quadrs::QuadParams;
 use std::hint::black_box;
@@ -55,11 +55,15 @@ fn nonlinear(c: &mut Criterion) {
                 black_box(
                     propagate(
                         &plant,
-                        InitialStates::PerRun(&x0),
-                        InputSeries::Constant(&f),
-                        InputKind::RotorForces,
-                        2e-3,
-                        steps,
+                        &Batch {
+                            x0: InitialStates::PerRun(&x0),
+                            x0_width: 12,
+                            u: InputSeries::Constant(&f),
+                            input: InputKind::RotorForces,
+                            dt: 2e-3,
+                            steps,
+                            wind: None,
+                        },
                         Some(threads),
                         &Cancel::new(),
                     )
@@ -88,6 +92,8 @@ fn closed(c: &mut Criterion) {
                     model: PlantKind::Nonlinear,
                     fleet: Fleet::One(&plant),
                     x0: &x0,
+                    x0_width: 12,
+                    wind: None,
                     runs,
                     setpoint: Setpoint::Fixed(&[0.0; 12]),
                     feedforward: Feedforward::Zero,
@@ -141,6 +147,7 @@ fn montecarlo(c: &mut Criterion) {
                 max_position: 1000.0,
             },
             keep: 0,
+            wind: None,
         };
         for threads in [1usize, 2] {
             g.bench_function(format!("{model:?}_threads{threads}"), |b| {

@@ -11,8 +11,6 @@ import matplotlib
 
 matplotlib.use("Agg")
 import matplotlib.pyplot as plt  # noqa: E402
-import numpy as np  # noqa: E402
-
 import quadrs as qr  # noqa: E402
 
 p = qr.QuadParams.preset("f450", effects=True, motor_tau=0.02)

@@ -21,9 +21,9 @@ from . import _core
 from ._validate import as_float_array, as_matrix, check_output_size, choice, count, flag, positive_float
 from ._validate import threads as _threads
 from .params import QuadParams
-from .wind import as_wind
 from .riccati import ArgumentError, DimensionError, SlycotError, care, dare, dlqe, dlqr, lqe, lqr
 from .statespace import StateSpace
+from .wind import as_wind
 
 __all__ = [
     "ArgumentError",

@@ -24,8 +24,8 @@ from .control import Envelope, default_weights, dlqr, lqr
 from .mc_engine import STAT_BLOCK, Accumulator, chunk_size, core_study, progress_bar
 from .mc_result import MonteCarloResult
 from .params import QuadParams
-from .wind import Wind, as_wind
 from .statespace import model_6dof
+from .wind import as_wind
 
 __all__ = ["Dispersion", "InitialState", "Disturbance", "LQR", "MonteCarlo", "MonteCarloResult", "STAT_BLOCK"]
 

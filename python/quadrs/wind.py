@@ -113,9 +113,9 @@ class Dryden:
             set_("w20", float(_core.dryden_intensity(self.intensity)))
         if self.w20 is not None:
             set_("w20", _nonneg("w20", self.w20))
-            sigma, length = _core.dryden_low_altitude(self.w20, self.altitude)
-            set_("sigma", tuple(sigma))
-            set_("length", tuple(length))
+            s_low, l_low = _core.dryden_low_altitude(self.w20, self.altitude)
+            set_("sigma", tuple(s_low))
+            set_("length", tuple(l_low))
             return
         if self.sigma is None or self.length is None:
             raise ValueError("sigma: give intensity, w20, or both sigma and length")

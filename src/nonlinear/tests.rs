@@ -18,7 +18,15 @@ fn propagate(
     threads: Option<usize>,
     cancel: &Cancel,
 ) -> Result<BatchResult> {
-    let b = Batch { x0, x0_width: 12, u, input, dt, steps, wind: None };
+    let b = Batch {
+        x0,
+        x0_width: 12,
+        u,
+        input,
+        dt,
+        steps,
+        wind: None,
+    };
     super::propagate(v, &b, threads, cancel)
 }
 
@@ -33,7 +41,15 @@ fn simulate(
     threads: Option<usize>,
     cancel: &Cancel,
 ) -> Result<BatchResult> {
-    let b = Batch { x0, x0_width: 12, u, input, dt, steps, wind: None };
+    let b = Batch {
+        x0,
+        x0_width: 12,
+        u,
+        input,
+        dt,
+        steps,
+        wind: None,
+    };
     super::simulate(v, &b, threads, cancel)
 }
 

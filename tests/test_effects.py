@@ -260,3 +260,101 @@ def test_presets_with_effects_and_files(tmp_path):
                     '[[wind.gusts]]\namplitude = 2.0\ndirection = [0.0, 1.0, 0.0]\nstart = 1.0\nlength = 0.5\n')
     wt = qr.Wind.from_toml(path)
     assert wt.turbulence.w20 == pytest.approx(15 * 0.514444) and wt.gusts[0].amplitude == 2.0
+
+
+# ---- Monte Carlo: dispersion of the effects and the wind, per-run samples, files, CLI ----------
+
+FX = F450.replace(motor_tau=0.02, drag=(0.25, 0.25, 0.3))
+WIND = qr.Wind(mean=(3.0, 1.0, 0.0), turbulence=qr.Dryden(intensity="light"),
+               gusts=(qr.Gust(2.0, (0, 1, 0), 0.1, 0.2),))
+DISP = qr.Dispersion(mass=0.05, motor_tau=0.3, drag=0.2, wind_speed=0.4, wind_direction=30.0, turbulence=0.5)
+
+
+def fx_study(runs, **kw):
+    return qr.MonteCarlo(FX, dt=0.005, steps=120, runs=runs, seed=4, wind=WIND, dispersion=DISP,
+                         initial=qr.InitialState(std=[0.2] * 3 + [0] * 3 + [0.05] * 3 + [0] * 3), **kw)
+
+
+def test_montecarlo_effect_draws_do_not_depend_on_n_threads_or_chunks():
+    a = fx_study(2000).run(threads=2)
+    b = fx_study(1000).run(threads=1, chunk_runs=1000)
+    np.testing.assert_array_equal(a.final[:1000], b.final)
+    for k in ("motor_tau", "drag", "wind", "turbulence"):
+        np.testing.assert_array_equal(a.samples[k][:1000], b.samples[k])
+    c = fx_study(2000).run(threads=1, chunk_runs=1000)
+    assert a.mean.tobytes() == c.mean.tobytes() and a.final.tobytes() == c.final.tobytes()
+    # the draws are what the dispersion says: motor_tau and drag within ±width, the wind turned
+    tau = a.samples["motor_tau"]
+    assert np.all(np.abs(tau / 0.02 - 1) <= 0.3) and tau.std() > 0
+    heading = np.degrees(np.arctan2(a.samples["wind"][:, 1], a.samples["wind"][:, 0]) - np.arctan2(1.0, 3.0))
+    assert np.all(np.abs(heading) <= 30 + 1e-9) and np.abs(heading).max() > 25
+    speed = np.hypot(*a.samples["wind"][:, :2].T) / np.hypot(3.0, 1.0)
+    assert np.all(np.abs(speed - 1) <= 0.4 + 1e-12)
+    # re-running from the result (its samples) gives the same bits
+    r = qr.MonteCarlo.from_result(a).run()
+    assert r.final.tobytes() == a.final.tobytes()
+
+
+def test_montecarlo_explicit_effect_samples(tmp_path):
+    n = 8
+    samples = {"motor_tau": np.full(n, 0.03), "drag": np.tile([0.1, 0.2, 0.3], (n, 1)),
+               "wind": np.tile([0.0, 4.0, 0.0], (n, 1)), "turbulence": np.zeros(n), "x0": np.zeros((n, 12))}
+    res = qr.MonteCarlo(FX, dt=0.005, steps=100, wind=WIND, samples=samples).run()
+    np.testing.assert_array_equal(res.samples["wind"], samples["wind"])
+    # no turbulence (factor 0) and the same wind for every run: the closed loop of one run
+    p = FX.replace(motor_tau=0.03, drag=(0.1, 0.2, 0.3))
+    w = qr.Wind(mean=(0.0, 4.0, 0.0), gusts=WIND.gusts)
+    one = qr.closed_loop(p, res.config["K"], dt=0.005, steps=100, wind=w, full=False)
+    assert rel_err(res.final[0], one.x[:12]) < 1e-12
+    path = res.save(tmp_path / "fx.npz")
+    back = qr.MonteCarloResult.load(path)
+    np.testing.assert_array_equal(back.samples["drag"], res.samples["drag"])
+    # a study without effects keeps its samples as before
+    plain = qr.MonteCarlo(F450, dt=0.005, steps=20, runs=10).run()
+    assert sorted(plain.samples) == ["arm", "inertia", "mass", "max_rotor_force", "x0", "yaw_coeff"]
+
+
+@pytest.mark.parametrize("kw, start", [
+    (dict(dispersion=qr.Dispersion(motor_tau=0.1)), "dispersion.motor_tau"),
+    (dict(dispersion=qr.Dispersion(drag=0.1)), "dispersion.drag"),
+    (dict(dispersion=qr.Dispersion(wind_speed=0.1)), "dispersion.wind_speed"),
+    (dict(dispersion=qr.Dispersion(wind_direction=10.0)), "dispersion.wind_direction"),
+    (dict(dispersion=qr.Dispersion(turbulence=0.1), wind=qr.Wind(mean=(1, 0, 0))), "dispersion.turbulence"),
+    (dict(samples={"turbulence": -np.ones(3)}), "samples['turbulence']"),
+    (dict(samples={"motor_tau": np.full(3, 0.01)}), "samples[0].motor_tau"),
+])
+def test_montecarlo_bad_effect_dispersion(kw, start):
+    with pytest.raises(ValueError) as e:
+        mc = qr.MonteCarlo(F450, dt=0.005, steps=10, runs=None if "samples" in kw else 3, **kw)
+        mc.run()
+    assert str(e.value).startswith(start)
+    with pytest.raises(ValueError, match="^dispersion.wind_direction: "):
+        qr.Dispersion(wind_direction=200.0)
+    with pytest.raises(ValueError, match="^dispersion.drag: "):
+        qr.Dispersion(drag=1.5)
+
+
+def test_cli_effect_flags(tmp_path):
+    import subprocess
+    import sys
+
+    def run(*args):
+        return subprocess.run([sys.executable, "-m", "quadrs", "montecarlo", "--runs", "1000", "--steps", "100",
+                               "--no-plot", "--out", "", "--no-progress", "--json", *args],
+                              capture_output=True, text=True, timeout=120)
+
+    r = run("--effects", "--motor-tau", "0.02", "--wind", "4,0,0", "--turbulence", "light",
+            "--gust", "3,0,1,0,0.1,0.2", "--wind-direction-dispersion", "20", "--drag-dispersion", "0.1")
+    assert r.returncode == 0, r.stderr
+    assert "metrics" in r.stdout
+    for args, flag in ((("--drag", "1,-1,0"), "--drag"), (("--gust", "1,2"), "--gust"),
+                       (("--wind-speed-dispersion", "0.2"), "--wind-speed-dispersion"),
+                       (("--turbulence", "light"), "--turbulence"),
+                       (("--motor-tau", "-1"), "--motor-tau"),
+                       (("--motor-tau-dispersion", "0.2"), "--motor-tau-dispersion")):
+        r = run(*args)
+        assert r.returncode == 2 and f"error: {flag}" in r.stderr, (args, r.stderr)
+    cfg = tmp_path / "mc.toml"
+    cfg.write_text('wind = [3.0, 0.0, 0.0]\ndrag = [0.25]\ngust = [[2.0, 0.0, 1.0, 0.0, 0.1, 0.2]]\n')
+    r = run("--config", str(cfg))
+    assert r.returncode == 0, r.stderr

@@ -55,7 +55,7 @@ from typing import Any, Dict, List, NamedTuple, Optional, Tuple, Union
 import numpy as np
 
 from . import _core
-from .mc_engine import STAT_BLOCK, STATUS_NAMES, Accumulator, core_study, progress_bar
+from .mc_engine import STAT_BLOCK, STATUS_NAMES, Accumulator, core_study, params_samples, progress_bar
 from .mc_result import MonteCarloResult
 
 __all__ = ["run_distributed", "make_client", "DaskCluster", "default_chunk_runs"]
@@ -123,7 +123,7 @@ def _run_chunk(version: str, cfg_json: str, samples: Dict[str, np.ndarray], star
 _STORE_FILES: Dict[str, Tuple[Union[type, str], Tuple[int, ...], str]] = {  # name: (dtype, row shape, chunk attribute)
     "final": (np.float64, (12,), "final_states"),
     "x0": (np.float64, (12,), "x0"),
-    "params": (np.float64, (7,), "params"),
+    "params": (np.float64, (_core.PARAM_COLUMNS,), "params"),
     "status": ("<U9", (), "status"),
     "status_step": (np.int64, (), "status_step"),
     "saturated_steps": (np.uint64, (), "saturated_steps"),
@@ -162,9 +162,7 @@ class _StoreAccumulator(Accumulator):
             m.flush()
         self.maps.clear()
         ro = {name: np.load(self.dir / f"{name}.npy", mmap_mode="r") for name in _STORE_FILES}
-        p = ro["params"]
-        samples = dict(mass=p[:, 0], inertia=p[:, 1:4], arm=p[:, 4], yaw_coeff=p[:, 5], max_rotor_force=p[:, 6],
-                       x0=ro["x0"])
+        samples = params_samples(ro["params"], ro["x0"], res.config)
         meta = dict(config=res.config, metrics=res.metrics, quadrs_version=__version__, format=1,
                     files={name: f"{name}.npy" for name in _STORE_FILES})
         (self.dir / "meta.json").write_text(json.dumps(meta, indent=1))

@@ -55,7 +55,7 @@ def core_study(cfg: Mapping[str, Any], samples: Optional[Mapping[str, np.ndarray
         steps=cfg["steps"],
         runs=cfg["runs"],
         seed=cfg["seed"],
-        dispersion=[d["mass"], d["inertia"], d["arm"], d["yaw_coeff"], d["max_rotor_force"]],
+        dispersion=[float(d.get(f, 0.0)) for f in _core.DISPERSION_FIELDS],
         kind=d["kind"],
         initial_mean=list(ini["mean"]),
         initial_std=list(ini["std"]),
@@ -68,6 +68,32 @@ def core_study(cfg: Mapping[str, Any], samples: Optional[Mapping[str, np.ndarray
         samples_start=first_run,
         wind=Wind.from_dict(cfg["wind"]) if cfg.get("wind") else None,
     )
+
+
+#: The samples a result keeps only for a study with vehicle effects (and wind).
+EFFECT_SAMPLES = ("motor_tau", "drag", "wind", "turbulence")
+
+
+def params_samples(params: np.ndarray, x0: np.ndarray, cfg: Mapping[str, Any]) -> Dict[str, np.ndarray]:
+    """The per-run samples of a parameter table (the engine's sample columns but x0): the
+    vehicle's always, the effect and wind columns only for a study that has effects or wind."""
+    out: Dict[str, np.ndarray] = {}
+    p = cfg["params"]
+    effects = (QuadParams.from_dict(p) if not isinstance(p, QuadParams) else p).has_effects
+    wind = bool(cfg.get("wind"))
+    at = 0
+    for name, width in _core.SAMPLE_COLUMNS:
+        if name == "x0":
+            continue
+        cols = params[:, at:at + width]
+        at += width
+        if name in ("motor_tau", "drag") and not effects:
+            continue
+        if name in ("wind", "turbulence") and not (effects and wind):
+            continue
+        out[name] = cols[:, 0] if width == 1 else cols
+    out["x0"] = x0
+    return out
 
 
 class _NoBar:
@@ -109,7 +135,7 @@ class Accumulator:
         if keep_final:
             self.final = np.empty((N, 12))
             self.x0 = np.empty((N, 12))
-            self.params = np.empty((N, 7))
+            self.params = np.empty((N, _core.PARAM_COLUMNS))
             self.status = np.empty(N, dtype=np.int32)
             self.status_step = np.empty(N, dtype=np.int64)
             self.sat_steps = np.empty(N, dtype=np.uint64)
@@ -168,10 +194,7 @@ class Accumulator:
         # given (read-only, shared with the study): from_result needs them to re-run it.
         samples = dict(study.samples)
         if self.keep_final:
-            samples = dict(
-                mass=self.params[:, 0], inertia=self.params[:, 1:4], arm=self.params[:, 4],
-                yaw_coeff=self.params[:, 5], max_rotor_force=self.params[:, 6], x0=self.x0,
-            )
+            samples = params_samples(self.params, self.x0, study.config())
         return MonteCarloResult(
             config=study.config(),
             t=np.arange(T + 1) * study.dt,

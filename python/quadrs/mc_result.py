@@ -406,6 +406,7 @@ def _check_config(cfg: Dict[str, Any], bad: Callable[[str], FileFormatError]) ->
 def _read_arrays(z: zipfile.ZipFile, infos: Dict[str, zipfile.ZipInfo], meta: Dict[str, Any],
                  bad: Callable[[str], FileFormatError]) -> Dict[str, Any]:
     from .control import STATUS
+    from .mc_engine import EFFECT_SAMPLES
     from .montecarlo import _SAMPLE_KEYS
 
     cfg = meta["config"]
@@ -429,8 +430,10 @@ def _read_arrays(z: zipfile.ZipFile, infos: Dict[str, zipfile.ZipInfo], meta: Di
     if per_run and len(per_run) != len(_PER_RUN):
         raise bad(f"per-run arrays {sorted(set(_PER_RUN) - set(per_run))} are missing")
     samples = sorted(k[len("samples__"):] for k in infos if k.startswith("samples__"))
-    if per_run and samples != sorted(_SAMPLE_KEYS):
-        raise bad(f"samples {sorted(set(_SAMPLE_KEYS) - set(samples))} are missing")
+    # the vehicle's samples always; the effect and wind ones for a study with effects (mc_engine)
+    required = set(_SAMPLE_KEYS) - set(EFFECT_SAMPLES)
+    if per_run and not required <= set(samples):
+        raise bad(f"samples {sorted(required - set(samples))} are missing")
     missing = [k for k in ("t", "mean", "std", "min", "max", "count", "trajectories") if k not in infos]
     if missing:
         raise bad(f"arrays {missing} are missing")

@@ -33,6 +33,8 @@ __all__ = ["Dispersion", "InitialState", "Disturbance", "LQR", "MonteCarlo", "Mo
 _SAMPLE_KEYS: Dict[str, int] = dict(_core.SAMPLE_COLUMNS)
 #: Dispersion kinds and the exclusive upper limit of their relative widths (read from the engine).
 _KIND_LIMITS: Dict[str, float] = dict(_core.DISPERSION_LIMITS)
+#: The dispersion widths, in the engine's order.
+_DISPERSION_FIELDS: Tuple[str, ...] = tuple(_core.DISPERSION_FIELDS)
 
 
 def _nonneg(name: str, v: Any) -> float:
@@ -48,7 +50,12 @@ class Dispersion:
 
     ``kind="uniform"``: value = nominal · (1 + w · U(−1, 1)) with half-width w < 1;
     ``kind="normal"``: value = nominal · (1 + s · N(0, 1)) with s < 0.5, redrawn while ≤ 0.
-    ``inertia`` disperses Ix, Iy and Iz independently with the same width.
+    ``inertia`` disperses Ix, Iy and Iz independently with the same width; ``drag`` each drag
+    coefficient (kx, ky, kz, drag_quadratic, angular drag) independently; ``motor_tau`` the motor
+    time constant. With a study ``wind``: ``wind_speed`` scales the mean wind (relative),
+    ``wind_direction`` turns it about the vertical (degrees: a half-width for uniform, a std for
+    normal), ``turbulence`` scales its Dryden intensities σ (relative). A zero width draws
+    nothing (so studies without them keep their runs).
     """
 
     mass: float = 0.0
@@ -57,18 +64,26 @@ class Dispersion:
     yaw_coeff: float = 0.0
     max_rotor_force: float = 0.0
     kind: str = "uniform"
+    motor_tau: float = 0.0
+    drag: float = 0.0
+    wind_speed: float = 0.0
+    wind_direction: float = 0.0
+    turbulence: float = 0.0
 
     def __post_init__(self) -> None:
         choice("kind", self.kind, tuple(_KIND_LIMITS))
         limit = _KIND_LIMITS[self.kind]
-        for f in ("mass", "inertia", "arm", "yaw_coeff", "max_rotor_force"):
+        for f in _DISPERSION_FIELDS:
             v = _nonneg(f"dispersion.{f}", getattr(self, f))
-            if v >= limit:
+            if f == "wind_direction":
+                if v > 180:
+                    raise ValueError(f"dispersion.wind_direction: must be in [0, 180] degrees, got {v}")
+            elif v >= limit:
                 raise ValueError(f"dispersion.{f}: must be < {limit} for kind={self.kind!r}, got {v}")
             object.__setattr__(self, f, v)
 
     def widths(self) -> List[float]:
-        return [self.mass, self.inertia, self.arm, self.yaw_coeff, self.max_rotor_force]
+        return [getattr(self, f) for f in _DISPERSION_FIELDS]
 
 
 @dataclasses.dataclass(frozen=True)
@@ -168,7 +183,8 @@ class MonteCarlo:
     dispersion, initial, disturbance : Dispersion, InitialState, Disturbance
     samples : dict, optional
         Explicit per-run values replacing the draws: "mass" (N,), "inertia" (N, 3), "arm",
-        "yaw_coeff", "max_rotor_force" (N,) (inf: no limit), "x0" (N, 12).
+        "yaw_coeff", "max_rotor_force" (N,) (inf: no limit), "motor_tau" (N,), "drag" (N, 3)
+        (kx, ky, kz), "wind" (N, 3) (the mean wind), "turbulence" (N,) (factor of σ), "x0" (N, 12).
     envelope : Envelope
         A run leaving it is marked diverged, frozen, and left out of later statistics.
     control_every : int

@@ -61,20 +61,117 @@ pub struct Dispersion {
     pub yaw_coeff: f64,
     /// Maximum rotor force.
     pub max_rotor_force: f64,
+    /// Motor time constant (the nominal vehicle's must be > 0 to disperse it).
+    pub motor_tau: f64,
+    /// Each drag coefficient (kx, ky, kz, drag_quadratic, kp, kq, kr), independently.
+    pub drag: f64,
+    /// The mean wind's speed (relative, like the parameters).
+    pub wind_speed: f64,
+    /// The mean wind's direction: an absolute half-width (uniform) or std (normal) in degrees
+    /// of a turn about the vertical.
+    pub wind_direction: f64,
+    /// The turbulence intensities σ (one relative factor for the three).
+    pub turbulence: f64,
     /// Distribution shape.
     pub kind: Kind,
 }
 
+/// A run's air: its mean wind and the factor of its turbulence intensities.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct RunAir {
+    /// Mean wind, NED, m/s.
+    pub mean: [f64; 3],
+    /// Factor of σ (1: the study's turbulence).
+    pub scale: f64,
+}
+
 impl Dispersion {
+    /// No dispersion, uniform.
+    pub const NONE: Dispersion = Dispersion {
+        mass: 0.0,
+        inertia: 0.0,
+        arm: 0.0,
+        yaw_coeff: 0.0,
+        max_rotor_force: 0.0,
+        motor_tau: 0.0,
+        drag: 0.0,
+        wind_speed: 0.0,
+        wind_direction: 0.0,
+        turbulence: 0.0,
+        kind: Kind::Uniform,
+    };
+
+    /// The widths in the order of [`DISPERSION_FIELDS`].
+    pub fn widths(&self) -> [f64; 10] {
+        [
+            self.mass,
+            self.inertia,
+            self.arm,
+            self.yaw_coeff,
+            self.max_rotor_force,
+            self.motor_tau,
+            self.drag,
+            self.wind_speed,
+            self.wind_direction,
+            self.turbulence,
+        ]
+    }
+
+    /// From widths in the order of [`DISPERSION_FIELDS`] (5 given: the others 0).
+    pub fn from_widths(w: &[f64], kind: Kind) -> Result<Dispersion> {
+        if !(w.len() == 5 || w.len() == 10) {
+            return Err(Error::value(
+                "dispersion",
+                format!("expected the {} widths {DISPERSION_FIELDS:?}, got {}", 10, w.len()),
+            ));
+        }
+        let g = |i: usize| w.get(i).copied().unwrap_or(0.0);
+        Ok(Dispersion {
+            mass: g(0),
+            inertia: g(1),
+            arm: g(2),
+            yaw_coeff: g(3),
+            max_rotor_force: g(4),
+            motor_tau: g(5),
+            drag: g(6),
+            wind_speed: g(7),
+            wind_direction: g(8),
+            turbulence: g(9),
+            kind,
+        })
+    }
+
     /// Check every width against its kind's limit ([`Kind::limit`]).
     pub fn validate(&self, nominal: &QuadParams) -> Result<()> {
         let limit = self.kind.limit();
+        if !(self.wind_direction.is_finite() && (0.0..=180.0).contains(&self.wind_direction)) {
+            return Err(Error::value(
+                "dispersion.wind_direction",
+                format!("must be in [0, 180] degrees, got {}", self.wind_direction),
+            ));
+        }
+        if self.motor_tau > 0.0 && !nominal.effects.has_motors() {
+            return Err(Error::value(
+                "dispersion.motor_tau",
+                "the nominal vehicle has no motor lag (motor_tau = 0) to disperse",
+            ));
+        }
+        if self.drag > 0.0 && !nominal.effects.has_drag() {
+            return Err(Error::value(
+                "dispersion.drag",
+                "the nominal vehicle has no drag coefficient to disperse",
+            ));
+        }
         for (name, v) in [
             ("dispersion.mass", self.mass),
             ("dispersion.inertia", self.inertia),
             ("dispersion.arm", self.arm),
             ("dispersion.yaw_coeff", self.yaw_coeff),
             ("dispersion.max_rotor_force", self.max_rotor_force),
+            ("dispersion.motor_tau", self.motor_tau),
+            ("dispersion.drag", self.drag),
+            ("dispersion.wind_speed", self.wind_speed),
+            ("dispersion.turbulence", self.turbulence),
         ] {
             if !(v >= 0.0 && v < limit) {
                 return Err(Error::value(
@@ -117,17 +214,39 @@ impl Dispersion {
     }
 }
 
+/// The dispersion widths, in order (one definition: `_core.DISPERSION_FIELDS`).
+pub const DISPERSION_FIELDS: [&str; 10] = [
+    "mass",
+    "inertia",
+    "arm",
+    "yaw_coeff",
+    "max_rotor_force",
+    "motor_tau",
+    "drag",
+    "wind_speed",
+    "wind_direction",
+    "turbulence",
+];
+
 /// The explicit per-run values a study accepts (`samples=`), with their widths, in the order of
 /// a run's parameter row (`x0` apart): mass, inertia (Ix, Iy, Iz), arm, yaw_coeff,
-/// max_rotor_force (inf: none), then x0.
-pub const SAMPLE_COLUMNS: [(&str, usize); 6] = [
+/// max_rotor_force (inf: none), motor_tau, drag (kx, ky, kz), wind (the mean, NED), turbulence
+/// (the factor of σ), then x0.
+pub const SAMPLE_COLUMNS: [(&str, usize); 10] = [
     ("mass", 1),
     ("inertia", 3),
     ("arm", 1),
     ("yaw_coeff", 1),
     ("max_rotor_force", 1),
+    ("motor_tau", 1),
+    ("drag", 3),
+    ("wind", 3),
+    ("turbulence", 1),
     ("x0", 12),
 ];
+
+/// Columns of a run's parameter row (the sample columns but x0).
+pub const PARAM_COLUMNS: usize = 15;
 
 /// Optional explicit per-run values (replacing the random draws of those quantities).
 #[derive(Debug, Clone, Copy, Default)]
@@ -142,6 +261,14 @@ pub struct Samples<'a> {
     pub yaw_coeff: Option<&'a [f64]>,
     /// Maximum rotor force per run (N).
     pub max_rotor_force: Option<&'a [f64]>,
+    /// Motor time constant per run (N).
+    pub motor_tau: Option<&'a [f64]>,
+    /// Rotor drag (kx, ky, kz) per run (N × 3).
+    pub drag: Option<&'a [f64]>,
+    /// Mean wind per run (N × 3).
+    pub wind: Option<&'a [f64]>,
+    /// Factor of the turbulence intensities per run (N).
+    pub turbulence: Option<&'a [f64]>,
     /// Initial state per run (N × 12).
     pub x0: Option<&'a [f64]>,
 }
@@ -155,6 +282,9 @@ pub fn stream(seed: u64, run: usize) -> ChaCha8Rng {
 }
 
 fn disperse(rng: &mut ChaCha8Rng, nominal: f64, width: f64, kind: Kind) -> f64 {
+    if nominal == 0.0 && width > 0.0 {
+        return 0.0; // a zero stays zero (and a normal draw could never be > 0)
+    }
     match kind {
         Kind::Uniform => {
             let u: f64 = rng.random::<f64>() * 2.0 - 1.0;
@@ -170,13 +300,15 @@ fn disperse(rng: &mut ChaCha8Rng, nominal: f64, width: f64, kind: Kind) -> f64 {
     }
 }
 
-/// Vehicle and initial state of run `run` (global index), `local` its index in `samples`.
+/// Vehicle, initial state and air of run `run` (global index), `local` its index in
+/// `samples`. After the vehicle and the start, the effect and wind draws, each only when its
+/// width is > 0 (so a study without them draws what it drew before they existed).
 pub fn draw_run(
     study: &Study,
     samples: &Samples,
     run: usize,
     local: usize,
-) -> Result<(QuadParams, [f64; 12], ChaCha8Rng)> {
+) -> Result<(QuadParams, [f64; 12], RunAir, ChaCha8Rng)> {
     let mut rng = stream(study.seed, run);
     let d = &study.dispersion;
     let n = &study.nominal;
@@ -198,6 +330,53 @@ pub fn draw_run(
     for j in 0..12 {
         let z: f64 = rng.sample(StandardNormal);
         x0[j] = study.x0_mean[j] + study.x0_std[j] * z;
+    }
+    let e = &mut p.effects;
+    if d.motor_tau > 0.0 {
+        e.motor_tau = disperse(&mut rng, n.effects.motor_tau, d.motor_tau, d.kind);
+    }
+    if d.drag > 0.0 {
+        let ne = &n.effects;
+        for k in 0..3 {
+            e.drag[k] = disperse(&mut rng, ne.drag[k], d.drag, d.kind);
+        }
+        e.drag_quadratic = disperse(&mut rng, ne.drag_quadratic, d.drag, d.kind);
+        for k in 0..3 {
+            e.angular_drag[k] = disperse(&mut rng, ne.angular_drag[k], d.drag, d.kind);
+        }
+    }
+    let mut air = RunAir {
+        mean: study.wind.map_or([0.0; 3], |w| w.mean),
+        scale: 1.0,
+    };
+    if d.wind_speed > 0.0 {
+        let s = disperse(&mut rng, 1.0, d.wind_speed, d.kind);
+        air.mean = air.mean.map(|v| v * s);
+    }
+    if d.wind_direction > 0.0 {
+        let z: f64 = match d.kind {
+            Kind::Uniform => rng.random::<f64>() * 2.0 - 1.0,
+            Kind::Normal => rng.sample(StandardNormal),
+        };
+        let turn = (d.wind_direction * z).to_radians();
+        let (s, c) = turn.sin_cos();
+        let [wn, we, wd] = air.mean;
+        air.mean = [c * wn - s * we, s * wn + c * we, wd];
+    }
+    if d.turbulence > 0.0 {
+        air.scale = disperse(&mut rng, 1.0, d.turbulence, d.kind);
+    }
+    if let Some(v) = samples.motor_tau {
+        p.effects.motor_tau = v[local];
+    }
+    if let Some(v) = samples.drag {
+        p.effects.drag = [v[local * 3], v[local * 3 + 1], v[local * 3 + 2]];
+    }
+    if let Some(v) = samples.wind {
+        air.mean = [v[local * 3], v[local * 3 + 1], v[local * 3 + 2]];
+    }
+    if let Some(v) = samples.turbulence {
+        air.scale = v[local];
     }
     if let Some(v) = samples.mass {
         p.mass = v[local];
@@ -229,6 +408,8 @@ pub fn draw_run(
                 "inertia" => samples.inertia.is_some(),
                 "arm" => samples.arm.is_some(),
                 "yaw_coeff" => samples.yaw_coeff.is_some(),
+                "motor_tau" => samples.motor_tau.is_some(),
+                a if a.starts_with("drag[") => samples.drag.is_some(),
                 // 4 F_max < m g: blame the samples only when neither value was drawn
                 "max_rotor_force" => {
                     (samples.max_rotor_force.is_some() || d.max_rotor_force == 0.0)
@@ -256,5 +437,18 @@ pub fn draw_run(
         }
         other => other,
     })?;
-    Ok((p, x0, rng))
+    if !(air.scale.is_finite() && air.scale >= 0.0) {
+        return Err(Error::value(
+            format!("samples[{run}].turbulence"),
+            format!("must be finite and >= 0, got {}", air.scale),
+        ));
+    }
+    if samples.motor_tau.is_some() && n.effects.has_motors() != p.effects.has_motors() {
+        return Err(Error::value(
+            format!("samples[{run}].motor_tau"),
+            "must be > 0 when the nominal vehicle's motors lag, and 0 when they do not (the \
+             study's states have one width)",
+        ));
+    }
+    Ok((p, x0, air, rng))
 }

@@ -17,7 +17,10 @@ mod fold;
 mod metrics;
 mod stats;
 
-pub use draws::{draw_run, stream, Dispersion, Kind, Samples, SAMPLE_COLUMNS};
+pub use draws::{
+    draw_run, stream, Dispersion, Kind, RunAir, Samples, DISPERSION_FIELDS, PARAM_COLUMNS,
+    SAMPLE_COLUMNS,
+};
 pub use fold::{Fold, Partial};
 pub use metrics::{final_error, Metrics, SETTLE_POSITION, SETTLE_SPEED, SETTLE_TILT};
 pub use stats::Stats;
@@ -30,6 +33,7 @@ use crate::kernel::feedback::{Controller, Feedback, Feedforward, Setpoint};
 use crate::kernel::fleet::{block_lanes, Fleet, PlantKind};
 use crate::kernel::fly::{Calm, Disturb, Flight, Observer};
 use crate::kernel::motors::Instant;
+use crate::kernel::lanes::lane_run;
 use crate::kernel::motors::Lagged;
 use crate::kernel::plant::State;
 use crate::kernel::status::RunStatus;
@@ -101,6 +105,22 @@ impl Study<'_> {
         }
         if let Some(w) = self.wind {
             w.validate()?;
+        }
+        let d = &self.dispersion;
+        let calm = self.wind.is_none_or(|w| w.mean == [0.0; 3]);
+        for (name, v) in [
+            ("dispersion.wind_speed", d.wind_speed),
+            ("dispersion.wind_direction", d.wind_direction),
+        ] {
+            if v > 0.0 && calm {
+                return Err(Error::value(name, "the study has no mean wind to disperse"));
+            }
+        }
+        if d.turbulence > 0.0 && self.wind.is_none_or(|w| w.turbulence.is_none()) {
+            return Err(Error::value(
+                "dispersion.turbulence",
+                "the study's wind has no turbulence to disperse",
+            ));
         }
         if self.ctrl.k_motors.is_some() && !self.nominal.effects.has_motors() {
             return Err(Error::value(
@@ -241,7 +261,7 @@ fn fly_unit(
     x0: &[f64],
     len: usize,
     noisy: bool,
-    air: Option<&LaneAir>,
+    air: Option<&[LaneAir]>,
     unit: Unit,
     stats: &mut Stats,
 ) -> Result<()> {
@@ -271,11 +291,13 @@ fn fly_unit(
                 lane_rngs.push(lane_rngs[0].clone());
             }
             let gusts = study.wind.map_or(&[][..], |w| &w.gusts[..]);
+            let lanes_air: [LaneAir; LANES] =
+                std::array::from_fn(|i| air[lane_run(first, lanes, i)]);
             let mut weather = Weather::new(
                 lane_rngs,
                 study.force_std,
                 study.torque_std,
-                [*air; LANES],
+                lanes_air,
                 gusts,
                 study.dt,
             );
@@ -381,6 +403,10 @@ pub fn run_chunk(
         ("samples.arm", samples.arm, 1),
         ("samples.yaw_coeff", samples.yaw_coeff, 1),
         ("samples.max_rotor_force", samples.max_rotor_force, 1),
+        ("samples.motor_tau", samples.motor_tau, 1),
+        ("samples.drag", samples.drag, 3),
+        ("samples.wind", samples.wind, 3),
+        ("samples.turbulence", samples.turbulence, 1),
         ("samples.x0", samples.x0, 12),
     ] {
         if let Some(v) = v {
@@ -405,7 +431,7 @@ pub fn run_chunk(
     let len = steps + 1;
     checked_len("statistics", &[len, 12, 5])?;
     // Draw every run's vehicle and start (cheap, sequential per run, parallel over runs).
-    let drawn: Vec<Result<(QuadParams, [f64; 12], ChaCha8Rng)>> =
+    let drawn: Vec<Result<(QuadParams, [f64; 12], RunAir, ChaCha8Rng)>> =
         threads::install(threads, || {
             (0..count)
                 .into_par_iter()
@@ -417,13 +443,16 @@ pub fn run_chunk(
         })?;
     let mut plants = Vec::with_capacity(count);
     let mut x0 = alloc_f64("x0", &[count, 12])?;
-    let mut params = alloc_f64("params", &[count, 7])?;
+    let w = PARAM_COLUMNS;
+    let mut params = alloc_f64("params", &[count, w])?;
     let mut rngs = Vec::with_capacity(count);
+    let mut airs = Vec::with_capacity(count);
     for (l, d) in drawn.into_iter().enumerate() {
-        let (p, x, r) = d?;
+        let (p, x, air, r) = d?;
         plants.push(Vehicle::new(&p)?);
         x0[l * 12..l * 12 + 12].copy_from_slice(&x);
-        params[l * 7..l * 7 + 7].copy_from_slice(&[
+        let e = &p.effects;
+        params[l * w..l * w + w].copy_from_slice(&[
             p.mass,
             p.inertia[0],
             p.inertia[1],
@@ -431,8 +460,17 @@ pub fn run_chunk(
             p.arm,
             p.yaw_coeff,
             p.max_rotor_force.unwrap_or(f64::INFINITY),
+            e.motor_tau,
+            e.drag[0],
+            e.drag[1],
+            e.drag[2],
+            air.mean[0],
+            air.mean[1],
+            air.mean[2],
+            air.scale,
         ]);
         rngs.push(r);
+        airs.push(air);
     }
     let kept_runs = study.keep.saturating_sub(start).min(count);
     let mut kept = alloc_f64("trajectories", &[kept_runs, len, 12])?;
@@ -448,20 +486,29 @@ pub fn run_chunk(
         cancel,
     };
     let noisy = study.force_std > 0.0 || study.torque_std > 0.0;
-    // With vehicle effects on, every run flies the plant with them in the study's air.
-    let air = if study.nominal.effects.is_off() {
+    // With vehicle effects on, every run flies the plant with them in its own air (the
+    // study's wind, dispersed or given per run; shared filters when the air is the same).
+    let air: Option<Vec<LaneAir>> = if plants.iter().all(|v| v.effects.is_off()) {
         None
     } else {
-        let calm = Wind::default();
-        let w = study.wind.unwrap_or(&calm);
-        let turbulence = match &w.turbulence {
-            Some(t) => Some(Filters::new(t, &w.mean, 1.0, study.dt)?),
-            None => None,
-        };
-        Some(LaneAir {
-            mean: w.mean,
-            turbulence,
-        })
+        let turb = study.wind.and_then(|w| w.turbulence);
+        let mut out: Vec<LaneAir> = Vec::with_capacity(count);
+        let mut last: Option<(RunAir, LaneAir)> = None;
+        for a in &airs {
+            let lane = match last {
+                Some((prev, l)) if prev == *a => l,
+                _ => LaneAir {
+                    mean: a.mean,
+                    turbulence: match &turb {
+                        Some(t) => Some(Filters::new(t, &a.mean, a.scale, study.dt)?),
+                        None => None,
+                    },
+                },
+            };
+            last = Some((*a, lane));
+            out.push(lane);
+        }
+        Some(out)
     };
     // Work unit: a sub-block of SUB runs. A block's statistics are its units' statistics folded
     // in unit order, so they do not depend on the thread count or on which thread flew a unit
@@ -514,7 +561,7 @@ pub fn run_chunk(
             &x0,
             len,
             noisy,
-            air.as_ref(),
+            air.as_deref(),
             unit,
             stats,
         )

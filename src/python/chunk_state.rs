@@ -141,7 +141,7 @@ pub fn _chunk_from_state(state: &Bound<'_, PyDict>) -> PyResult<PyChunk> {
     let sat_steps: Vec<u64> = get("sat_steps")?.extract()?;
     if final_x.len() != per_run * 12
         || x0.len() != per_run * 12
-        || params.len() != per_run * 7
+        || params.len() != per_run * crate::montecarlo::PARAM_COLUMNS
         || max_tilt.len() != per_run
         || sat_steps.len() != per_run
     {

@@ -81,6 +81,10 @@ impl PyStudy {
                 "arm" => s.arm = rows,
                 "yaw_coeff" => s.yaw_coeff = rows,
                 "max_rotor_force" => s.max_rotor_force = rows,
+                "motor_tau" => s.motor_tau = rows,
+                "drag" => s.drag = rows,
+                "wind" => s.wind = rows,
+                "turbulence" => s.turbulence = rows,
                 _ => s.x0 = rows,
             }
         }
@@ -146,8 +150,12 @@ fn sample_columns(
         } else {
             all_finite(&arg, &vals)?;
         }
-        if name != "x0" && vals.iter().any(|x| !(*x > 0.0)) {
+        let physical = !matches!(name, "x0" | "wind" | "motor_tau" | "drag" | "turbulence");
+        if physical && vals.iter().any(|x| !(*x > 0.0)) {
             return Err(Error::value(&arg, "physical parameters must be > 0").into());
+        }
+        if matches!(name, "motor_tau" | "drag" | "turbulence") && vals.iter().any(|x| !(*x >= 0.0)) {
+            return Err(Error::value(&arg, "must be >= 0").into());
         }
         out.push((name, w, vals));
     }
@@ -157,7 +165,7 @@ fn sample_columns(
 #[pymethods]
 impl PyStudy {
     /// Build and validate a study. ``reference``: (1, 12) or (T, 12); ``dispersion``: the
-    /// relative widths of mass, inertia, arm, yaw_coeff, max_rotor_force.
+    /// widths of DISPERSION_FIELDS (the first five alone: the others 0).
     #[new]
     #[pyo3(signature = (*, params, gain, plant, reference, dt, steps, runs, seed, dispersion, kind,
                         initial_mean, initial_std, force_std, torque_std, max_tilt, max_position,
@@ -172,7 +180,7 @@ impl PyStudy {
         steps: usize,
         runs: usize,
         seed: u64,
-        dispersion: [f64; 5],
+        dispersion: Vec<f64>,
         kind: &str,
         initial_mean: [f64; 12],
         initial_std: [f64; 12],
@@ -239,14 +247,7 @@ impl PyStudy {
             steps,
             runs,
             seed,
-            dispersion: Dispersion {
-                mass: dispersion[0],
-                inertia: dispersion[1],
-                arm: dispersion[2],
-                yaw_coeff: dispersion[3],
-                max_rotor_force: dispersion[4],
-                kind: Kind::parse(kind)?,
-            },
+            dispersion: Dispersion::from_widths(&dispersion, Kind::parse(kind)?)?,
             x0_mean: initial_mean,
             x0_std: initial_std,
             force_std,
@@ -409,7 +410,7 @@ impl PyChunk {
         if self.compact {
             return Err(no_runs());
         }
-        f64s(py, &self.chunk.params, &[self.count(), 7])
+        f64s(py, &self.chunk.params, &[self.count(), crate::montecarlo::PARAM_COLUMNS])
     }
 
     /// Status codes (n,) (see STATUS_NAMES).

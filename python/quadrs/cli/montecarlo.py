@@ -37,9 +37,14 @@ MC_DEFAULTS: Dict[str, Any] = dict(
     threads=None, chunk_runs=None,
     out="mc.npz", plot="mc.png", no_plot=False, no_progress=False, json=False, scheduler=None, workers=None,
     force=False,
+    effects=False, motor_tau=None, drag=None, drag_quadratic=None, wind=None, turbulence=None, altitude=10.0,
+    gust=None, motor_tau_dispersion=0.0, drag_dispersion=0.0, wind_speed_dispersion=0.0,
+    wind_direction_dispersion=0.0, turbulence_dispersion=0.0,
 )
 
-_DISPERSIONS = ("mass_dispersion", "inertia_dispersion", "arm_dispersion", "yaw_dispersion", "max_force_dispersion")
+_DISPERSIONS = ("mass_dispersion", "inertia_dispersion", "arm_dispersion", "yaw_dispersion", "max_force_dispersion",
+                "motor_tau_dispersion", "drag_dispersion", "wind_speed_dispersion", "wind_direction_dispersion",
+                "turbulence_dispersion")
 _STDS = ("position_std", "velocity_std", "attitude_std", "rate_std", "force_std", "torque_std")
 
 #: How each setting is checked (the value may come from a flag or a TOML file: types are strict).
@@ -70,8 +75,91 @@ _MC_CHECKS: Dict[str, Callable[[str, Any], Any]] = dict(
     force=_bool,
     scheduler=lambda k, v: _scheduler(k, v),
     workers=lambda k, v: _int(k, v, 1),
+    effects=_bool,
+    motor_tau=_nonneg,
+    drag=lambda k, v: _numbers(k, v, (1, 3)),
+    drag_quadratic=_nonneg,
+    wind=lambda k, v: _numbers(k, v, (3,)),
+    turbulence=_text,
+    altitude=_positive,
+    gust=lambda k, v: _gusts(k, v),
     **{k: _nonneg for k in _DISPERSIONS + _STDS},
 )
+
+
+def _numbers(label: str, v: Any, sizes: tuple) -> List[float]:
+    """A list of numbers of one of the lengths ``sizes`` (a flag's comma list or a TOML array)."""
+    if isinstance(v, (int, float)) and not isinstance(v, bool) and 1 in sizes:
+        v = [v]
+    if isinstance(v, str) or not isinstance(v, (list, tuple)) or len(v) not in sizes:
+        want = " or ".join(str(n) for n in sizes)
+        raise UsageError(f"{label}: must be {want} comma-separated numbers, got {v!r}")
+    return [float(x) for x in _checked(label, _validate.as_float_array, list(v), (1,))]
+
+
+def _gusts(label: str, v: Any) -> List[List[float]]:
+    """Gusts: each AMPLITUDE,NORTH,EAST,DOWN,START,LENGTH (a repeated flag or a TOML array of arrays)."""
+    if isinstance(v, (list, tuple)) and v and not isinstance(v[0], (list, tuple)):
+        v = [v]
+    if not isinstance(v, (list, tuple)):
+        raise UsageError(f"{label}: must be AMPLITUDE,NORTH,EAST,DOWN,START,LENGTH, got {v!r}")
+    out = []
+    for g in v:
+        if not isinstance(g, (list, tuple)) or len(g) != 6:
+            raise UsageError(f"{label}: each gust is AMPLITUDE,NORTH,EAST,DOWN,START,LENGTH (6 numbers), got {g!r}")
+        out.append([float(x) for x in _checked(label, _validate.as_float_array, list(g), (1,))])
+    return out
+
+
+def _vehicle_effects(p: QuadParams, s: Dict[str, Any], lab: Dict[str, str]) -> QuadParams:
+    """The nominal vehicle with the effect flags applied (--effects first: the preset's values)."""
+    try:
+        if s["effects"]:
+            if s["params"]:
+                raise UsageError(f"{lab['effects']}: takes a preset's effect values; with {lab['params']} set "
+                                 f"the effects in the file")
+            p = QuadParams.preset(s["preset"], effects=True, layout=p.layout)
+        changes: Dict[str, Any] = {}
+        if s["motor_tau"] is not None:
+            changes["motor_tau"] = s["motor_tau"]
+        if s["drag"] is not None:
+            d = s["drag"]
+            changes["drag"] = tuple(d * 3 if len(d) == 1 else d)
+        if s["drag_quadratic"] is not None:
+            changes["drag_quadratic"] = s["drag_quadratic"]
+        return p.replace(**changes) if changes else p
+    except (ValueError, TypeError) as exc:
+        if isinstance(exc, UsageError):
+            raise
+        raise _relabel(exc, {"motor_tau": lab["motor_tau"], "drag": lab["drag"], "drag[0]": lab["drag"],
+                             "drag[1]": lab["drag"], "drag[2]": lab["drag"],
+                             "drag_quadratic": lab["drag_quadratic"]}) from None
+
+
+def _study_wind(s: Dict[str, Any], lab: Dict[str, str]) -> Any:
+    """The study's wind from --wind, --turbulence, --altitude, --gust (None: still air)."""
+    from ..wind import Dryden, Gust, Wind
+
+    if s["wind"] is None and s["turbulence"] is None and s["gust"] is None:
+        return None
+    try:
+        turb = None
+        if s["turbulence"] is not None:
+            try:
+                turb = Dryden(intensity=s["turbulence"], altitude=s["altitude"])
+            except (ValueError, TypeError) as exc:
+                raise _relabel(exc, {"intensity": lab["turbulence"], "altitude": lab["altitude"]}) from None
+        gusts = []
+        for g in s["gust"] or ():
+            try:
+                gusts.append(Gust(g[0], direction=tuple(g[1:4]), start=g[4], length=g[5]))
+            except (ValueError, TypeError) as exc:
+                raise UsageError(f"{lab['gust']}: {exc}") from None
+        return Wind(mean=tuple(s["wind"] or (0.0, 0.0, 0.0)), turbulence=turb, gusts=tuple(gusts))
+    except ValueError as exc:
+        if isinstance(exc, UsageError):
+            raise
+        raise _relabel(exc, {"mean": lab["wind"], "turbulence": lab["turbulence"]}) from None
 
 
 def _reference4(label: str, v: Any) -> List[float]:
@@ -123,6 +211,8 @@ def cmd_montecarlo(args: argparse.Namespace) -> int:
         if isinstance(exc, UsageError):
             raise
         raise _relabel(exc, {"name": lab["preset"], "layout": lab["layout"]}) from None
+    p = _vehicle_effects(p, s, lab)
+    wind = _study_wind(s, lab)
     std = [s["position_std"]] * 3 + [s["velocity_std"]] * 3 + [s["attitude_std"]] * 3 + [s["rate_std"]] * 3
     names = {
         "dt": lab["dt"], "steps": lab["steps"], "runs": lab["runs"], "seed": lab["seed"], "plant": lab["plant"],
@@ -132,6 +222,10 @@ def cmd_montecarlo(args: argparse.Namespace) -> int:
         "dispersion.max_rotor_force": lab["max_force_dispersion"], "max_tilt": lab["max_tilt"],
         "max_position": lab["max_position"], "disturbance.force_std": lab["force_std"],
         "disturbance.torque_std": lab["torque_std"], "controller": lab["dt"],
+        "dispersion.motor_tau": lab["motor_tau_dispersion"], "dispersion.drag": lab["drag_dispersion"],
+        "dispersion.wind_speed": lab["wind_speed_dispersion"],
+        "dispersion.wind_direction": lab["wind_direction_dispersion"],
+        "dispersion.turbulence": lab["turbulence_dispersion"],
     }
     try:
         mc = MonteCarlo(
@@ -139,11 +233,16 @@ def cmd_montecarlo(args: argparse.Namespace) -> int:
             runs=s["runs"], seed=s["seed"],
             dispersion=Dispersion(mass=s["mass_dispersion"], inertia=s["inertia_dispersion"],
                                   arm=s["arm_dispersion"], yaw_coeff=s["yaw_dispersion"],
-                                  max_rotor_force=s["max_force_dispersion"], kind=s["dispersion_kind"]),
+                                  max_rotor_force=s["max_force_dispersion"], kind=s["dispersion_kind"],
+                                  motor_tau=s["motor_tau_dispersion"], drag=s["drag_dispersion"],
+                                  wind_speed=s["wind_speed_dispersion"],
+                                  wind_direction=s["wind_direction_dispersion"],
+                                  turbulence=s["turbulence_dispersion"]),
             initial=InitialState(std=std),
             disturbance=Disturbance(force_std=s["force_std"], torque_std=s["torque_std"]),
             envelope=Envelope(max_tilt=s["max_tilt"], max_position=s["max_position"]),
             control_every=s["control_every"],
+            wind=wind,
         )
     except (ValueError, TypeError) as exc:
         raise _relabel(exc, names) from None
@@ -215,6 +314,20 @@ def add_parser(sub: argparse._SubParsersAction[argparse.ArgumentParser]) -> argp
     a("--force-std", type=float, help="white force disturbance std per axis, N (default 0)")
     a("--torque-std", type=float, help="white torque disturbance std per axis, N m (default 0)")
     a("--reference", type=_floats, help="hover setpoint x,y,z,yaw (default 0,0,0,0)")
+    a("--effects", action="store_true", default=None, help="the preset's sourced motor lag and drag (off by default)")
+    a("--motor-tau", type=float, help="rotor time constant, s (default 0: instant)")
+    a("--drag", type=_floats, help="rotor drag kx,ky,kz (or one value for the three), N s/m (default 0)")
+    a("--drag-quadratic", type=float, help="parasitic drag 1/2 rho Cd A, kg/m (default 0)")
+    a("--wind", type=_floats, help="mean wind north,east,down, m/s (felt through drag only)")
+    a("--turbulence", choices=("light", "moderate", "severe"), help="Dryden turbulence intensity")
+    a("--altitude", type=float, help="altitude of the Dryden scales, m (default 10)")
+    a("--gust", type=_floats, action="append",
+      help="a 1-cos gust AMPLITUDE,NORTH,EAST,DOWN,START,LENGTH (m/s, direction, s, s); repeatable")
+    a("--motor-tau-dispersion", type=float, help="relative motor time-constant dispersion (default 0)")
+    a("--drag-dispersion", type=float, help="relative dispersion of each drag coefficient (default 0)")
+    a("--wind-speed-dispersion", type=float, help="relative mean-wind speed dispersion (default 0)")
+    a("--wind-direction-dispersion", type=float, help="mean-wind direction dispersion, degrees (default 0)")
+    a("--turbulence-dispersion", type=float, help="relative turbulence-intensity dispersion (default 0)")
     a("--max-tilt", type=float, help=f"envelope: largest |roll|, |pitch| (default {_core.ENVELOPE_DEFAULT[0]:g} rad)")
     a("--max-position", type=float, help="envelope: largest |x|, |y|, |z| (default 1000 m)")
     a("--control-every", type=int, help="control period in plant steps (default 1)")

@@ -292,7 +292,7 @@ def effects(quick):
     row(f"MC effects on N={N:,} T={T}, 2 threads", t_on, t_off, "same study, effects off", N * T)
     res = mc_on.run(keep=0)
     n_ref, sub = 2_000, 50
-    samples = {k: v[:n_ref] for k, v in res.samples.items() if k != "max_rotor_force"}
+    samples = {k: v[:n_ref] for k, v in res.samples.items() if k not in ("max_rotor_force", "wind", "turbulence")}
     series = wind.series(dt, sub, n_ref)  # the reference flies a given wind series
     base = lambda: ref.montecarlo(on, mc_on.K, samples, np.zeros(4), dt, sub, wind=series)
     mc_small = qr.MonteCarlo(on, controller=mc_off.K, wind=wind, **{**kw, "runs": n_ref})

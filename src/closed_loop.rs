@@ -335,7 +335,8 @@ pub fn closed_loop(
                         mean: wind.mean,
                         turbulence: filters,
                     }; LANES];
-                    let mut weather = Weather::new(rngs, 0.0, 0.0, air, &wind.gusts, prob.dt);
+                    let mut weather =
+                        Weather::<LANES, false>::new(rngs, 0.0, 0.0, air, &wind.gusts, prob.dt);
                     let blk = Blk {
                         prob,
                         flight: &flight,

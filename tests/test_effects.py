@@ -155,6 +155,28 @@ def test_hover_balance_in_a_constant_wind():
     assert abs(abs(x[7]) - tilt) < 1e-9
     # drag k (w − v) pushes north: thrust must pull south, nose up (θ > 0 tilts −z toward −x)
     assert x[7] > 0
+    # the drift: with no integrator the controller holds that tilt and the extra thrust
+    # T − m g = m g (1/cos θ − 1) through a position offset: −K x_eq = [T − m g, 0, 0, 0]
+    T = p.mass * p.g / np.cos(tilt)
+    A = K[:, [0, 1, 2]]
+    rhs = -np.array([T - p.mass * p.g, 0.0, 0.0, 0.0]) - K[:, 7] * tilt
+    pos, *_ = np.linalg.lstsq(A, rhs, rcond=None)
+    assert np.allclose(A @ pos, rhs, atol=1e-9)  # consistent: the balance has one solution
+    assert np.allclose(x[:3], pos, atol=1e-8)
+
+
+def test_lqr_on_the_16_state_model_flies():
+    p = F450.replace(motor_tau=0.05, drag=(0.25, 0.25, 0.25))
+    sys = qr.linearize(p, inputs="wrench")
+    assert sys.A.shape == (16, 16) and sys.states[12:] == ("F1", "F2", "F3", "F4")
+    Q = np.diag([10, 10, 10, 1, 1, 1, 5, 5, 5, 1, 1, 1, 0.1, 0.1, 0.1, 0.1])
+    K16, _, poles = qr.lqr(sys, Q, np.eye(4))
+    assert np.all(poles.real < 0)
+    x0 = np.zeros(12)
+    x0[:3] = (1.0, -1.0, 0.5)
+    res = qr.closed_loop(p, K16, x0=x0, dt=0.005, steps=2000)
+    assert res.status == "ok" and np.max(np.abs(res.x[-1, :12])) < 1e-3
+    assert np.allclose(res.x[-1, 12:], p.hover_force, rtol=1e-4)
 
 
 def test_jacobian_matches_finite_differences():

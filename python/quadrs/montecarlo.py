@@ -191,7 +191,8 @@ class MonteCarlo:
         Control period in plant steps.
     wind : Wind, optional
         The wind every run flies in (felt through drag only: ``params`` needs drag). Each run's
-        turbulence draws from the run's own stream, after its step's disturbances.
+        turbulence draws from a generator seeded by the run's own stream (README, "Vehicle
+        effects").
 
     Vehicle effects on in ``params`` (motor lag, drag, angular damping) are flown by every
     run (the dispersed vehicles keep the nominal effect coefficients); statistics, final states

@@ -132,8 +132,8 @@ class Dryden:
 @dataclasses.dataclass(frozen=True)
 class Wind:
     """The wind of a flight: ``mean`` (NED, m/s), ``turbulence`` (a :class:`Dryden` or None),
-    ``gusts`` (a sequence of :class:`Gust`), ``seed`` (run i's turbulence draws from the
-    stream (seed, i); Monte Carlo uses each run's own stream instead)."""
+    ``gusts`` (a sequence of :class:`Gust`), ``seed`` (run i's turbulence draws from a
+    generator seeded by the stream (seed, i); Monte Carlo uses each run's own stream instead)."""
 
     mean: Vector = (0.0, 0.0, 0.0)
     turbulence: Optional[Dryden] = None

@@ -94,6 +94,18 @@ pub fn rigid_derivative<const W: usize>(
     x: &State<W>,
     w: &[Lanes<W>; 4],
 ) -> (State<W>, Lanes<W>) {
+    rigid_core::<W, false>(pl, x, w, &[Lanes::splat(0.0); 3])
+}
+
+/// The rigid body's derivative; with `AERO` also the drag and damping of its lanes in the
+/// wind `wind` (sharing the attitude's sines and cosines). Without, exactly the ideal body.
+#[inline(always)]
+fn rigid_core<const W: usize, const AERO: bool>(
+    pl: &VehicleLanes<W>,
+    x: &State<W>,
+    w: &[Lanes<W>; 4],
+    wind: &[Lanes<W>; 3],
+) -> (State<W>, Lanes<W>) {
     let (sf, cf) = sincos_lanes(x[6]);
     let (st, ct) = sincos_lanes(x[7]);
     let (ss, cs) = sincos_lanes(x[8]);
@@ -110,23 +122,55 @@ pub fn rigid_derivative<const W: usize>(
     let dp = (w[1] - pl.gyro[0] * q * r) * pl.inv_inertia[0];
     let dq = (w[2] - pl.gyro[1] * r * p) * pl.inv_inertia[1];
     let dr = (w[3] - pl.gyro[2] * p * q) * pl.inv_inertia[2];
-    (
-        [
-            x[3],
-            x[4],
-            x[5],
-            -(a * c3x),
-            -(a * c3y),
-            pl.g - a * c3z,
-            dphi,
-            dtheta,
-            dpsi,
-            dp,
-            dq,
-            dr,
-        ],
-        ct,
-    )
+    let mut d = [
+        x[3],
+        x[4],
+        x[5],
+        -(a * c3x),
+        -(a * c3y),
+        pl.g - a * c3z,
+        dphi,
+        dtheta,
+        dpsi,
+        dp,
+        dq,
+        dr,
+    ];
+    if AERO {
+        let fx = &pl.fx;
+        // R = Rz(ψ) Ry(θ) Rx(φ), row-major (its last column is c3).
+        let r = [
+            [ct * cs, sf * st * cs - cf * ss, c3x],
+            [ct * ss, sf * st * ss + cf * cs, c3y],
+            [-st, sf * ct, c3z],
+        ];
+        let rel = [x[3] - wind[0], x[4] - wind[1], x[5] - wind[2]];
+        let mut vb = [Lanes::splat(0.0); 3];
+        for j in 0..3 {
+            vb[j] = (r[0][j] * rel[0] + r[1][j] * rel[1]) + r[2][j] * rel[2];
+            vb[j] = fx.drag[j] * vb[j];
+        }
+        if fx.quadratic {
+            let mut speed = (rel[0] * rel[0] + rel[1] * rel[1]) + rel[2] * rel[2];
+            for i in 0..W {
+                speed.0[i] = speed.0[i].sqrt();
+            }
+            let quad = fx.drag_quadratic * speed;
+            for i in 0..3 {
+                let rot = (r[i][0] * vb[0] + r[i][1] * vb[1]) + r[i][2] * vb[2];
+                d[3 + i] = d[3 + i] - (rot + quad * rel[i]);
+            }
+        } else {
+            for i in 0..3 {
+                let rot = (r[i][0] * vb[0] + r[i][1] * vb[1]) + r[i][2] * vb[2];
+                d[3 + i] = d[3 + i] - rot;
+            }
+        }
+        for j in 0..3 {
+            d[9 + j] = d[9 + j] - fx.angular_drag[j] * x[9 + j] * pl.inv_inertia[j];
+        }
+    }
+    (d, ct)
 }
 
 /// The paper's (corrected) linear 6DOF model of the flown vehicle, driven by the wrench:
@@ -191,35 +235,7 @@ impl<const W: usize> Plant<W> for RigidAero {
         extra: Option<&[Lanes<W>; 3]>,
         wind: &[Lanes<W>; 3],
     ) -> (State<W>, Lanes<W>) {
-        let (mut d, c) = rigid_derivative(pl, x, w);
-        let fx = &pl.fx;
-        let (sf, cf) = sincos_lanes(x[6]);
-        let (st, ct) = sincos_lanes(x[7]);
-        let (ss, cs) = sincos_lanes(x[8]);
-        // R = Rz(ψ) Ry(θ) Rx(φ), row-major.
-        let r = [
-            [ct * cs, sf * st * cs - cf * ss, cf * st * cs + sf * ss],
-            [ct * ss, sf * st * ss + cf * cs, cf * st * ss - sf * cs],
-            [-st, sf * ct, cf * ct],
-        ];
-        let rel = [x[3] - wind[0], x[4] - wind[1], x[5] - wind[2]];
-        let mut vb = [Lanes::splat(0.0); 3];
-        for j in 0..3 {
-            vb[j] = (r[0][j] * rel[0] + r[1][j] * rel[1]) + r[2][j] * rel[2];
-            vb[j] = fx.drag[j] * vb[j];
-        }
-        let mut speed = (rel[0] * rel[0] + rel[1] * rel[1]) + rel[2] * rel[2];
-        for i in 0..W {
-            speed.0[i] = speed.0[i].sqrt();
-        }
-        let quad = fx.drag_quadratic * speed;
-        for i in 0..3 {
-            let rot = (r[i][0] * vb[0] + r[i][1] * vb[1]) + r[i][2] * vb[2];
-            d[3 + i] = d[3 + i] - (rot + quad * rel[i]);
-        }
-        for j in 0..3 {
-            d[9 + j] = d[9 + j] - fx.angular_drag[j] * x[9 + j] * pl.inv_inertia[j];
-        }
+        let (mut d, c) = rigid_core::<W, true>(pl, x, w, wind);
         if let Some(acc) = extra {
             for j in 0..3 {
                 d[3 + j] = d[3 + j] + acc[j];

@@ -110,6 +110,8 @@ pub struct EffectLanes<const W: usize> {
     pub mixer_inv: [[Lanes<W>; 4]; 4],
     /// Hover force of one rotor.
     pub hover_force: Lanes<W>,
+    /// True when some lane has parasitic (quadratic) drag (else its square root is skipped).
+    pub quadratic: bool,
 }
 
 impl<const W: usize> EffectLanes<W> {
@@ -123,6 +125,7 @@ impl<const W: usize> EffectLanes<W> {
             angular_drag: e.angular_drag.map(s),
             mixer_inv: p.mixer_inv.map(|r| r.map(s)),
             hover_force: s(p.hover_force),
+            quadratic: e.drag_quadratic != 0.0,
         }
     }
 
@@ -140,6 +143,7 @@ impl<const W: usize> EffectLanes<W> {
             }
         }
         self.hover_force.0[i] = p.hover_force;
+        self.quadratic |= e.drag_quadratic != 0.0;
     }
 }
 

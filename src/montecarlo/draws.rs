@@ -122,7 +122,11 @@ impl Dispersion {
         if !(w.len() == 5 || w.len() == 10) {
             return Err(Error::value(
                 "dispersion",
-                format!("expected the {} widths {DISPERSION_FIELDS:?}, got {}", 10, w.len()),
+                format!(
+                    "expected the {} widths {DISPERSION_FIELDS:?}, got {}",
+                    10,
+                    w.len()
+                ),
             ));
         }
         let g = |i: usize| w.get(i).copied().unwrap_or(0.0);

@@ -32,8 +32,8 @@ use crate::kernel::envelope::Envelope;
 use crate::kernel::feedback::{Controller, Feedback, Feedforward, Setpoint};
 use crate::kernel::fleet::{block_lanes, Fleet, PlantKind};
 use crate::kernel::fly::{Calm, Disturb, Flight, Observer};
-use crate::kernel::motors::Instant;
 use crate::kernel::lanes::lane_run;
+use crate::kernel::motors::Instant;
 use crate::kernel::motors::Lagged;
 use crate::kernel::plant::State;
 use crate::kernel::status::RunStatus;
@@ -86,7 +86,7 @@ pub struct Study<'a> {
     /// Runs whose trajectories are kept in full (the first `keep`).
     pub keep: usize,
     /// The wind (felt through the vehicles' drag), if any; each run's turbulence draws from
-    /// its own stream, after its step's force and torque disturbances.
+    /// a generator seeded by its own stream (`kernel::weather::turbulence_rng`).
     pub wind: Option<&'a Wind>,
 }
 
@@ -293,26 +293,35 @@ fn fly_unit(
             let gusts = study.wind.map_or(&[][..], |w| &w.gusts[..]);
             let lanes_air: [LaneAir; LANES] =
                 std::array::from_fn(|i| air[lane_run(first, lanes, i)]);
-            let mut weather = Weather::new(
-                lane_rngs,
-                study.force_std,
-                study.torque_std,
-                lanes_air,
-                gusts,
-                study.dt,
-            );
             let mut motors = Lagged::new(&pl, Lagged::hover(&pl), study.dt);
-            fly_block(
-                study.model,
-                flight,
-                &pl,
-                xs,
-                lanes,
-                &mut drive,
-                &mut weather,
-                &mut obs,
-                &mut motors,
-            )
+            macro_rules! fly_in {
+                ($noise:expr) => {{
+                    let mut weather = Weather::<LANES, $noise>::new(
+                        lane_rngs,
+                        study.force_std,
+                        study.torque_std,
+                        lanes_air,
+                        gusts,
+                        study.dt,
+                    );
+                    fly_block(
+                        study.model,
+                        flight,
+                        &pl,
+                        xs,
+                        lanes,
+                        &mut drive,
+                        &mut weather,
+                        &mut obs,
+                        &mut motors,
+                    )
+                }};
+            }
+            if noisy {
+                fly_in!(true)
+            } else {
+                fly_in!(false)
+            }
         } else if noisy {
             while lane_rngs.len() < LANES {
                 lane_rngs.push(lane_rngs[0].clone());

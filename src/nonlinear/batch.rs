@@ -306,7 +306,7 @@ fn run_batch(
                 mean: wind.mean,
                 turbulence: filters,
             }; LANES];
-            let mut weather = Weather::new(rngs, 0.0, 0.0, air, &wind.gusts, dt);
+            let mut weather = Weather::<LANES, false>::new(rngs, 0.0, 0.0, air, &wind.gusts, dt);
             if keep_all {
                 fly_block(
                     PlantKind::Nonlinear,

@@ -154,7 +154,8 @@ fn sample_columns(
         if physical && vals.iter().any(|x| !(*x > 0.0)) {
             return Err(Error::value(&arg, "physical parameters must be > 0").into());
         }
-        if matches!(name, "motor_tau" | "drag" | "turbulence") && vals.iter().any(|x| !(*x >= 0.0)) {
+        if matches!(name, "motor_tau" | "drag" | "turbulence") && vals.iter().any(|x| !(*x >= 0.0))
+        {
             return Err(Error::value(&arg, "must be >= 0").into());
         }
         out.push((name, w, vals));
@@ -410,7 +411,11 @@ impl PyChunk {
         if self.compact {
             return Err(no_runs());
         }
-        f64s(py, &self.chunk.params, &[self.count(), crate::montecarlo::PARAM_COLUMNS])
+        f64s(
+            py,
+            &self.chunk.params,
+            &[self.count(), crate::montecarlo::PARAM_COLUMNS],
+        )
     }
 
     /// Status codes (n,) (see STATUS_NAMES).

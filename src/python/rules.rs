@@ -89,7 +89,10 @@ pub fn register(m: &Bound<'_, PyModule>) -> PyResult<()> {
         kinds.set_item(*name, kind.limit())?;
     }
     m.add("DISPERSION_LIMITS", kinds)?;
-    m.add("DISPERSION_FIELDS", crate::montecarlo::DISPERSION_FIELDS.to_vec())?;
+    m.add(
+        "DISPERSION_FIELDS",
+        crate::montecarlo::DISPERSION_FIELDS.to_vec(),
+    )?;
     m.add("PARAM_COLUMNS", crate::montecarlo::PARAM_COLUMNS)?;
     m.add("SAMPLE_COLUMNS", SAMPLE_COLUMNS.to_vec())?;
     m.add("FLEET_COLUMNS", FLEET_COLUMNS.to_vec())?;

@@ -3,7 +3,7 @@
 
 use super::convert::shaped;
 use crate::kernel::fly::Disturb;
-use crate::kernel::weather::{LaneAir, Weather};
+use crate::kernel::weather::{turbulence_rng, LaneAir, Weather};
 use crate::montecarlo::stream;
 use crate::wind::{Dryden, Filters, Gust, Wind, INTENSITIES};
 use numpy::PyArrayDyn;
@@ -89,7 +89,8 @@ fn dryden_intensity(name: &str) -> PyResult<f64> {
 }
 
 /// The standard normals of run `run`'s turbulence, (steps + 1, 5): row 0 starts the filters,
-/// row k + 1 advances them after step k (outside Monte Carlo: the stream (seed, run)).
+/// row k + 1 advances them after step k (outside Monte Carlo: the turbulence generator seeded
+/// from the stream (seed, run)).
 #[pyfunction]
 fn wind_normals<'py>(
     py: Python<'py>,
@@ -101,7 +102,7 @@ fn wind_normals<'py>(
         .checked_add(1)
         .ok_or_else(|| crate::Error::value("steps", "too large"))?;
     let mut out = crate::alloc::alloc_f64("normals", &[rows, 5])?;
-    let mut r = stream(seed, run);
+    let mut r = turbulence_rng(&mut stream(seed, run));
     for v in out.iter_mut() {
         *v = r.sample(StandardNormal);
     }
@@ -132,7 +133,7 @@ fn wind_series<'py>(
                 turbulence: filters,
             }];
             let mut weather =
-                Weather::<1>::new(vec![stream(w.seed, i)], 0.0, 0.0, air, &w.gusts, dt);
+                Weather::<1, false>::new(vec![stream(w.seed, i)], 0.0, 0.0, air, &w.gusts, dt);
             for k in 0..steps {
                 let v = weather.wind(k);
                 for j in 0..3 {

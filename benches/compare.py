@@ -288,16 +288,20 @@ def effects(quick):
               initial=qr.InitialState(std=std))
     mc_off = qr.MonteCarlo(off, **kw)
     mc_on = qr.MonteCarlo(on, controller=mc_off.K, wind=wind, **kw)
-    t_on, t_off = paired(lambda: mc_on.run(threads=2, keep=0), lambda: mc_off.run(threads=2, keep=0), 2)
-    row(f"MC effects on N={N:,} T={T}, 2 threads", t_on, t_off, "same study, effects off", N * T)
+    for th in (2, 1):
+        t_on, t_off = paired(lambda: mc_on.run(threads=th, keep=0), lambda: mc_off.run(threads=th, keep=0), 2)
+        row(f"MC effects on N={N:,} T={T}, {th} thread{'s' if th > 1 else ''}", t_on, t_off,
+            "same study, effects off", N * T)
     res = mc_on.run(keep=0)
     n_ref, sub = 2_000, 50
     samples = {k: v[:n_ref] for k, v in res.samples.items() if k not in ("max_rotor_force", "wind", "turbulence")}
     series = wind.series(dt, sub, n_ref)  # the reference flies a given wind series
     base = lambda: ref.montecarlo(on, mc_on.K, samples, np.zeros(4), dt, sub, wind=series)
     mc_small = qr.MonteCarlo(on, controller=mc_off.K, wind=wind, **{**kw, "runs": n_ref})
-    t_q, t_b = paired(lambda: mc_small.run(threads=2, keep=0), base, 2, T / sub)
-    row(f"MC effects on N={n_ref:,} T={T}, 2 threads", t_q, t_b, "NumPy reference, same effects", n_ref * T)
+    for th in (2, 1):
+        t_q, t_b = paired(lambda: mc_small.run(threads=th, keep=0), base, 2, T / sub)
+        row(f"MC effects on N={n_ref:,} T={T}, {th} thread{'s' if th > 1 else ''}", t_q, t_b,
+            "NumPy reference, same effects", n_ref * T)
 
 
 # ---- issue 12: the paths users call (batches with inputs, small calls, one long run) --------

@@ -141,6 +141,7 @@ impl QuadParams {
         derived(names[1], "arm / Iy", self.arm / iy)?;
         derived(names[2], "yaw_coeff / Iz", self.yaw_coeff / iz)?;
         self.effects.validate()?;
+        self.effects.check_scale(self.mass, &self.inertia)?;
         if let Some(f) = self.max_rotor_force {
             positive("max_rotor_force", f)?;
             if 4.0 * f < self.mass * self.g {

@@ -246,20 +246,32 @@ impl Filters {
         ];
         let second = |a: f64, s: f64| -> [f64; 12] {
             let am = Matrix2::new(0.0, 1.0, -a * a, -2.0 * a);
-            // Van Loan: exp([[−A, B Bᵀ], [0, Aᵀ]] dt) = [[·, G], [0, F]], A_d = Fᵀ, Q_d = A_d G.
+            // Van Loan on h = dt / 2^j with a h <= 1/2 (accurate there), then doubled back:
+            // Φ(2h) = Φ(h)², Q(2h) = Φ(h) Q(h) Φ(h)ᵀ + Q(h).
+            let mut halvings = 0;
+            let mut h = dt;
+            while a * h > 0.5 && halvings < 60 {
+                h *= 0.5;
+                halvings += 1;
+            }
+            // exp([[−A, B Bᵀ], [0, Aᵀ]] h) = [[·, G], [0, F]], Φ = Fᵀ, Q = Φ G.
             let mut m = DMatrix::<f64>::zeros(4, 4);
             for i in 0..2 {
                 for j in 0..2 {
-                    m[(i, j)] = -am[(i, j)] * dt;
-                    m[(2 + i, 2 + j)] = am[(j, i)] * dt;
+                    m[(i, j)] = -am[(i, j)] * h;
+                    m[(2 + i, 2 + j)] = am[(j, i)] * h;
                 }
             }
-            m[(1, 3)] = dt;
+            m[(1, 3)] = h;
             let e = m.exp();
             let f = Matrix2::new(e[(2, 2)], e[(2, 3)], e[(3, 2)], e[(3, 3)]);
             let g = Matrix2::new(e[(0, 2)], e[(0, 3)], e[(1, 2)], e[(1, 3)]);
-            let adm = f.transpose();
-            let q = adm * g;
+            let mut adm = f.transpose();
+            let mut q = adm * g;
+            for _ in 0..halvings {
+                q = adm * q * adm.transpose() + q;
+                adm = adm * adm;
+            }
             let q = (q + q.transpose()) * 0.5;
             let l11 = q[(0, 0)].max(0.0).sqrt();
             let l21 = if l11 > 0.0 { q[(1, 0)] / l11 } else { 0.0 };
@@ -286,11 +298,23 @@ impl Filters {
         } else {
             [1.0, 0.0]
         };
-        Ok(Filters {
+        let out = Filters {
             u,
             vw: [second(a[1], s[1]), second(a[2], s[2])],
             heading,
-        })
+        };
+        let coefficients = out.u.iter().chain(out.vw.iter().flatten());
+        if !coefficients.clone().all(|c| c.is_finite()) || !a.iter().all(|x| x.is_finite()) {
+            return Err(Error::value(
+                "wind.turbulence.length",
+                format!(
+                    "the Dryden filters are not finite for the scales {:?} m at airspeed {v} m/s \
+                     (a length scale is too small or too large)",
+                    t.length
+                ),
+            ));
+        }
+        Ok(out)
     }
 
     /// The filter state started from the stationary distribution by the normals `z` (row 0).
@@ -351,6 +375,31 @@ mod tests {
         let [ad, ld, c, li] = f.u;
         assert!(((ad * ad * li * li + ld * ld) / (li * li) - 1.0).abs() < 1e-13);
         assert!((c * c * li * li / (t.sigma[0] * t.sigma[0]) - 1.0).abs() < 1e-12);
+    }
+
+    #[test]
+    fn long_steps_keep_the_variance() {
+        // a dt = 1000: the halving keeps the exact discretization (P stays stationary)
+        let t = Dryden {
+            sigma: [1.0; 3],
+            length: [1.0; 3],
+            airspeed: Some(100.0),
+        };
+        let f = Filters::new(&t, &[0.0; 3], 1.0, 10.0).unwrap();
+        let v = &f.vw[0];
+        let ad = Matrix2::new(v[0], v[1], v[2], v[3]);
+        let l = Matrix2::new(v[4], v[5], v[6], v[7]);
+        let p = Matrix2::new(v[10] * v[10], 0.0, 0.0, v[11] * v[11]);
+        let next = ad * p * ad.transpose() + l * l.transpose();
+        assert!((next - p).abs().max() < 1e-9 * p.abs().max(), "{next} {p}");
+        let tiny = Dryden {
+            length: [1e-300; 3],
+            ..t
+        };
+        assert!(Filters::new(&tiny, &[0.0; 3], 1.0, 0.01)
+            .unwrap_err()
+            .to_string()
+            .starts_with("wind.turbulence.length: "));
     }
 
     #[test]

@@ -200,7 +200,9 @@ def test_jacobian_matches_finite_differences():
     assert rel_err(d, ref.nl_derivative(p, x, F, wind=wind)) < 1e-12
 
 
-def test_effects_off_and_wind_without_drag_keep_the_bits():
+@pytest.mark.filterwarnings("ignore:wind")
+def test_wind_is_felt_through_drag_only():
+    # a vehicle without drag flies the ideal plant in any wind, and zero effects are "off"
     F = np.full((50, 4), F450.hover_force * 1.01)
     nq = qr.NonlinearQuad(F450)
     base = nq.simulate(F, None, dt=0.01).x
@@ -262,8 +264,18 @@ def test_bad_calls_with_effects():
         nq.simulate(np.ones(4), None, dt=0.01, steps=3, wind=3.0)
     with pytest.raises(ValueError, match="^K: "):
         qr.closed_loop(F450, np.zeros((4, 16)), steps=3)
-    with pytest.raises(ValueError, match="^params: "):
+    with pytest.raises(ValueError, match="^plant: "):
         qr.Stepper(qr.NonlinearQuad(p), np.zeros((1, 12)), dt=0.01)
+    with pytest.raises(ValueError, match="^params: "):
+        qr.Stepper(qr.NonlinearQuad(F450), np.zeros((2, 12)), dt=0.01, params=[p, p])
+    with pytest.raises(ValueError, match=r"^p_true\['drag'\]: "):
+        qr.closed_loop(F450, np.zeros((4, 12)), p_true={"drag": [0.1, 0.2]}, steps=3)
+    with pytest.raises(ValueError, match="^motor_tau: "):
+        F450.replace(motor_tau=1e-320)
+    with pytest.raises(ValueError, match=r"^drag\[0\]: "):
+        F450.replace(drag=(1e308, 0, 0))
+    with pytest.warns(qr.QuadrsWarning, match="^wind: "):
+        qr.NonlinearQuad(F450).simulate(np.ones(4), None, dt=0.01, steps=3, wind=qr.Wind(mean=(1, 0, 0)))
     with pytest.raises(ValueError, match="^wind: "):
         nq.derivative(np.zeros(16), np.ones(4), wind=np.zeros(2))
     with pytest.raises(TypeError, match="^effects: "):
@@ -345,6 +357,7 @@ def test_montecarlo_explicit_effect_samples(tmp_path):
     (dict(samples={"turbulence": -np.ones(3)}), "samples['turbulence']"),
     (dict(samples={"motor_tau": np.full(3, 0.01)}), "samples[0].motor_tau"),
 ])
+@pytest.mark.filterwarnings("ignore:wind")
 def test_montecarlo_bad_effect_dispersion(kw, start):
     with pytest.raises(ValueError) as e:
         mc = qr.MonteCarlo(F450, dt=0.005, steps=10, runs=None if "samples" in kw else 3, **kw)
@@ -380,3 +393,53 @@ def test_cli_effect_flags(tmp_path):
     cfg.write_text('wind = [3.0, 0.0, 0.0]\ndrag = [0.25]\ngust = [[2.0, 0.0, 1.0, 0.0, 0.1, 0.2]]\n')
     r = run("--config", str(cfg))
     assert r.returncode == 0, r.stderr
+
+
+@pytest.mark.parametrize("fields", [dict(drag=(0.25, 0.3, 0.35)), dict(angular_drag=(1e-3, 2e-3, 3e-3)),
+                                    dict(drag_quadratic=0.02)])
+def test_effects_without_motor_lag_match_the_reference(fields):
+    # instant rotors with drag: every stage uses the command (not the previous step's force)
+    p = F450.replace(**fields)
+    w = qr.Wind(mean=(2.0, -1.0, 0.0), gusts=(qr.Gust(2.0, (0, 1, 0), 0.05, 0.1),))
+    dt, T, N = 0.005, 80, 3
+    rng = np.random.default_rng(5)
+    F = p.hover_force * (1 + 0.3 * rng.standard_normal((N, T, 4)))
+    x0 = 0.1 * rng.standard_normal((N, 12))
+    series = w.series(dt, T, N)
+    tr = qr.NonlinearQuad(p).simulate(F, x0, dt=dt, wind=w)
+    assert tr.x.shape == (N, T + 1, 12)
+    assert rel_err(tr.x, ref.nl_rk4(p, F, x0, dt, wind=series)) < 1e-12
+    K = lqr12(p)
+    x1 = np.zeros(12)
+    x1[:3] = (0.5, -0.3, 0.2)
+    res = qr.closed_loop(p, K, x0=x1, dt=dt, steps=T, wind=w)
+    assert rel_err(res.x, ref.closed_loop(p, K, x1, np.zeros(12), dt, T, wind=series[0]).x) < 1e-12
+    mc = qr.MonteCarlo(p, controller=K, dt=dt, steps=T, samples={"x0": np.tile(x1, (2, 1))}, wind=w).run()
+    assert rel_err(mc.final[0], res.x[-1]) < 1e-12
+
+
+def test_mixed_motor_lag_fleet_matches_the_reference():
+    p = F450.replace(drag=(0.2, 0.2, 0.2))
+    fleet = [p.replace(motor_tau=0.0), p.replace(motor_tau=0.02)]
+    K = lqr12(p)
+    x0 = np.zeros(12)
+    x0[0] = 0.4
+    res = qr.closed_loop(p, K, x0=x0, dt=0.005, steps=100, p_true=fleet)
+    want = ref.closed_loop(p, K, np.tile(x0, (2, 1)), np.zeros(12), 0.005, 100, p_true=fleet)
+    assert res.x.shape == (2, 101, 16)
+    assert rel_err(res.x[:, :, :12], want.x[:, :, :12]) < 1e-12
+
+
+def test_montecarlo_effect_path_is_decided_per_study():
+    n = 2000
+    drag = np.zeros((n, 3))
+    drag[1000:] = 0.2
+    samples = {"drag": drag}
+    a = qr.MonteCarlo(F450, dt=0.005, steps=60, runs=n, seed=3, samples=samples,
+                      initial=qr.InitialState(std=[0.2] * 3 + [0] * 9))
+    r1 = a.run(chunk_runs=1000)
+    r2 = a.run(chunk_runs=2000)
+    assert r1.final.tobytes() == r2.final.tobytes()
+    # explicit samples survive in the result and re-run it
+    np.testing.assert_array_equal(r1.samples["drag"], drag)
+    assert qr.MonteCarlo.from_result(r1).run().final.tobytes() == r1.final.tobytes()

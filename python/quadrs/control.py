@@ -23,7 +23,7 @@ from ._validate import threads as _threads
 from .params import QuadParams
 from .riccati import ArgumentError, DimensionError, SlycotError, care, dare, dlqe, dlqr, lqe, lqr
 from .statespace import StateSpace
-from .wind import as_wind
+from .wind import as_wind, felt
 
 __all__ = [
     "ArgumentError",
@@ -180,6 +180,9 @@ def _fleet_size(p_true: Any) -> Optional[int]:
         raise TypeError(f"p_true: must be a QuadParams, a list of QuadParams or a dict of per-run arrays, "
                         f"got {type(p_true).__name__}")
     if isinstance(p_true, dict):
+        for k, v in p_true.items():
+            if k in _FLEET_WIDTH and np.size(v) % _FLEET_WIDTH[k]:
+                raise ValueError(f"p_true[{k!r}]: must have N x {_FLEET_WIDTH[k]} values, got {np.size(v)}")
         sizes = {np.size(v) // _FLEET_WIDTH[k] for k, v in p_true.items() if k in _FLEET_WIDTH}
         return sizes.pop() if len(sizes) == 1 else None
     try:
@@ -319,8 +322,11 @@ def closed_loop(
         ff = np.ascontiguousarray(ff.reshape(1, 4) if ff.ndim == 1 else ff)
     if full:
         check_output_size("x", runs, steps + 1, 16)
+    wind = as_wind(wind)
+    felt(wind, p if p_true is None else (p_true if isinstance(p_true, QuadParams) else
+                                         (list(p_true) if isinstance(p_true, (list, tuple)) else p)))
     out = _core.closed_loop(K, p, table, plant, X0, ref, per_run, ff, dt, steps, control_every,
-                            env.max_tilt, env.max_position, bool(full), _threads(threads), as_wind(wind))
+                            env.max_tilt, env.max_position, bool(full), _threads(threads), wind)
     status = np.array(STATUS, dtype=object)[out["status"]].astype(str)
     pick = (lambda a: a) if batch else (lambda a: a[0])
     res = dict(

@@ -79,7 +79,9 @@ def params_samples(params: np.ndarray, x0: np.ndarray, cfg: Mapping[str, Any]) -
     vehicle's always, the effect and wind columns only for a study that has effects or wind."""
     out: Dict[str, np.ndarray] = {}
     p = cfg["params"]
-    effects = (QuadParams.from_dict(p) if not isinstance(p, QuadParams) else p).has_effects
+    given = set(cfg.get("samples", ()))
+    effects = (QuadParams.from_dict(p) if not isinstance(p, QuadParams) else p).has_effects \
+        or bool(given & {"motor_tau", "drag"})
     wind = bool(cfg.get("wind"))
     at = 0
     for name, width in _core.SAMPLE_COLUMNS:
@@ -87,9 +89,9 @@ def params_samples(params: np.ndarray, x0: np.ndarray, cfg: Mapping[str, Any]) -
             continue
         cols = params[:, at:at + width]
         at += width
-        if name in ("motor_tau", "drag") and not effects:
+        if name not in given and name in ("motor_tau", "drag") and not effects:
             continue
-        if name in ("wind", "turbulence") and not (effects and wind):
+        if name not in given and name in ("wind", "turbulence") and not (effects and wind):
             continue
         out[name] = cols[:, 0] if width == 1 else cols
     out["x0"] = x0

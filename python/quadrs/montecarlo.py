@@ -25,7 +25,7 @@ from .mc_engine import STAT_BLOCK, Accumulator, chunk_size, core_study, progress
 from .mc_result import MonteCarloResult
 from .params import QuadParams
 from .statespace import model_6dof
-from .wind import as_wind
+from .wind import as_wind, felt
 
 __all__ = ["Dispersion", "InitialState", "Disturbance", "LQR", "MonteCarlo", "MonteCarloResult", "STAT_BLOCK"]
 
@@ -195,9 +195,12 @@ class MonteCarlo:
         effects").
 
     Vehicle effects on in ``params`` (motor lag, drag, angular damping) are flown by every
-    run (the dispersed vehicles keep the nominal effect coefficients); statistics, final states
-    and kept trajectories cover the 12 rigid-body states. ``controller`` may be a (4, 16) gain
-    with lagged motors (it then feeds back the produced rotor forces).
+    run, with the coefficients dispersed by ``Dispersion.motor_tau``/``drag`` (or given as
+    samples; the results record kx, ky, kz and τ, not the dispersed drag_quadratic and angular
+    drag); statistics, final states and kept trajectories cover the 12 rigid-body states. The
+    default ``LQR()`` controller is designed on the paper's rigid-body model (it ignores the
+    effects); ``controller`` may be a (4, 16) gain with lagged motors (it then feeds back the
+    produced rotor forces).
     """
 
     def __init__(
@@ -233,6 +236,8 @@ class MonteCarlo:
         self.disturbance = Disturbance() if disturbance is None else disturbance
         self.envelope = Envelope() if envelope is None else envelope
         self.wind = as_wind(wind)
+        if not (samples and ("drag" in samples)):
+            felt(self.wind, params)
         for name, v, cls in (("dispersion", self.dispersion, Dispersion), ("initial", self.initial, InitialState),
                              ("disturbance", self.disturbance, Disturbance), ("envelope", self.envelope, Envelope)):
             if not isinstance(v, cls):

@@ -26,7 +26,7 @@ from ._validate import as_float_array, check_output_size, choice, count, flag, p
 from ._validate import threads as _threads
 from .params import QuadParams
 from .statespace import DELTA_ROTOR_INPUTS, OUTPUTS_6DOF, STATES_6DOF, StateSpace
-from .wind import as_wind
+from .wind import as_wind, felt
 
 __all__ = ["NonlinearQuad", "NonlinearTrajectory", "QuadrsWarning", "linearize", "STATES_NONLINEAR"]
 
@@ -189,8 +189,9 @@ class NonlinearQuad:
         """
         x0a, Fa, dt, T, batch, runs = self._prepare(F, x0, dt, method, steps)
         check_output_size("x", runs, T + 1, self.p.n_states)
-        out = _core.nl_propagate(self.p, x0a, Fa, dt, T, self.inputs == "wrench", True, _threads(threads),
-                                 as_wind(wind))
+        wind = as_wind(wind)
+        felt(wind, self.p)
+        out = _core.nl_propagate(self.p, x0a, Fa, dt, T, self.inputs == "wrench", True, _threads(threads), wind)
         if isinstance(F, np.ndarray) and np.may_share_memory(Fa, F):
             Fa = Fa.copy()  # the trajectory keeps the inputs: not the caller's array
         status = np.array([_STATUS[int(c)] for c in out["status"]])
@@ -211,8 +212,9 @@ class NonlinearQuad:
         """
         x0a, Fa, dt, T, batch, runs = self._prepare(F, x0, dt, method, steps)
         return_status = flag("return_status", return_status)
-        out = _core.nl_propagate(self.p, x0a, Fa, dt, T, self.inputs == "wrench", False, _threads(threads),
-                                 as_wind(wind))
+        wind = as_wind(wind)
+        felt(wind, self.p)
+        out = _core.nl_propagate(self.p, x0a, Fa, dt, T, self.inputs == "wrench", False, _threads(threads), wind)
         x = out["x"] if batch else out["x"][0]
         if return_status:
             status = np.array([_STATUS[int(c)] for c in out["status"]])

@@ -96,6 +96,9 @@ class Stepper:
             if dt is None:
                 raise ValueError("dt: a nonlinear plant needs a step dt")
             table = _fleet(params, plant.p, X.shape[0], "params")
+            if params is None and plant.p.has_effects:
+                raise ValueError("plant: the stepper flies the ideal rigid body; vehicle effects (motor_tau, drag, "
+                                 "angular_drag) are flown by simulate, propagate, closed_loop and MonteCarlo")
             self._s = _core.Stepper.nonlinear(plant.p, X, float(dt), plant.inputs == "wrench", table)
             self.dt = float(dt)
             self.n_inputs = 4

@@ -155,7 +155,8 @@ class Wind:
         set_("seed", count("seed", self.seed, 0, 2**64 - 1))
         t = self.turbulence
         if t is not None and t.airspeed is None and not any(self.mean):
-            raise ValueError("turbulence: needs an airspeed: give Dryden(airspeed=...) or a non-zero mean wind")
+            raise ValueError("turbulence: needs an airspeed to carry it past the vehicle: a non-zero mean wind, "
+                             "or Dryden(airspeed=...)")
 
     # -- series ---------------------------------------------------------------------------
 
@@ -225,6 +226,21 @@ class Wind:
         if "wind" in data and isinstance(data["wind"], dict):
             data = data["wind"]
         return cls.from_dict(data)
+
+
+def felt(wind: Optional[Wind], vehicles: Any) -> None:
+    """Warn when a wind is given but no vehicle has drag (the wind is then not felt)."""
+    if wind is None:
+        return
+    from .nonlinear import QuadrsWarning
+
+    vs = vehicles if isinstance(vehicles, (list, tuple)) else [vehicles]
+    if not any(getattr(v, "drag", (0, 0, 0)) != (0.0, 0.0, 0.0) or getattr(v, "drag_quadratic", 0.0) > 0
+               or getattr(v, "angular_drag", (0, 0, 0)) != (0.0, 0.0, 0.0) for v in vs):
+        import warnings
+
+        warnings.warn("wind: the vehicle has no drag, so it feels no wind (the wind acts through drag only)",
+                      QuadrsWarning, stacklevel=3)
 
 
 def as_wind(wind: Any, name: str = "wind") -> Optional[Wind]:

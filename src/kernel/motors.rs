@@ -62,6 +62,8 @@ pub struct Lagged<const W: usize> {
     f: [Lanes<W>; 4],
     half: Lanes<W>,
     full: Lanes<W>,
+    /// Lanes whose rotors are instant (τ = 0): every stage uses the command.
+    instant: [bool; W],
 }
 
 impl<const W: usize> Lagged<W> {
@@ -69,12 +71,21 @@ impl<const W: usize> Lagged<W> {
     pub fn new(v: &VehicleLanes<W>, f0: [Lanes<W>; 4], dt: f64) -> Self {
         let mut half = Lanes::splat(0.0);
         let mut full = Lanes::splat(0.0);
+        let mut instant = [false; W];
         for i in 0..W {
             let tau = v.fx.motor_tau.0[i];
-            half.0[i] = (-(0.5 * dt) / tau).exp();
-            full.0[i] = (-dt / tau).exp();
+            instant[i] = !(tau > 0.0);
+            if !instant[i] {
+                half.0[i] = (-(0.5 * dt) / tau).exp();
+                full.0[i] = (-dt / tau).exp();
+            }
         }
-        Lagged { f: f0, half, full }
+        Lagged {
+            f: f0,
+            half,
+            full,
+            instant,
+        }
     }
 
     /// The hover forces m g / 4 of each lane's vehicle (the default start).
@@ -98,6 +109,14 @@ impl<const W: usize> Rotors<W> for Lagged<W> {
             let gap = self.f[r] - fc[r];
             out[1][r] = fc[r] + gap * self.half;
             out[2][r] = fc[r] + gap * self.full;
+            for i in 0..W {
+                if self.instant[i] {
+                    // τ = 0: the command at every stage (and the step ends at it)
+                    for st in out.iter_mut() {
+                        st[r].0[i] = fc[r].0[i];
+                    }
+                }
+            }
         }
         out
     }

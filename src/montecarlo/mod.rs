@@ -497,19 +497,29 @@ pub fn run_chunk(
     let noisy = study.force_std > 0.0 || study.torque_std > 0.0;
     // With vehicle effects on, every run flies the plant with them in its own air (the
     // study's wind, dispersed or given per run; shared filters when the air is the same).
-    let air: Option<Vec<LaneAir>> = if plants.iter().all(|v| v.effects.is_off()) {
+    // Decided once per study (not per chunk): the nominal vehicle's effects, or effect samples.
+    let effects =
+        !study.nominal.effects.is_off() || samples.motor_tau.is_some() || samples.drag.is_some();
+    let air: Option<Vec<LaneAir>> = if !effects {
         None
     } else {
         let turb = study.wind.and_then(|w| w.turbulence);
         let mut out: Vec<LaneAir> = Vec::with_capacity(count);
         let mut last: Option<(RunAir, LaneAir)> = None;
-        for a in &airs {
+        for (l, a) in airs.iter().enumerate() {
             let lane = match last {
-                Some((prev, l)) if prev == *a => l,
+                Some((prev, la)) if prev == *a => la,
                 _ => LaneAir {
                     mean: a.mean,
                     turbulence: match &turb {
-                        Some(t) => Some(Filters::new(t, &a.mean, a.scale, study.dt)?),
+                        Some(t) => Some(Filters::new(t, &a.mean, a.scale, study.dt).map_err(
+                            |e| match e {
+                                Error::Value { msg, .. } if samples.wind.is_some() => {
+                                    Error::value(format!("samples[{}].wind", start + l), msg)
+                                }
+                                other => other,
+                            },
+                        )?),
                         None => None,
                     },
                 },

@@ -35,7 +35,7 @@ fn study(runs: usize, keep: usize) -> Study<'static> {
             arm: 0.0,
             yaw_coeff: 0.0,
             max_rotor_force: 0.0,
-            kind: Kind::Uniform,
+            ..Dispersion::NONE
         },
         x0_mean: [0.0; 12],
         x0_std: std,

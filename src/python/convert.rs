@@ -66,7 +66,7 @@ impl PyParams {
             drag_quadratic: self.drag_quadratic,
             angular_drag: self.angular_drag,
         };
-        p.effects.validate()?;
+        p.validate()?;
         Ok(p)
     }
 }

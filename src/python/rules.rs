@@ -14,7 +14,6 @@ use numpy::{PyArrayDyn, PyReadonlyArrayDyn, PyUntypedArrayMethods};
 use pyo3::prelude::*;
 use pyo3::types::PyDict;
 
-/// The presets as dicts of their fields (SI units).
 /// The sourced effect values of each preset (README, "Presets"), for `preset(name, effects=True)`.
 #[pyfunction]
 fn preset_effects(py: Python<'_>) -> PyResult<Bound<'_, PyDict>> {
@@ -34,6 +33,7 @@ fn preset_effects(py: Python<'_>) -> PyResult<Bound<'_, PyDict>> {
     Ok(out)
 }
 
+/// The presets as dicts of their fields (SI units).
 #[pyfunction]
 fn presets(py: Python<'_>) -> PyResult<Bound<'_, PyDict>> {
     let out = PyDict::new(py);

@@ -144,6 +144,8 @@ def _study_wind(s: Dict[str, Any], lab: Dict[str, str]) -> Any:
         return None
     try:
         turb = None
+        if s["turbulence"] is not None and not any(s["wind"] or ()):
+            raise UsageError(f"{lab['turbulence']}: needs a mean wind ({lab['wind']}) to carry it past the vehicle")
         if s["turbulence"] is not None:
             try:
                 turb = Dryden(intensity=s["turbulence"], altitude=s["altitude"])

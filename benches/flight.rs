@@ -100,6 +100,7 @@ fn closed(c: &mut Criterion) {
                     envelope: Envelope::NONE,
                     dt: 2e-3,
                     steps,
+                    estimator: None,
                 };
                 black_box(closed_loop(&prob, false, Some(threads), &Cancel::new()).unwrap())
             })
@@ -148,6 +149,7 @@ fn montecarlo(c: &mut Criterion) {
             },
             keep: 0,
             wind: None,
+            estimator: None,
         };
         for threads in [1usize, 2] {
             g.bench_function(format!("{model:?}_threads{threads}"), |b| {

@@ -13,12 +13,17 @@
 //! step that would cross the Euler singularity or produce a non-finite state is not taken, and
 //! the run is frozen at its last state. The loop is the kernel's ([`crate::kernel::fly`]) with
 //! the [`Feedback`] policy; the Monte Carlo engine flies the same.
+//!
+//! With an [`Estimator`] the controller acts on the estimate x̂ of a steady-state Kalman filter
+//! fed by noisy sensors ([`crate::kernel::estimator`]); run i's sensor draws from the stream
+//! (sensor seed, i) at word 2⁶⁴, and the result carries x̂ beside x.
 
 use crate::alloc::alloc_f64;
 use crate::error::{Error, Result};
 use crate::kernel::cancel::Cancel;
-use crate::kernel::feedback::Feedback as Drive;
+use crate::kernel::estimator::Estimating;
 use crate::kernel::fleet::block_lanes;
+use crate::kernel::fly::Drive;
 use crate::kernel::fly::{Calm, Command, Disturb, Flight, Nothing, Observer, Outcome};
 use crate::kernel::lanes::{lane_run, Lanes};
 use crate::kernel::motors::{Instant, Lagged, Rotors};
@@ -34,6 +39,7 @@ use crate::wind::{Filters, Wind};
 use rayon::prelude::*;
 
 pub use crate::kernel::envelope::Envelope;
+pub use crate::kernel::estimator::{Estimator, Form};
 pub use crate::kernel::feedback::{Controller, Feedback, Feedforward, Setpoint};
 pub use crate::kernel::fleet::{Fleet, PlantKind};
 pub use crate::kernel::status::RunStatus;
@@ -65,6 +71,8 @@ pub struct Problem<'a> {
     pub dt: f64,
     /// Number of steps T.
     pub steps: usize,
+    /// The sensors and the filter whose estimate the controller acts on, if any.
+    pub estimator: Option<&'a Estimator>,
 }
 
 impl Problem<'_> {
@@ -123,6 +131,9 @@ impl Problem<'_> {
         }
         if let Some(wind) = self.wind {
             wind.validate()?;
+        }
+        if let Some(e) = self.estimator {
+            e.validate(self.steps, self.ctrl.every)?;
         }
         all_finite("x0", self.x0)?;
         if let Fleet::PerRun(ps) = self.fleet {
@@ -194,6 +205,8 @@ pub struct ClosedLoop {
     pub status: Vec<RunStatus>,
     /// Columns of a state (12 or 16).
     pub width: usize,
+    /// With an estimator: the estimates x̂, N × (T+1) × 12 (N × 12 when final only); else empty.
+    pub xhat: Vec<f64>,
 }
 
 struct Recorder<'a> {
@@ -204,9 +217,22 @@ struct Recorder<'a> {
     u: &'a mut [f64],
     f: &'a mut [f64],
     s: &'a mut [bool],
+    xhat: &'a mut [f64],
 }
 
 impl<const W: usize> Observer<W> for Recorder<'_> {
+    #[inline(always)]
+    fn estimate(&mut self, k: usize, e: &State<W>) {
+        if self.xhat.is_empty() {
+            return;
+        }
+        for i in 0..self.lanes {
+            let at = (i * (self.steps + 1) + k) * 12;
+            for j in 0..12 {
+                self.xhat[at + j] = e[j].0[i];
+            }
+        }
+    }
     const INPUTS: bool = true;
     #[inline(always)]
     fn state(&mut self, k: usize, x: &State<W>, _: &[bool; W]) {
@@ -277,10 +303,24 @@ pub fn closed_loop(
         })?;
         s.resize(len, false);
     }
+    let mut xhat = match (prob.estimator, full) {
+        (None, _) => Vec::new(),
+        (Some(_), true) => alloc_f64("xhat", &[n, t + 1, 12])?,
+        (Some(_), false) => alloc_f64("xhat", &[n, 12])?,
+    };
     let mut sat_steps = vec![0u64; n];
     let mut status = vec![RunStatus::Ok; n];
     let w0 = prob.x0_width;
     let per_run = prob.x0.len() != w0;
+    // The filter's initial prediction: the estimator's, else each run's own start.
+    let xhat0: Vec<f64> = match prob.estimator.and_then(|e| e.x0) {
+        Some(x) => x.to_vec(),
+        None if prob.estimator.is_some() => {
+            prob.x0.chunks(w0).flat_map(|r| r[..12].to_vec()).collect()
+        }
+        None => Vec::new(),
+    };
+    let xhat0_per_run = xhat0.len() > 12;
     let flight = Flight {
         dt: prob.dt,
         steps: prob.steps,
@@ -301,20 +341,22 @@ pub fn closed_loop(
         let uc = chunks(&mut u, LANES * us, n.div_ceil(LANES));
         let fc = chunks(&mut f, LANES * us, n.div_ceil(LANES));
         let sc = chunks(&mut s, LANES * us, n.div_ceil(LANES));
+        let es = if full { (t + 1) * 12 } else { 12 };
+        let ec = chunks(&mut xhat, LANES * es, n.div_ceil(LANES));
         xc.zip(uc)
             .zip(fc)
             .zip(sc)
+            .zip(ec)
             .zip(sat_steps.par_chunks_mut(LANES))
             .zip(status.par_chunks_mut(LANES))
             .enumerate()
-            .map(|(b, (((((xb, ub), fb), sb), satb), stb))| {
+            .map(|(b, ((((((xb, ub), fb), sb), eb), satb), stb))| {
                 if cancel.is_cancelled() {
                     return true;
                 }
                 let first = b * LANES;
                 let lanes = stb.len();
-                let mut drive =
-                    Feedback::new(prob.ctrl, prob.setpoint, prob.feedforward, first, lanes);
+                let drive = Feedback::new(prob.ctrl, prob.setpoint, prob.feedforward, first, lanes);
                 let mut rec = Recorder {
                     steps: t,
                     lanes,
@@ -323,37 +365,42 @@ pub fn closed_loop(
                     u: ub,
                     f: fb,
                     s: sb,
+                    xhat: if full { eb } else { &mut [] },
                 };
-                let out = if effects {
-                    let (pl, _) = block_lanes(prob.fleet, &[0.0; 12], false, first, lanes);
-                    let (x0, f0) = gather_with_motors(prob.x0, w0, per_run, first, lanes, &pl);
-                    let mut motors = Lagged::new(&pl, f0, prob.dt);
-                    let rngs = (0..LANES)
-                        .map(|i| stream(wind.seed, lane_run(first, lanes, i)))
-                        .collect();
-                    let air = [LaneAir {
-                        mean: wind.mean,
-                        turbulence: filters,
-                    }; LANES];
-                    let mut weather = Weather::new(rngs, 0.0, 0.0, air, &wind.gusts, prob.dt);
-                    let blk = Blk {
-                        prob,
-                        flight: &flight,
-                        pl: &pl,
-                        x0,
-                        lanes,
-                    };
-                    blk.fly(&mut drive, &mut weather, &mut motors, &mut rec, full)
-                } else {
-                    let (pl, x0) = block_lanes(prob.fleet, prob.x0, per_run, first, lanes);
-                    let blk = Blk {
-                        prob,
-                        flight: &flight,
-                        pl: &pl,
-                        x0,
-                        lanes,
-                    };
-                    blk.fly(&mut drive, &mut Calm, &mut Instant, &mut rec, full)
+                let out = match prob.estimator {
+                    None => {
+                        let mut d = drive;
+                        fly_blk(
+                            prob, &flight, wind, filters, effects, full, w0, per_run, first, lanes,
+                            &mut d, &mut rec,
+                        )
+                    }
+                    Some(est) => {
+                        let mut d = Estimating::new(
+                            drive,
+                            est,
+                            est.sensor.seed,
+                            first,
+                            lanes,
+                            &xhat0,
+                            xhat0_per_run,
+                            prob.model == PlantKind::Nonlinear,
+                            prob.ctrl.every,
+                        );
+                        let o = fly_blk(
+                            prob, &flight, wind, filters, effects, full, w0, per_run, first, lanes,
+                            &mut d, &mut rec,
+                        );
+                        if !full {
+                            let e = d.estimate().expect("an estimating drive");
+                            for i in 0..lanes {
+                                for j in 0..12 {
+                                    eb[i * 12 + j] = e[j].0[i];
+                                }
+                            }
+                        }
+                        o
+                    }
                 };
                 satb.copy_from_slice(&out.sat_steps[..lanes]);
                 stb.copy_from_slice(&out.status[..lanes]);
@@ -372,7 +419,57 @@ pub fn closed_loop(
         sat_steps,
         status,
         width,
+        xhat,
     })
+}
+
+/// Fly one block of the closed loop with the drive `drive` (state or output feedback).
+#[allow(clippy::too_many_arguments)]
+fn fly_blk<D: Drive<LANES>>(
+    prob: &Problem,
+    flight: &Flight,
+    wind: &Wind,
+    filters: Option<Filters>,
+    effects: bool,
+    full: bool,
+    w0: usize,
+    per_run: bool,
+    first: usize,
+    lanes: usize,
+    drive: &mut D,
+    rec: &mut Recorder,
+) -> Outcome<LANES> {
+    if effects {
+        let (pl, _) = block_lanes(prob.fleet, &[0.0; 12], false, first, lanes);
+        let (x0, f0) = gather_with_motors(prob.x0, w0, per_run, first, lanes, &pl);
+        let mut motors = Lagged::new(&pl, f0, prob.dt);
+        let rngs = (0..LANES)
+            .map(|i| stream(wind.seed, lane_run(first, lanes, i)))
+            .collect();
+        let air = [LaneAir {
+            mean: wind.mean,
+            turbulence: filters,
+        }; LANES];
+        let mut weather = Weather::new(rngs, 0.0, 0.0, air, &wind.gusts, prob.dt);
+        let blk = Blk {
+            prob,
+            flight,
+            pl: &pl,
+            x0,
+            lanes,
+        };
+        blk.fly(drive, &mut weather, &mut motors, rec, full)
+    } else {
+        let (pl, x0) = block_lanes(prob.fleet, prob.x0, per_run, first, lanes);
+        let blk = Blk {
+            prob,
+            flight,
+            pl: &pl,
+            x0,
+            lanes,
+        };
+        blk.fly(drive, &mut Calm, &mut Instant, rec, full)
+    }
 }
 
 /// One block of the closed loop, flown with a disturbance and rotors.
@@ -386,9 +483,9 @@ struct Blk<'a, 'b> {
 
 impl Blk<'_, '_> {
     /// Fly, recording trajectories (`full`) or only the final states into the recorder's rows.
-    fn fly<X: Disturb<LANES>, M: Rotors<LANES>>(
+    fn fly<D: Drive<LANES>, X: Disturb<LANES>, M: Rotors<LANES>>(
         self,
-        drive: &mut Drive<'_, LANES>,
+        drive: &mut D,
         disturb: &mut X,
         motors: &mut M,
         rec: &mut Recorder,
@@ -487,6 +584,7 @@ mod tests {
             envelope: Envelope::NONE,
             dt: 2e-3,
             steps: 400,
+            estimator: None,
         }
     }
 

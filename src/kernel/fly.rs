@@ -10,6 +10,10 @@
 //! 4. with an envelope, a lane whose new state is outside is stopped (it was checked at k = 0 too);
 //! 5. the [`Observer`] sees the command and the new state.
 //!
+//! An estimating drive ([`Drive::ESTIMATES`]) also reports its estimate x̂[k] once it has made
+//! the command of step k (and x̂[T] at the end, [`Drive::finish`]); the observer sees it after
+//! x[k] ([`Observer::estimate`]). Other drives compile to the loop without it.
+//!
 //! Stopped lanes keep their state; the observer still sees every step, so a recorder writes
 //! frozen states to the end. The [`Cancel`] token is polled every [`CANCEL_EVERY`] steps.
 
@@ -71,6 +75,16 @@ pub trait Drive<const W: usize> {
         produced: &[Lanes<W>; 4],
         v: &VehicleLanes<W>,
     ) -> ([Lanes<W>; 4], [bool; W]);
+    /// True when the drive acts on an estimate of the state (else the loop never asks for it).
+    const ESTIMATES: bool = false;
+    /// The estimate x̂ of the last command (estimating drives only).
+    #[inline(always)]
+    fn estimate(&self) -> Option<&State<W>> {
+        None
+    }
+    /// After the last step T: bring the estimate to x̂[T] from the state x[T].
+    #[inline(always)]
+    fn finish(&mut self, _k: usize, _x: &State<W>) {}
 }
 
 /// Disturbances drawn per lane per step.
@@ -114,6 +128,9 @@ pub trait Observer<const W: usize> {
     /// The produced rotor forces at step k (lagged motors only; after [`Observer::state`]).
     #[inline(always)]
     fn motors(&mut self, _k: usize, _f: &[Lanes<W>; 4]) {}
+    /// The estimate x̂[k] of an estimating drive (after [`Observer::state`] of the same k).
+    #[inline(always)]
+    fn estimate(&mut self, _k: usize, _xhat: &State<W>) {}
 }
 
 /// Records nothing.
@@ -200,6 +217,7 @@ pub fn fly<
             if O::INPUTS {
                 obs.input(k, &drive.last(v));
             }
+            report_estimate(drive, obs, k);
             obs.state(k + 1, &x, &active);
             if M::LAG {
                 obs.motors(k + 1, motors.produced());
@@ -210,6 +228,7 @@ pub fn fly<
             // Lagged rotors: the exact produced forces at the stage times, their wrenches,
             // the disturbance torque added to each, the wind held over the step.
             let (fc, any_sat) = drive.rotors(k, &x, motors.produced(), v);
+            report_estimate(drive, obs, k);
             if O::INPUTS {
                 obs.input(k, &drive.last(v));
             }
@@ -254,6 +273,7 @@ pub fn fly<
             continue;
         }
         let (wrench, any_sat) = drive.command(k, &x, v);
+        report_estimate(drive, obs, k);
         if O::INPUTS {
             obs.input(k, &drive.last(v));
         }
@@ -278,12 +298,26 @@ pub fn fly<
         }
         obs.state(k + 1, &x, &active);
     }
+    if D::ESTIMATES && !cancelled {
+        drive.finish(flight.steps, &x);
+        report_estimate(drive, obs, flight.steps);
+    }
     Outcome {
         x,
         status,
         sat_steps,
         cancelled,
         f: *motors.produced(),
+    }
+}
+
+/// Hand an estimating drive's estimate of step `k` to the observer.
+#[inline(always)]
+fn report_estimate<const W: usize, D: Drive<W>, O: Observer<W>>(drive: &D, obs: &mut O, k: usize) {
+    if D::ESTIMATES {
+        if let Some(e) = drive.estimate() {
+            obs.estimate(k, e);
+        }
     }
 }
 

@@ -8,6 +8,8 @@
 //! * [`step`]: the one RK4 step, its per-lane status, and the rule that applies it.
 //! * [`fly`]: the loop, with its input policy ([`fly::Drive`]: [`open_loop::FromArrays`],
 //!   [`feedback::Feedback`]), disturbances and observer.
+//! * [`sensor`], [`estimator`]: the measurement model and the steady-state Kalman filter, with
+//!   the estimating policy [`estimator::Estimating`] (off unless asked for).
 //! * [`status`], [`envelope`], [`cancel`], [`fleet`]: how a run ends, the envelope that ends it,
 //!   the token that stops the work, and the runs of a block.
 //!
@@ -17,6 +19,7 @@
 
 pub mod cancel;
 pub mod envelope;
+pub mod estimator;
 pub mod feedback;
 pub mod fleet;
 pub mod fly;
@@ -24,6 +27,7 @@ pub mod lanes;
 pub mod motors;
 pub mod open_loop;
 pub mod plant;
+pub mod sensor;
 pub mod sincos;
 pub mod status;
 pub mod step;

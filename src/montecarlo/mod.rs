@@ -13,11 +13,13 @@
 //!   kept trajectories; never O(N·T·12).
 
 mod draws;
+mod estimation;
 mod fold;
 mod metrics;
 mod stats;
 
 pub use draws::{draw_run, stream, Dispersion, Kind, Samples, SAMPLE_COLUMNS};
+pub use estimation::{EstGather, EstStats};
 pub use fold::{Fold, Partial};
 pub use metrics::{final_error, Metrics, SETTLE_POSITION, SETTLE_SPEED, SETTLE_TILT};
 pub use stats::Stats;
@@ -26,6 +28,7 @@ use crate::alloc::alloc_f64;
 use crate::error::{Error, Result};
 use crate::kernel::cancel::Cancel;
 use crate::kernel::envelope::Envelope;
+use crate::kernel::estimator::{Estimating, Estimator};
 use crate::kernel::feedback::{Controller, Feedback, Feedforward, Setpoint};
 use crate::kernel::fleet::{block_lanes, Fleet, PlantKind};
 use crate::kernel::fly::{Calm, Disturb, Flight, Observer};
@@ -84,6 +87,9 @@ pub struct Study<'a> {
     /// The wind (felt through the vehicles' drag), if any; each run's turbulence draws from
     /// its own stream, after its step's force and torque disturbances.
     pub wind: Option<&'a Wind>,
+    /// The sensors and filter the controller acts through, if any: run i's sensor draws from
+    /// the stream (seed, i) at word 2⁶⁴; the filter starts from its x0 or `x0_mean`.
+    pub estimator: Option<&'a Estimator>,
 }
 
 impl Study<'_> {
@@ -101,6 +107,9 @@ impl Study<'_> {
         }
         if let Some(w) = self.wind {
             w.validate()?;
+        }
+        if let Some(e) = self.estimator {
+            e.validate(self.steps, self.ctrl.every)?;
         }
         if self.ctrl.k_motors.is_some() && !self.nominal.effects.has_motors() {
             return Err(Error::value(
@@ -162,6 +171,10 @@ pub struct Chunk {
     pub kept: Vec<f64>,
     /// Number of kept runs in this chunk.
     pub kept_runs: usize,
+    /// With an estimator: per run, the RMS of x − x̂ over the steps flown, runs × 12 (else empty).
+    pub est_rms: Vec<f64>,
+    /// With an estimator: the kept runs' estimates, kept × (T+1) × 12 (else empty).
+    pub kept_est: Vec<f64>,
 }
 
 struct Noise {
@@ -196,11 +209,22 @@ struct Gather<'a> {
     kept: &'a mut [f64],
     kept_lanes: usize,
     steps: usize,
+    est: Option<EstGather<'a>>,
 }
 
 impl Observer<LANES> for Gather<'_> {
     #[inline(always)]
+    fn estimate(&mut self, k: usize, xhat: &State<LANES>) {
+        if let Some(e) = &mut self.est {
+            e.estimate(k, xhat);
+        }
+    }
+    #[inline(always)]
     fn state(&mut self, k: usize, x: &State<LANES>, active: &[bool; LANES]) {
+        if let Some(e) = &mut self.est {
+            e.x = *x;
+            e.active = *active;
+        }
         self.stats.push_group(k, x, active, self.lanes);
         for i in 0..self.lanes {
             let tilt = x[6].0[i].abs().max(x[7].0[i].abs());
@@ -230,6 +254,8 @@ struct Unit<'a> {
     max_tilt: &'a mut [f64],
     kept: &'a mut [f64],
     rngs: Vec<ChaCha8Rng>,
+    est_rms: &'a mut [f64],
+    kept_est: &'a mut [f64],
 }
 
 /// Fly the runs of a unit, lane group by lane group, into `stats` (empty on entry).
@@ -248,6 +274,12 @@ fn fly_unit(
     let n = unit.status.len();
     let kept_lanes_total = unit.kept.len() / (len * 12);
     let mut rg = unit.rngs.into_iter();
+    let mut est_stats = stats.est.take();
+    if study.estimator.is_some() && est_stats.is_none() {
+        est_stats = Some(Box::new(EstStats::new(len)?));
+    }
+    let xhat0 = study.estimator.and_then(|e| e.x0).unwrap_or(study.x0_mean);
+    let nonlinear = study.model == PlantKind::Nonlinear;
     for g in 0..n.div_ceil(LANES) {
         flight.cancel.check()?;
         let first = unit.first + g * LANES;
@@ -256,6 +288,21 @@ fn fly_unit(
         let (pl, xs) = block_lanes(Fleet::PerRun(plants), x0, true, first, lanes);
         let kept_here = kept_lanes_total.saturating_sub(g * LANES).min(lanes);
         let kslice = &mut unit.kept[(g * LANES).min(kept_lanes_total) * len * 12..];
+        let est = match (study.estimator, est_stats.as_deref_mut()) {
+            (Some(est), Some(st)) => Some(EstGather {
+                est,
+                stats: st,
+                x: xs,
+                active: [false; LANES],
+                sq: [[0.0; 12]; LANES],
+                n: [0; LANES],
+                kept: &mut unit.kept_est[(g * LANES).min(kept_lanes_total) * len * 12..],
+                kept_lanes: kept_here,
+                steps: len - 1,
+                lanes,
+            }),
+            _ => None,
+        };
         let mut obs = Gather {
             stats: &mut *stats,
             lanes,
@@ -263,7 +310,50 @@ fn fly_unit(
             kept: kslice,
             kept_lanes: kept_here,
             steps: len - 1,
+            est,
         };
+        // State feedback, or output feedback through the sensors and the filter.
+        macro_rules! fly {
+            ($disturb:expr, $motors:expr) => {
+                match study.estimator {
+                    None => fly_block(
+                        study.model,
+                        flight,
+                        &pl,
+                        xs,
+                        lanes,
+                        &mut drive,
+                        $disturb,
+                        &mut obs,
+                        $motors,
+                    ),
+                    Some(est) => {
+                        let mut d = Estimating::new(
+                            drive,
+                            est,
+                            study.seed,
+                            first,
+                            lanes,
+                            &xhat0,
+                            false,
+                            nonlinear,
+                            study.ctrl.every,
+                        );
+                        fly_block(
+                            study.model,
+                            flight,
+                            &pl,
+                            xs,
+                            lanes,
+                            &mut d,
+                            $disturb,
+                            &mut obs,
+                            $motors,
+                        )
+                    }
+                }
+            };
+        }
         let mut lane_rngs: Vec<ChaCha8Rng> = rg.by_ref().take(lanes).collect();
         let out = if let Some(air) = air {
             // Vehicle effects on: lagged rotors (from hover) and the weather of each run.
@@ -280,17 +370,7 @@ fn fly_unit(
                 study.dt,
             );
             let mut motors = Lagged::new(&pl, Lagged::hover(&pl), study.dt);
-            fly_block(
-                study.model,
-                flight,
-                &pl,
-                xs,
-                lanes,
-                &mut drive,
-                &mut weather,
-                &mut obs,
-                &mut motors,
-            )
+            fly!(&mut weather, &mut motors)
         } else if noisy {
             while lane_rngs.len() < LANES {
                 lane_rngs.push(lane_rngs[0].clone());
@@ -300,34 +380,20 @@ fn fly_unit(
                 force: study.force_std,
                 torque: study.torque_std,
             };
-            fly_block(
-                study.model,
-                flight,
-                &pl,
-                xs,
-                lanes,
-                &mut drive,
-                &mut noise,
-                &mut obs,
-                &mut Instant,
-            )
+            fly!(&mut noise, &mut Instant)
         } else {
-            fly_block(
-                study.model,
-                flight,
-                &pl,
-                xs,
-                lanes,
-                &mut drive,
-                &mut Calm,
-                &mut obs,
-                &mut Instant,
-            )
+            fly!(&mut Calm, &mut Instant)
         };
         if out.cancelled {
             return Err(Error::Interrupted);
         }
         let tilt = obs.max_tilt;
+        if let Some(e) = &obs.est {
+            for i in 0..lanes {
+                let r = g * LANES + i;
+                unit.est_rms[r * 12..r * 12 + 12].copy_from_slice(&e.rms(i));
+            }
+        }
         for i in 0..lanes {
             let r = g * LANES + i;
             for j in 0..12 {
@@ -339,6 +405,7 @@ fn fly_unit(
             unit.max_tilt[r] = tilt[i].max(out.x[6].0[i].abs()).max(out.x[7].0[i].abs());
         }
     }
+    stats.est = est_stats;
     Ok(())
 }
 
@@ -440,6 +507,12 @@ pub fn run_chunk(
     let mut status = vec![RunStatus::Ok; count];
     let mut sat_steps = vec![0u64; count];
     let mut max_tilt = vec![0.0f64; count];
+    let estimating = study.estimator.is_some();
+    let mut est_rms = alloc_f64("est_rms", &[if estimating { count } else { 0 }, 12])?;
+    let mut kept_est = alloc_f64(
+        "trajectories",
+        &[if estimating { kept_runs } else { 0 }, len, 12],
+    )?;
     let nblocks = count.div_ceil(STAT_BLOCK);
     let flight = Flight {
         dt: study.dt,
@@ -477,6 +550,9 @@ pub fn run_chunk(
         let mut ss = &mut sat_steps[..];
         let mut mt = &mut max_tilt[..];
         let mut kp = &mut kept[..];
+        let mut er = &mut est_rms[..];
+        let mut ke = &mut kept_est[..];
+        let (erw, kew) = if estimating { (12, kept_len) } else { (0, 0) };
         for b in 0..nblocks {
             let base = b * STAT_BLOCK;
             let n = (count - base).min(STAT_BLOCK);
@@ -492,6 +568,9 @@ pub fn run_chunk(
                 let (e, r4) = std::mem::take(&mut mt).split_at_mut(m);
                 let (k, r5) = std::mem::take(&mut kp).split_at_mut(km * kept_len);
                 (fx, fa, ss, mt, kp) = (r1, r2, r3, r4, r5);
+                let (g, r6) = std::mem::take(&mut er).split_at_mut(m * erw);
+                let (h, r7) = std::mem::take(&mut ke).split_at_mut(km * kew);
+                (er, ke) = (r6, r7);
                 let rngs: Vec<ChaCha8Rng> = rng_iter.by_ref().take(m).collect();
                 units.push(Unit {
                     first: base + u * SUB,
@@ -501,6 +580,8 @@ pub fn run_chunk(
                     max_tilt: e,
                     kept: k,
                     rngs,
+                    est_rms: g,
+                    kept_est: h,
                 });
             }
             block_units.push(units);
@@ -574,6 +655,8 @@ pub fn run_chunk(
         x0,
         kept,
         kept_runs,
+        est_rms,
+        kept_est,
     })
 }
 

@@ -2,6 +2,7 @@
 //! pairwise update in a fixed order, so that they are bit-identical for any thread count and
 //! any chunking.
 
+use super::estimation::EstStats;
 use crate::alloc::alloc_f64;
 use crate::error::{Error, Result};
 use crate::kernel::plant::State;
@@ -23,6 +24,8 @@ pub struct Stats {
     pub min: Vec<f64>,
     /// Maximum, (T+1) × 12 (−inf where count = 0).
     pub max: Vec<f64>,
+    /// With an estimator: the estimation statistics of the same runs (merged with them).
+    pub est: Option<Box<EstStats>>,
 }
 
 impl Stats {
@@ -40,6 +43,7 @@ impl Stats {
             m2: alloc_f64("statistics", &[n])?,
             min,
             max,
+            est: None,
         })
     }
 
@@ -50,6 +54,9 @@ impl Stats {
         self.m2.fill(0.0);
         self.min.fill(f64::INFINITY);
         self.max.fill(f64::NEG_INFINITY);
+        if let Some(e) = &mut self.est {
+            e.reset();
+        }
     }
 
     /// Add the active lanes of a group of runs at step k: the group's own mean and squared
@@ -125,6 +132,14 @@ impl Stats {
                     self.len, b.len
                 ),
             ));
+        }
+        if let Some(be) = &b.est {
+            if self.est.is_none() {
+                self.est = Some(Box::new(EstStats::new(self.len)?));
+            }
+            if let Some(e) = &mut self.est {
+                e.merge(be)?;
+            }
         }
         for k in 0..self.len {
             let (na, nb) = (self.count[k], b.count[k]);

@@ -47,6 +47,7 @@ fn study(runs: usize, keep: usize) -> Study<'static> {
         },
         keep,
         wind: None,
+        estimator: None,
     }
 }
 

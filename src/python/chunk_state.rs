@@ -14,6 +14,14 @@ use pyo3::types::PyDict;
 pub fn to_state<'py>(py: Python<'py>, me: &PyChunk) -> PyResult<Bound<'py, PyDict>> {
     let ch = &me.chunk;
     let p = &ch.partial;
+    if p.blocks.iter().any(|b| b.est.is_some()) {
+        return Err(Error::value(
+            "estimator",
+            "a chunk with estimation statistics cannot be pickled (a study with an estimator \
+             runs locally, not on a cluster)",
+        )
+        .into());
+    }
     let nb = p.blocks.len();
     let mut cat: [Vec<f64>; 4] = Default::default();
     let mut counts = Vec::with_capacity(nb * me.len);
@@ -105,6 +113,7 @@ pub fn _chunk_from_state(state: &Bound<'_, PyDict>) -> PyResult<PyChunk> {
             m2: m2[b * stride..(b + 1) * stride].to_vec(),
             min: mn[b * stride..(b + 1) * stride].to_vec(),
             max: mx[b * stride..(b + 1) * stride].to_vec(),
+            est: None,
         })
         .collect();
     let mc: Vec<u64> = get("metric_counts")?.extract()?;
@@ -179,6 +188,8 @@ pub fn _chunk_from_state(state: &Bound<'_, PyDict>) -> PyResult<PyChunk> {
             x0,
             kept,
             kept_runs,
+            est_rms: Vec::new(),
+            kept_est: Vec::new(),
         },
     })
 }

@@ -17,7 +17,7 @@ use pyo3::types::PyDict;
 /// Fly the closed loop. Returns a dict with x, u, F, saturated (when `full`), sat_steps,
 /// status, status_step.
 #[pyfunction(name = "closed_loop")]
-#[pyo3(signature = (k, nominal, p_true, plant, x0, reference, reference_per_run, feedforward, dt, steps, control_every, max_tilt, max_position, full, threads=None, wind=None))]
+#[pyo3(signature = (k, nominal, p_true, plant, x0, reference, reference_per_run, feedforward, dt, steps, control_every, max_tilt, max_position, full, threads=None, wind=None, estimator=None))]
 #[allow(clippy::too_many_arguments)]
 fn py_closed_loop<'py>(
     py: Python<'py>,
@@ -37,6 +37,7 @@ fn py_closed_loop<'py>(
     full: bool,
     threads: Option<usize>,
     wind: Option<super::wind::PyWind>,
+    estimator: Option<PyRef<'py, super::estimation::PyEstimator>>,
 ) -> PyResult<Bound<'py, PyDict>> {
     let nominal = nominal.to_params()?;
     let wind = wind.map(|w| w.to_wind()).transpose()?;
@@ -98,6 +99,7 @@ fn py_closed_loop<'py>(
         },
         dt,
         steps,
+        estimator: estimator.as_ref().map(|e| &e.est),
     };
     let cancel = Cancel::new();
     let size = runs as u128 * steps as u128;
@@ -118,6 +120,14 @@ fn py_closed_loop<'py>(
         d.set_item("saturated", s.into_pyarray(py))?;
     } else {
         d.set_item("x", shaped(py, out.x, &[runs, w])?)?;
+    }
+    if !out.xhat.is_empty() {
+        let shape: &[usize] = if full {
+            &[runs, steps + 1, 12]
+        } else {
+            &[runs, 12]
+        };
+        d.set_item("xhat", shaped(py, out.xhat, shape)?)?;
     }
     d.set_item("sat_steps", Array1::from(out.sat_steps).into_pyarray(py))?;
     d.set_item(

@@ -7,6 +7,7 @@ mod chunk_state;
 mod closed_loop;
 mod control;
 mod convert;
+mod estimation;
 mod interrupt;
 mod linear;
 mod montecarlo;
@@ -23,6 +24,7 @@ fn _core(m: &Bound<'_, PyModule>) -> PyResult<()> {
     m.add("__version__", env!("CARGO_PKG_VERSION"))?;
     linear::register(m)?;
     control::register(m)?;
+    estimation::register(m)?;
     closed_loop::register(m)?;
     montecarlo::register(m)?;
     nonlinear::register(m)?;

@@ -41,6 +41,8 @@ pub struct PyStudy {
     wind: Option<crate::wind::Wind>,
     /// Sample rows (0 without samples).
     sample_rows: usize,
+    /// The sensors and filter, if any.
+    estimator: Option<crate::kernel::estimator::Estimator>,
 }
 
 impl PyStudy {
@@ -66,6 +68,7 @@ impl PyStudy {
             envelope: self.envelope,
             keep,
             wind: self.wind.as_ref(),
+            estimator: self.estimator.as_ref(),
         }
     }
 
@@ -161,7 +164,7 @@ impl PyStudy {
     #[new]
     #[pyo3(signature = (*, params, gain, plant, reference, dt, steps, runs, seed, dispersion, kind,
                         initial_mean, initial_std, force_std, torque_std, max_tilt, max_position,
-                        control_every, samples=None, samples_start=0, wind=None))]
+                        control_every, samples=None, samples_start=0, wind=None, estimator=None))]
     #[allow(clippy::too_many_arguments)]
     fn new(
         params: PyParams,
@@ -184,6 +187,7 @@ impl PyStudy {
         samples: Option<Bound<'_, PyDict>>,
         samples_start: usize,
         wind: Option<super::wind::PyWind>,
+        estimator: Option<PyRef<'_, super::estimation::PyEstimator>>,
     ) -> PyResult<Self> {
         let sample_rows = match &samples {
             Some(d) if !d.is_empty() => {
@@ -259,6 +263,7 @@ impl PyStudy {
             samples_start,
             sample_rows,
             wind: wind.map(|w| w.to_wind()).transpose()?,
+            estimator: estimator.map(|e| e.est.clone()),
         };
         me.study(0).validate()?;
         Ok(me)
@@ -343,6 +348,15 @@ fn stats_arrays<'py>(py: Python<'py>, s: &Stats) -> PyResult<Bound<'py, PyDict>>
         ("max", &s.max),
     ] {
         d.set_item(k, f64s(py, v, &[s.len, 12])?)?;
+    }
+    if let Some(e) = &s.est {
+        let err = stats_arrays(py, &e.err)?;
+        d.set_item("err", err)?;
+        d.set_item(
+            "nees_count",
+            Array1::from(e.nees_count.clone()).into_pyarray(py),
+        )?;
+        d.set_item("nees_mean", f64s(py, &e.nees_mean, &[s.len])?)?;
     }
     Ok(d)
 }
@@ -454,6 +468,26 @@ impl PyChunk {
         f64s(py, &self.chunk.kept, &[self.chunk.kept_runs, self.len, 12])
     }
 
+    /// With an estimator: per run, the RMS of x − x̂ over the steps flown (n, 12); else (0, 12).
+    #[getter]
+    fn est_rms<'py>(&self, py: Python<'py>) -> PyResult<Bound<'py, PyArrayDyn<f64>>> {
+        if self.compact {
+            return Err(no_runs());
+        }
+        f64s(
+            py,
+            &self.chunk.est_rms,
+            &[self.chunk.est_rms.len() / 12, 12],
+        )
+    }
+
+    /// With an estimator: the kept runs' estimates (k, T+1, 12); else (0, T+1, 12).
+    #[getter]
+    fn kept_estimates<'py>(&self, py: Python<'py>) -> PyResult<Bound<'py, PyArrayDyn<f64>>> {
+        let k = self.chunk.kept_est.len() / (self.len * 12);
+        f64s(py, &self.chunk.kept_est, &[k, self.len, 12])
+    }
+
     /// True when the per-run arrays were dropped ([`PyChunk::compact`]).
     #[getter]
     fn is_compact(&self) -> bool {
@@ -476,6 +510,8 @@ impl PyChunk {
                 x0: Vec::new(),
                 kept: c.kept.clone(),
                 kept_runs: c.kept_runs,
+                est_rms: Vec::new(),
+                kept_est: c.kept_est.clone(),
             },
             compact: true,
         }

@@ -300,6 +300,42 @@ def effects(quick):
     row(f"MC effects on N={n_ref:,} T={T}, 2 threads", t_q, t_b, "NumPy reference, same effects", n_ref * T)
 
 
+# ---- issue 14: sensors and state estimation --------------------------------------------------
+
+
+def estimation(quick):
+    """LQG Monte Carlo (steady-state Kalman filter, current form, the paper's outputs) vs the same
+    study with full-state feedback (alternated), and vs the NumPy reference loop with the same
+    sensor normals."""
+    T, dt = 1000, 2e-3
+    N = 10_000 if quick else 100_000
+    p = qr.QuadParams.preset("f450")
+    std = [0.5] * 3 + [0.0] * 3 + [0.2] * 3 + [0.0] * 3
+    Phi, Gamma, Qd = qr.period_model(p, dt, 1, 0.05, 5e-4)
+    kf = qr.kalman((Phi, Gamma), Qd, G=np.eye(12), sensors=qr.Sensors(bias_std=0.01))
+    kw = dict(dt=dt, steps=T, runs=N, seed=7, dispersion=qr.Dispersion(mass=0.1, inertia=0.1),
+              initial=qr.InitialState(std=std), disturbance=qr.Disturbance(force_std=0.05, torque_std=5e-4))
+    mc_full = qr.MonteCarlo(p, **kw)
+    mc_lqg = qr.MonteCarlo(p, controller=mc_full.K, estimator=kf, **kw)
+    t_lqg, t_full = paired(lambda: mc_lqg.run(threads=2, keep=0), lambda: mc_full.run(threads=2, keep=0), 2)
+    row(f"MC LQG (KF) N={N:,} T={T}, 2 threads", t_lqg, t_full, "same study, full state", N * T)
+    n_ref, sub = 10_000, 50
+    mc_small = qr.MonteCarlo(p, controller=mc_full.K, estimator=kf, **{**kw, "runs": n_ref})
+    res = mc_small.run(keep=0)
+    x0 = res.samples["x0"]
+    pt = dict(mass=res.samples["mass"], inertia=res.samples["inertia"], arm=res.samples["arm"],
+              yaw_coeff=res.samples["yaw_coeff"], layout=p.layout)
+    s = kf.sensors
+    sens = dict(rows=s.rows, noise=s.noise, bias=s.bias, bias_std=s.bias_std, every=s.every, delay=s.delay)
+    filt = dict(form=kf.form, Phi=kf.Phi, Gamma=kf.Gamma, L=kf.L)
+    q = ref.normals_needed(len(s.rows), sub, s.every)
+    z = np.stack([qr._core.sensor_normals(7, i, q) for i in range(n_ref)])
+    base = lambda: ref.lqg_closed_loop(p, mc_full.K, x0, np.zeros(12), dt, sub, "nonlinear", sens, filt, z,
+                                       p_true=pt, xhat0=np.zeros(12))
+    t_q, t_b = paired(lambda: mc_small.run(threads=2, keep=0), base, 2, T / sub)
+    row(f"MC LQG (KF) N={n_ref:,} T={T}, 2 threads", t_q, t_b, "NumPy reference loop", n_ref * T)
+
+
 # ---- issue 12: the paths users call (batches with inputs, small calls, one long run) --------
 
 
@@ -489,7 +525,7 @@ def main():
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     ap.add_argument("--quick", action="store_true", help="smaller sizes")
     ap.add_argument("--only", choices=["core", "nonlinear", "closedloop", "montecarlo", "batches", "small", "stepper",
-                                       "w1", "effects"],
+                                       "w1", "effects", "estimation"],
                     nargs="*",
                     help="run only these groups")
     ap.add_argument("--json", metavar="FILE", help="also write the rows as JSON")
@@ -501,7 +537,8 @@ def main():
     print(f"{'workload':<46} {'quadrs':>13} {'baseline':>14}  {'(baseline)':<22} {'speed-up':>9}  {'quadrs rate':>18}")
     groups = {"core": core, "nonlinear": nonlinear, "closedloop": closedloop, "montecarlo": montecarlo,
               "stepper": stepper,
-              "batches": batches, "small": small, "w1": w1, "effects": effects}
+              "batches": batches, "small": small, "w1": w1, "effects": effects,
+              "estimation": estimation}
     for name in args.only or groups:
         groups[name](args.quick)
     if args.json:

@@ -26,6 +26,7 @@ from .control import (
     lqe,
     lqr,
 )
+from .estimation import KalmanFilter, Sensors, kalman, lqg, period_model
 from .mc_result import MonteCarloResult
 from .montecarlo import LQR, Dispersion, Disturbance, InitialState, MonteCarlo
 from .nonlinear import NonlinearQuad, NonlinearTrajectory, QuadrsWarning, linearize
@@ -83,6 +84,11 @@ __all__ = [
     "dare",
     "default_weights",
     "dlqe",
+    "KalmanFilter",
+    "Sensors",
+    "kalman",
+    "lqg",
+    "period_model",
     "dlqr",
     "get_num_threads",
     "linearize",

@@ -118,6 +118,8 @@ class ClosedLoopResult:
     status : str or (N,) array of str: "ok", "diverged", "singular", "nonfinite".
     status_step : int or (N,): step at which the run stopped, −1 if it did not.
     saturated_steps : int or (N,): steps with any rotor clipped.
+    xhat : (T+1, 12) or (N, T+1, 12) (final only: (12,) or (N, 12)), with an estimator: the
+        estimate the controller acted on at each step; else None.
     """
 
     t: np.ndarray
@@ -128,6 +130,7 @@ class ClosedLoopResult:
     status: Any
     status_step: Any
     saturated_steps: Any
+    xhat: Optional[np.ndarray] = None
 
     @property
     def stable(self) -> Any:
@@ -235,6 +238,8 @@ def closed_loop(
     full: bool = True,
     threads: Optional[int] = None,
     wind: Any = None,
+    sensors: Any = None,
+    estimator: Any = None,
 ) -> ClosedLoopResult:
     """Fly the closed loop (see the module docstring for the four steps).
 
@@ -274,6 +279,13 @@ def closed_loop(
     With vehicle effects on (``p_true``'s, or ``p``'s when ``p_true`` is None), the runs fly the
     plant with them; with lagged motors the states have n = 16 columns (the produced forces
     last; ``x0`` may have 12 columns, the rotors then start at hover).
+
+    estimator : KalmanFilter, optional
+        Output feedback (:mod:`quadrs.estimation`): the controller acts on the estimate x̂ of a
+        steady-state Kalman filter (``quadrs.kalman``, ``quadrs.lqg``) fed by its sensors;
+        ``xhat`` holds it. The filter starts from its ``x0`` or each run's own start.
+    sensors : Sensors, optional
+        Other sensors of the filter's outputs to fly (a bias, a delay, other noise than designed).
     """
     if not isinstance(p, QuadParams):
         raise TypeError(f"p: must be a QuadParams, got {type(p).__name__}")
@@ -319,8 +331,12 @@ def closed_loop(
         ff = np.ascontiguousarray(ff.reshape(1, 4) if ff.ndim == 1 else ff)
     if full:
         check_output_size("x", runs, steps + 1, 16)
+    from .estimation import resolve
+
+    kf = resolve(estimator, sensors)
     out = _core.closed_loop(K, p, table, plant, X0, ref, per_run, ff, dt, steps, control_every,
-                            env.max_tilt, env.max_position, bool(full), _threads(threads), as_wind(wind))
+                            env.max_tilt, env.max_position, bool(full), _threads(threads), as_wind(wind),
+                            None if kf is None else kf.core(p))
     status = np.array(STATUS, dtype=object)[out["status"]].astype(str)
     pick = (lambda a: a) if batch else (lambda a: a[0])
     res = dict(
@@ -331,6 +347,7 @@ def closed_loop(
         status=pick(status) if batch else str(status[0]),
         status_step=pick(out["status_step"]) if batch else int(out["status_step"][0]),
         saturated_steps=pick(out["sat_steps"]) if batch else int(out["sat_steps"][0]),
+        xhat=pick(out["xhat"]) if "xhat" in out else None,
     )
     return ClosedLoopResult(t=np.arange(steps + 1) * dt, **res)
 

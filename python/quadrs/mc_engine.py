@@ -14,6 +14,7 @@ from typing import Any, Dict, Mapping, Optional, Protocol
 import numpy as np
 
 from . import _core
+from .estimation import KalmanFilter
 from .mc_result import MonteCarloResult
 from .params import QuadParams
 from .wind import Wind
@@ -67,6 +68,7 @@ def core_study(cfg: Mapping[str, Any], samples: Optional[Mapping[str, np.ndarray
         samples=dict(samples) if samples else None,
         samples_start=first_run,
         wind=Wind.from_dict(cfg["wind"]) if cfg.get("wind") else None,
+        estimator=KalmanFilter.from_dict(cfg["estimator"]).core(params) if cfg.get("estimator") else None,
     )
 
 
@@ -115,6 +117,11 @@ class Accumulator:
             self.sat_steps = np.empty(N, dtype=np.uint64)
             self.max_tilt = np.empty(N)
         self.kept = np.empty((self.keep, T + 1, 12))
+        self.estimating = bool(study.config().get("estimator"))
+        if self.estimating:
+            self.kept_est = np.empty((self.keep, T + 1, 12))
+            if keep_final:
+                self.est_rms = np.empty((N, 12))
 
     def add(self, part: _core.Chunk) -> None:
         """Add the next chunk (it must start where the previous one ended)."""
@@ -129,9 +136,13 @@ class Accumulator:
             self.status_step[sl] = part.status_step
             self.sat_steps[sl] = part.saturated_steps
             self.max_tilt[sl] = part.max_tilt
+            if self.estimating:
+                self.est_rms[sl] = part.est_rms
         kept = part.kept
         if kept.shape[0]:
             self.kept[start:start + kept.shape[0]] = kept
+            if self.estimating:
+                self.kept_est[start:start + kept.shape[0]] = part.kept_estimates
 
     def result(self) -> MonteCarloResult:
         """The result once every run is folded."""
@@ -172,6 +183,23 @@ class Accumulator:
                 mass=self.params[:, 0], inertia=self.params[:, 1:4], arm=self.params[:, 4],
                 yaw_coeff=self.params[:, 5], max_rotor_force=self.params[:, 6], x0=self.x0,
             )
+        estimation = None
+        if self.estimating:
+            e = s["err"]
+            ec = e["count"].astype(np.int64)[:, None]
+            with np.errstate(invalid="ignore", divide="ignore"):
+                evar = e["m2"] / ec
+            nc = s["nees_count"].astype(np.int64)
+            estimation = dict(
+                mean=np.where(ec > 0, e["mean"], np.nan), std=np.sqrt(np.where(ec > 0, evar, np.nan)),
+                min=np.where(ec > 0, e["min"], np.nan), max=np.where(ec > 0, e["max"], np.nan),
+                nees=np.where(nc > 0, s["nees_mean"], np.nan), trajectories=self.kept_est,
+            )
+            if self.keep_final:
+                estimation["rms"] = self.est_rms
+            metrics["final_nees"] = float(estimation["nees"][-1])
+            metrics["final_estimation_rms"] = float(np.sqrt(np.nansum(estimation["std"][-1] ** 2
+                                                                      + estimation["mean"][-1] ** 2)))
         return MonteCarloResult(
             config=study.config(),
             t=np.arange(T + 1) * study.dt,
@@ -188,4 +216,5 @@ class Accumulator:
             saturated_steps=self.sat_steps if self.keep_final else None,
             max_tilt=self.max_tilt if self.keep_final else None,
             metrics=metrics,
+            estimation=estimation,
         )

@@ -42,6 +42,10 @@ class MonteCarloResult:
     status : (N,) str — "ok", "diverged", "singular", "nonfinite"; status_step (N,) — when.
     saturated_steps : (N,) — steps with a rotor clipped; max_tilt (N,) — largest |φ|, |θ|.
     metrics : dict — settled fraction, diverged counts, max tilt, saturation fraction, …
+    estimation : dict or None — with an estimator: ``mean``, ``std``, ``min``, ``max`` (T+1, 12)
+        of the estimation error x − x̂ over the runs still flying, ``nees`` (T+1,) their average
+        NEES (x − x̂)ᵀ P⁻¹ (x − x̂), ``rms`` (N, 12) each run's RMS error over the steps it flew
+        (with the per-run arrays), ``trajectories`` (keep, T+1, 12) the kept runs' estimates.
     """
 
     config: Dict[str, Any]
@@ -59,6 +63,7 @@ class MonteCarloResult:
     saturated_steps: Optional[np.ndarray]
     max_tilt: Optional[np.ndarray]
     metrics: Dict[str, Any]
+    estimation: Optional[Dict[str, np.ndarray]] = None
 
     def summary(self) -> str:
         """A readable table of the study and its metrics."""
@@ -86,6 +91,17 @@ class MonteCarloResult:
         for j, nm in enumerate(names):
             lines.append(f"  {nm:<10}{self.mean[-1, j]:>13.4g}{self.std[-1, j]:>13.4g}{self.min[-1, j]:>13.4g}"
                          f"{self.max[-1, j]:>13.4g}")
+        est = self.estimation
+        if est is not None:
+            e = c.get("estimator") or {}
+            lines += ["", f"  estimation ({e.get('form', '?')} Kalman filter, outputs "
+                          f"{', '.join(names[r] for r in _rows(e))}): final NEES {est['nees'][-1]:.4g} "
+                          f"(12 for a consistent filter)",
+                      f"  {'error x-x̂':<10}{'final mean':>13}{'final std':>13}{'mean RMS':>13}"]
+            rms = est.get("rms")
+            for j, nm in enumerate(names):
+                r = float(np.nanmean(rms[:, j])) if rms is not None else float("nan")
+                lines.append(f"  {nm:<10}{est['mean'][-1, j]:>13.4g}{est['std'][-1, j]:>13.4g}{r:>13.4g}")
         return "\n".join(lines)
 
     # -- files ------------------------------------------------------------------------------
@@ -114,6 +130,8 @@ class MonteCarloResult:
             arrays["status"] = self.status.astype("U9")
         for k, v in self.samples.items():
             arrays[f"samples__{k}"] = v
+        for k, v in (self.estimation or {}).items():
+            arrays[f"est__{k}"] = v
         meta = dict(config=self.config, metrics=self.metrics, quadrs_version=__version__, format=FORMAT)
         arrays["meta"] = np.array(json.dumps(meta))
         _atomic_write(target, lambda f: np.savez_compressed(f, **arrays), overwrite)
@@ -147,7 +165,26 @@ class MonteCarloResult:
             raise ImportError("plot needs matplotlib: pip install 'quadrs[plot]'") from exc
         names = [("x", 0, "m"), ("y", 1, "m"), ("z (down)", 2, "m"), ("roll φ", 6, "rad"), ("pitch θ", 7, "rad"),
                  ("yaw ψ", 8, "rad")]
-        fig, axes = plt.subplots(2, 3, figsize=(13, 6.5), sharex=True)
+        est = self.estimation
+        rows = 2 if est is None else 3
+        fig, axes = plt.subplots(rows, 3, figsize=(13, 3.25 * rows), sharex=True)
+        if est is not None:
+            for ax, (label, j, unit) in zip(axes[2, :2], [("estimation error x − x̂", 0, "m"),
+                                                          ("estimation error θ − θ̂", 7, "rad")]):
+                ax.fill_between(self.t, est["mean"][:, j] - 3 * est["std"][:, j],
+                                est["mean"][:, j] + 3 * est["std"][:, j], color="tab:orange", alpha=0.3,
+                                label="mean ± 3 std")
+                ax.plot(self.t, est["mean"][:, j], color="tab:orange", lw=1.2, label="mean")
+                ax.set_title(label)
+                ax.set_ylabel(unit)
+                ax.grid(alpha=0.3)
+                ax.legend(loc="best", fontsize=8)
+            ax = axes[2, 2]
+            ax.plot(self.t, est["nees"], color="tab:green", lw=1.2, label="average NEES")
+            ax.axhline(12, color="0.3", ls="--", lw=1, label="12 (consistent)")
+            ax.set_title("NEES")
+            ax.grid(alpha=0.3)
+            ax.legend(loc="best", fontsize=8)
         for ax, (label, j, unit) in zip(axes.ravel(), names):
             ax.fill_between(self.t, self.min[:, j], self.max[:, j], color="tab:blue", alpha=0.12, label="min/max")
             ax.fill_between(self.t, self.mean[:, j] - self.std[:, j], self.mean[:, j] + self.std[:, j],
@@ -366,6 +403,13 @@ def _read_meta(z: zipfile.ZipFile, infos: Dict[str, zipfile.ZipInfo],
     return meta
 
 
+def _rows(est_cfg: Dict[str, Any]) -> Tuple[int, ...]:
+    from . import _core
+
+    s = est_cfg.get("sensors") or {}
+    return tuple(_core.sensor_rows(bool(s.get("gyro")), bool(s.get("velocity"))))
+
+
 def _is_number(v: Any) -> bool:
     return not isinstance(v, bool) and isinstance(v, (int, float))
 
@@ -422,6 +466,11 @@ def _read_arrays(z: zipfile.ZipFile, infos: Dict[str, zipfile.ZipInfo], meta: Di
     )
     for k, w in _SAMPLE_KEYS.items():
         want[f"samples__{k}"] = ((N,) if w == 1 else (N, w), floats)
+    for k in ("mean", "std", "min", "max"):
+        want[f"est__{k}"] = ((T + 1, 12), floats)
+    want["est__nees"] = ((T + 1,), floats)
+    want["est__rms"] = ((N, 12), floats)
+    want["est__trajectories"] = ((None, T + 1, 12), floats)
     unexpected = sorted(set(infos) - set(want) - {"meta"})
     if unexpected:
         raise bad(f"unexpected arrays {unexpected}")
@@ -460,4 +509,5 @@ def _read_arrays(z: zipfile.ZipFile, infos: Dict[str, zipfile.ZipInfo], meta: Di
         samples={k[len("samples__"):]: v for k, v in out.items() if k.startswith("samples__")},
         status=get("status"), status_step=get("status_step"), saturated_steps=get("saturated_steps"),
         max_tilt=get("max_tilt"), metrics=meta["metrics"],
+        estimation={k[len("est__"):]: v for k, v in out.items() if k.startswith("est__")} or None,
     )

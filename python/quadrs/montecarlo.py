@@ -181,6 +181,15 @@ class MonteCarlo:
     run (the dispersed vehicles keep the nominal effect coefficients); statistics, final states
     and kept trajectories cover the 12 rigid-body states. ``controller`` may be a (4, 16) gain
     with lagged motors (it then feeds back the produced rotor forces).
+
+    estimator : KalmanFilter, optional
+        Output feedback: every run's controller acts on the estimate of this steady-state
+        Kalman filter (``quadrs.kalman``), fed by its sensors; run i's sensor draws its bias and
+        noise from the run's own stream (seed, i) at word 2⁶⁴. The result then carries
+        ``estimation`` (per-step mean, std, min and max of x − x̂, the average NEES, per-run
+        RMS errors, the kept runs' estimates). Local runs only (not on a Dask cluster).
+    sensors : Sensors, optional
+        Other sensors of the filter's outputs to fly (bias, delay or noise it was not designed for).
     """
 
     def __init__(
@@ -200,6 +209,8 @@ class MonteCarlo:
         envelope: Optional[Envelope] = None,
         control_every: int = 1,
         wind: Any = None,
+        sensors: Any = None,
+        estimator: Any = None,
     ) -> None:
         if not isinstance(params, QuadParams):
             raise TypeError(f"params: must be a QuadParams, got {type(params).__name__}")
@@ -216,6 +227,9 @@ class MonteCarlo:
         self.disturbance = Disturbance() if disturbance is None else disturbance
         self.envelope = Envelope() if envelope is None else envelope
         self.wind = as_wind(wind)
+        from .estimation import resolve
+
+        self.estimator = resolve(estimator, sensors)
         for name, v, cls in (("dispersion", self.dispersion, Dispersion), ("initial", self.initial, InitialState),
                              ("disturbance", self.disturbance, Disturbance), ("envelope", self.envelope, Envelope)):
             if not isinstance(v, cls):
@@ -293,6 +307,7 @@ class MonteCarlo:
             control_every=self.control_every,
             samples=sorted(self.samples),
             wind=None if self.wind is None else self.wind.to_dict(),
+            estimator=None if self.estimator is None else self.estimator.to_dict(),
         )
 
     @classmethod
@@ -315,6 +330,7 @@ class MonteCarlo:
             envelope=Envelope(**cfg["envelope"]),
             control_every=cfg["control_every"],
             wind=cfg.get("wind"),
+            estimator=cfg.get("estimator"),
         )
 
     @classmethod
@@ -395,6 +411,9 @@ class MonteCarlo:
         if client is not None:
             from .distributed import run_distributed
 
+            if self.estimator is not None:
+                raise ValueError("client: a study with an estimator runs locally (its estimation statistics "
+                                 "do not travel between Dask workers yet)")
             if cancel is not None:
                 raise ValueError("cancel: a run on a Dask cluster is stopped by cancelling its futures "
                                  "(Ctrl-C releases them); a CancelToken works for local runs only")

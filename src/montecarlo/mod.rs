@@ -256,6 +256,8 @@ struct Unit<'a> {
     rngs: Vec<ChaCha8Rng>,
     est_rms: &'a mut [f64],
     kept_est: &'a mut [f64],
+    /// The study's index of the unit's first run (its sensors' streams).
+    run0: usize,
 }
 
 /// Fly the runs of a unit, lane group by lane group, into `stats` (empty on entry).
@@ -332,7 +334,7 @@ fn fly_unit(
                             drive,
                             est,
                             study.seed,
-                            first,
+                            unit.run0 + g * LANES,
                             lanes,
                             &xhat0,
                             false,
@@ -582,6 +584,7 @@ pub fn run_chunk(
                     rngs,
                     est_rms: g,
                     kept_est: h,
+                    run0: start + base + u * SUB,
                 });
             }
             block_units.push(units);

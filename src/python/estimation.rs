@@ -86,9 +86,17 @@ fn py_sensor_normals<'py>(
     Ok(Array1::from(v).into_pyarray(py))
 }
 
+/// The measured states of a sensor suite: (x, y, z, φ, θ, ψ), then the gyro (p, q, r) and the
+/// velocities when asked for.
+#[pyfunction]
+fn sensor_rows(gyro: bool, velocity: bool) -> Vec<usize> {
+    Sensor::outputs(gyro, velocity)
+}
+
 pub fn register(m: &Bound<'_, PyModule>) -> PyResult<()> {
     m.add_class::<PyEstimator>()?;
     m.add_function(wrap_pyfunction!(py_sensor_normals, m)?)?;
+    m.add_function(wrap_pyfunction!(sensor_rows, m)?)?;
     m.add("OUTPUT_NAMES", OUTPUT_NAMES.to_vec())?;
     m.add("ESTIMATOR_FORMS", Form::NAMES.to_vec())?;
     Ok(())

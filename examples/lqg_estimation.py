@@ -34,8 +34,8 @@ fig, axes = plt.subplots(1, 3, figsize=(13, 3.6))
 for ax, j, label, unit in ((axes[0], 0, "x − x̂", "cm"), (axes[1], 7, "θ − θ̂", "mrad")):
     scale = 100 if unit == "cm" else 1000
     e = lin.estimation
-    ax.fill_between(lin.t, (e["mean"][:, j] - 3 * e["std"][:, j]) * scale, (e["mean"][:, j] + 3 * e["std"][:, j]) * scale,
-                    color="tab:orange", alpha=0.3, label="mean ± 3 std (10,000 runs)")
+    lo, hi = (e["mean"][:, j] - 3 * e["std"][:, j]) * scale, (e["mean"][:, j] + 3 * e["std"][:, j]) * scale
+    ax.fill_between(lin.t, lo, hi, color="tab:orange", alpha=0.3, label="mean ± 3 std (10,000 runs)")
     ax.plot(lin.t, 3 * np.sqrt(kf.P[j, j]) * scale * np.ones_like(lin.t), "k--", lw=1, label="± 3 √P (filter)")
     ax.plot(lin.t, -3 * np.sqrt(kf.P[j, j]) * scale * np.ones_like(lin.t), "k--", lw=1)
     for tr, x in zip(e["trajectories"], lin.trajectories):

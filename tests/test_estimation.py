@@ -10,7 +10,7 @@ import sys
 import numpy as np
 import pytest
 import quadrs as qr
-from conftest import F450, lqr_gain, names_first, rel_close
+from conftest import F450, names_first, rel_close
 from quadrs import _core
 
 _REF_DIR = pathlib.Path(__file__).parents[1] / "python" / "quadrs" / "reference"

@@ -290,5 +290,6 @@ def resolve(estimator: Any, sensors: Optional[Sensors]) -> Optional[KalmanFilter
     if isinstance(estimator, dict):
         estimator = KalmanFilter.from_dict(estimator)
     if not isinstance(estimator, KalmanFilter):
-        raise TypeError(f"estimator: must be a quadrs.KalmanFilter (quadrs.kalman(...)), got {type(estimator).__name__}")
+        raise TypeError("estimator: must be a quadrs.KalmanFilter (quadrs.kalman(...)), "
+                        f"got {type(estimator).__name__}")
     return estimator if sensors is None else estimator.with_sensors(sensors)

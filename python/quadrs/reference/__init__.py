@@ -69,11 +69,6 @@ produces, silently. Only :func:`montecarlo` with ``envelope=...`` freezes such r
 # Private, re-exported as before the split (the tests build a wrench RK4 from it).
 from ._common import _rk4_step as _rk4_step
 
-# The estimation module's public names (listed in estimation.__all__).
-from .estimation import lqg_closed_loop as lqg_closed_loop
-from .estimation import nees as nees
-from .estimation import normals_needed as normals_needed
-
 # The effects module's public names (listed in effects.__all__, not in __all__ below).
 from .effects import FOOT as FOOT
 from .effects import INTENSITY_W20_KNOTS as INTENSITY_W20_KNOTS
@@ -88,6 +83,11 @@ from .effects import gust_velocity as gust_velocity
 from .effects import linear_drag as linear_drag
 from .effects import motor_response as motor_response
 from .effects import wind_series as wind_series
+
+# The estimation module's public names (listed in estimation.__all__).
+from .estimation import lqg_closed_loop as lqg_closed_loop
+from .estimation import nees as nees
+from .estimation import normals_needed as normals_needed
 from .linear import (
     discretize,
     dsim,

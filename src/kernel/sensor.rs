@@ -251,7 +251,17 @@ mod tests {
             x[0] = Lanes::splat(k as f64);
             got.push(l.measure(k, &x).map(|y| y[0].0[0]));
         }
-        let want = [None, None, None, None, Some(0.5), None, Some(2.5), None];
+        // samples at k = 0, 2, 4, 6; each reaches the filter one sample (2 steps) later
+        let want = [
+            None,
+            None,
+            Some(0.5),
+            None,
+            Some(2.5),
+            None,
+            Some(4.5),
+            None,
+        ];
         assert_eq!(got, want);
         assert!(Sensor {
             delay: 5,

@@ -83,6 +83,11 @@ from .effects import gust_velocity as gust_velocity
 from .effects import linear_drag as linear_drag
 from .effects import motor_response as motor_response
 from .effects import wind_series as wind_series
+
+# The estimation module's public names (listed in estimation.__all__).
+from .estimation import lqg_closed_loop as lqg_closed_loop
+from .estimation import nees as nees
+from .estimation import normals_needed as normals_needed
 from .linear import (
     discretize,
     dsim,

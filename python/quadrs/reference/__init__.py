@@ -24,6 +24,14 @@ modules, one concern each:
   pieces, gusts, Dryden turbulence (:func:`wind_series`), and the effects code paths of the
   functions above. Its public names are importable from the package too but are listed in
   ``effects.__all__``, not in the package's ``__all__`` (which stays the rigid body's).
+* ``trajectory``: flat-output references (:class:`MinimumSnap`, :class:`Circle`,
+  :class:`Lissajous`, :class:`Hover`, :class:`Series`), each with ``evaluate(t)`` ->
+  :class:`FlatOutput`.
+* ``flatness``: :func:`flat_to_state`, the differential-flatness map (state, wrench, attitude
+  from the flat outputs, with optional rotor drag).
+
+  Like the effects module, these two list their public names in their own ``__all__`` (the
+  package re-exports them) but not in the package's ``__all__``.
 * ``_common``: private helpers shared by the modules above.
 
 Conventions (the README's "Conventions" section)
@@ -83,6 +91,8 @@ from .effects import gust_velocity as gust_velocity
 from .effects import linear_drag as linear_drag
 from .effects import motor_response as motor_response
 from .effects import wind_series as wind_series
+from .flatness import FlatState as FlatState
+from .flatness import flat_to_state as flat_to_state
 from .linear import (
     discretize,
     dsim,
@@ -110,6 +120,12 @@ from .nonlinear import (
 from .params import EFFECT_FIELDS as EFFECT_FIELDS  # not in __all__ (see the effects module)
 from .params import VehicleArrays as VehicleArrays  # public class, not in __all__ (as before the split)
 from .params import hover_force, mixer, vehicle_arrays
+from .trajectory import Circle as Circle
+from .trajectory import FlatOutput as FlatOutput
+from .trajectory import Hover as Hover
+from .trajectory import Lissajous as Lissajous
+from .trajectory import MinimumSnap as MinimumSnap
+from .trajectory import Series as Series
 
 __all__ = [
     "mixer",

@@ -52,6 +52,9 @@ use rand_chacha::ChaCha8Rng;
 use rand_distr::StandardNormal;
 use rayon::prelude::*;
 
+/// A run's draws: vehicle, initial state, air, and its stream where it stands after them.
+type Drawn = (QuadParams, [f64; 12], RunAir, ChaCha8Rng);
+
 /// Runs per statistics block.
 pub const STAT_BLOCK: usize = 1000;
 
@@ -512,7 +515,7 @@ pub fn run_chunk(
     let len = steps + 1;
     checked_len("statistics", &[len, 12, 5])?;
     // Draw every run's vehicle and start (cheap, sequential per run, parallel over runs).
-    let drawn: Vec<Result<(QuadParams, [f64; 12], RunAir, ChaCha8Rng)>> =
+    let drawn: Vec<Result<Drawn>> =
         threads::install(threads, || {
             (0..count)
                 .into_par_iter()

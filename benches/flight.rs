@@ -138,6 +138,7 @@ fn montecarlo(c: &mut Criterion) {
                 yaw_coeff: 0.0,
                 max_rotor_force: 0.0,
                 kind: Kind::Uniform,
+                ..Dispersion::NONE
             },
             x0_mean: [0.0; 12],
             x0_std: std,

@@ -112,6 +112,8 @@ STATUS_NAMES: List[str]
 PLANTS: List[str]
 DISPERSION_LIMITS: Dict[str, float]
 SAMPLE_COLUMNS: List[Tuple[str, int]]
+DISPERSION_FIELDS: List[str]
+PARAM_COLUMNS: int
 FLEET_COLUMNS: List[str]
 ENVELOPE_DEFAULT: Tuple[float, float]
 SETTLE: Tuple[float, float, float]

@@ -515,16 +515,15 @@ pub fn run_chunk(
     let len = steps + 1;
     checked_len("statistics", &[len, 12, 5])?;
     // Draw every run's vehicle and start (cheap, sequential per run, parallel over runs).
-    let drawn: Vec<Result<Drawn>> =
-        threads::install(threads, || {
-            (0..count)
-                .into_par_iter()
-                .map(|l| {
-                    cancel.check()?;
-                    draw_run(study, samples, start + l, l)
-                })
-                .collect()
-        })?;
+    let drawn: Vec<Result<Drawn>> = threads::install(threads, || {
+        (0..count)
+            .into_par_iter()
+            .map(|l| {
+                cancel.check()?;
+                draw_run(study, samples, start + l, l)
+            })
+            .collect()
+    })?;
     let mut plants = Vec::with_capacity(count);
     let mut x0 = alloc_f64("x0", &[count, 12])?;
     let w = PARAM_COLUMNS;

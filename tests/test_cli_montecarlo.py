@@ -237,3 +237,19 @@ def test_usage_error_subprocess():
     r = run("--runs", "many")
     assert r.returncode == 2 and r.stderr.count("\n") == 1, r.stderr
     assert r.stderr.startswith("quadrs montecarlo: error: --runs: ") and "Traceback" not in r.stderr
+
+
+def test_estimator_flags(tmp_path):
+    out = tmp_path / "lqg.npz"
+    r = run("--runs", "1000", "--steps", "100", "--estimator", "kf", "--sensors", "outputs,gyro", "--noise", "0.01",
+            "--sensor-bias-std", "0.001", "--out", str(out), "--no-plot", "--no-progress")
+    assert r.returncode == 0, r.stderr
+    res = qr.MonteCarloResult.load(out)
+    assert res.estimation is not None and np.isfinite(res.estimation["nees"][-1])
+    for args, flag in ((("--noise", "0.1"), "--noise"), (("--estimator", "kf", "--sensors", "sonar"), "--sensors"),
+                       (("--estimator", "kf", "--noise", "1,2"), "--noise"),
+                       (("--estimator", "kf", "--sensor-every", "0"), "--sensor-every"),
+                       (("--estimator", "kf", "--process-noise", "-1"), "--process-noise"),
+                       (("--estimator", "ukf"), "--estimator")):
+        r = run("--runs", "10", "--steps", "5", "--out", "", "--no-plot", *args)
+        assert r.returncode == 2 and f"error: {flag}" in r.stderr, (args, r.stderr)

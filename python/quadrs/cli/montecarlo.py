@@ -38,7 +38,8 @@ MC_DEFAULTS: Dict[str, Any] = dict(
     out="mc.npz", plot="mc.png", no_plot=False, no_progress=False, json=False, scheduler=None, workers=None,
     force=False,
     effects=False, motor_tau=None, drag=None, drag_quadratic=None, wind=None, turbulence=None, altitude=10.0,
-    gust=None, motor_tau_dispersion=0.0, drag_dispersion=0.0, wind_speed_dispersion=0.0,
+    gust=None, estimator=None, sensors=None, noise=None, sensor_bias_std=0.0, sensor_every=1, sensor_delay=0,
+    process_noise=1e-6, motor_tau_dispersion=0.0, drag_dispersion=0.0, wind_speed_dispersion=0.0,
     wind_direction_dispersion=0.0, turbulence_dispersion=0.0,
 )
 
@@ -83,6 +84,13 @@ _MC_CHECKS: Dict[str, Callable[[str, Any], Any]] = dict(
     turbulence=_text,
     altitude=_positive,
     gust=lambda k, v: _gusts(k, v),
+    estimator=_text,
+    sensors=_text,
+    noise=lambda k, v: _numbers(k, v, tuple(range(1, 13))),
+    sensor_bias_std=_nonneg,
+    sensor_every=lambda k, v: _int(k, v, 1),
+    sensor_delay=lambda k, v: _int(k, v, 0),
+    process_noise=_nonneg,
     **{k: _nonneg for k in _DISPERSIONS + _STDS},
 )
 
@@ -134,6 +142,39 @@ def _vehicle_effects(p: QuadParams, s: Dict[str, Any], lab: Dict[str, str]) -> Q
         raise _relabel(exc, {"motor_tau": lab["motor_tau"], "drag": lab["drag"], "drag[0]": lab["drag"],
                              "drag[1]": lab["drag"], "drag[2]": lab["drag"],
                              "drag_quadratic": lab["drag_quadratic"]}) from None
+
+
+def _estimator(p: QuadParams, s: Dict[str, Any], lab: Dict[str, str]) -> Any:
+    """(K, filter) of --estimator kf: LQR and a steady-state Kalman filter designed on the exact
+    period model of the linear plant with the study's disturbances plus --process-noise on every
+    state (so the filter keeps listening to its sensors), read by --sensors; (None, None) without."""
+    from ..control import default_weights
+    from ..estimation import Sensors, lqg, period_model
+
+    extra = ("noise", "sensors", "sensor_bias_std", "sensor_every", "sensor_delay")
+    if s["estimator"] is None:
+        for k in extra:
+            if s[k] != MC_DEFAULTS[k]:
+                raise UsageError(f"{lab[k]}: sensors feed an estimator; give {lab['estimator']} kf")
+        return None, None
+    if s["estimator"] != "kf":
+        raise UsageError(f"{lab['estimator']}: must be 'kf' (the steady-state Kalman filter), got {s['estimator']!r}")
+    kinds = set((s["sensors"] or "outputs").replace(" ", "").split(","))
+    unknown = sorted(kinds - {"outputs", "gyro", "velocity"})
+    if unknown:
+        raise UsageError(f"{lab['sensors']}: unknown sensors {unknown}; expected outputs, gyro, velocity")
+    try:
+        sens = Sensors(gyro="gyro" in kinds, velocity="velocity" in kinds,
+                       noise=None if s["noise"] is None else (s["noise"][0] if len(s["noise"]) == 1 else s["noise"]),
+                       bias_std=s["sensor_bias_std"], every=s["sensor_every"], delay=s["sensor_delay"])
+        Phi, Gamma, Qd = period_model(p, s["dt"], s["control_every"], s["force_std"], s["torque_std"])
+        Qn = Qd + s["process_noise"] ** 2 * np.eye(12)
+        K, kf = lqg((Phi, Gamma), *default_weights(p), Qn, G=np.eye(12), sensors=sens)
+    except (ValueError, TypeError) as exc:
+        raise _relabel(exc, {"sensors.noise": lab["noise"], "sensors.bias_std": lab["sensor_bias_std"],
+                             "sensors.every": lab["sensor_every"], "sensors.delay": lab["sensor_delay"],
+                             "QN": lab["process_noise"], "sensors": lab["sensors"]}) from None
+    return K, kf
 
 
 def _study_wind(s: Dict[str, Any], lab: Dict[str, str]) -> Any:
@@ -215,6 +256,7 @@ def cmd_montecarlo(args: argparse.Namespace) -> int:
         raise _relabel(exc, {"name": lab["preset"], "layout": lab["layout"]}) from None
     p = _vehicle_effects(p, s, lab)
     wind = _study_wind(s, lab)
+    K, kf = _estimator(p, s, lab)
     std = [s["position_std"]] * 3 + [s["velocity_std"]] * 3 + [s["attitude_std"]] * 3 + [s["rate_std"]] * 3
     names = {
         "dt": lab["dt"], "steps": lab["steps"], "runs": lab["runs"], "seed": lab["seed"], "plant": lab["plant"],
@@ -245,6 +287,8 @@ def cmd_montecarlo(args: argparse.Namespace) -> int:
             envelope=Envelope(max_tilt=s["max_tilt"], max_position=s["max_position"]),
             control_every=s["control_every"],
             wind=wind,
+            controller=K,
+            estimator=kf,
         )
     except (ValueError, TypeError) as exc:
         raise _relabel(exc, names) from None
@@ -325,6 +369,14 @@ def add_parser(sub: argparse._SubParsersAction[argparse.ArgumentParser]) -> argp
     a("--altitude", type=float, help="altitude of the Dryden scales, m (default 10)")
     a("--gust", type=_floats, action="append",
       help="a 1-cos gust AMPLITUDE,NORTH,EAST,DOWN,START,LENGTH (m/s, direction, s, s); repeatable")
+    a("--estimator", choices=("kf",), help="output feedback: LQG with a steady-state Kalman filter (default: full state)")
+    a("--sensors", help="what the filter measures: outputs (x, y, z, roll, pitch, yaw), plus gyro and/or velocity, "
+                        "e.g. outputs,gyro (default outputs)")
+    a("--noise", type=_floats, help="sensor noise std, one value or one per output (default: the Sensors defaults)")
+    a("--sensor-bias-std", type=float, help="std of each run's random sensor bias (default 0)")
+    a("--sensor-every", type=int, help="sensor sample period in plant steps (default 1)")
+    a("--sensor-delay", type=int, help="sensor delay in samples (default 0)")
+    a("--process-noise", type=float, help="the filter's extra process-noise std on every state (default 1e-6)")
     a("--motor-tau-dispersion", type=float, help="relative motor time-constant dispersion (default 0)")
     a("--drag-dispersion", type=float, help="relative dispersion of each drag coefficient (default 0)")
     a("--wind-speed-dispersion", type=float, help="relative mean-wind speed dispersion (default 0)")

@@ -138,7 +138,8 @@ def test_montecarlo_matches_reference_closed_loop():
     mc = qr.MonteCarlo(p, controller=K, dt=dt, steps=T, samples={"x0": x0}, wind=w)
     r = mc.run()
     want = ref.closed_loop(p, K, x0, np.zeros(12), dt, T, wind=w.series(dt, T)[0])
-    assert rel_err(r.final, want.x[:, -1, :12]) < 1e-12
+    assert r.final.shape == (3, 16)
+    assert rel_err(r.final, want.x[:, -1]) < 1e-12
 
 
 def test_hover_balance_in_a_constant_wind():
@@ -339,7 +340,7 @@ def test_montecarlo_explicit_effect_samples(tmp_path):
     p = FX.replace(motor_tau=0.03, drag=(0.1, 0.2, 0.3))
     w = qr.Wind(mean=(0.0, 4.0, 0.0), gusts=WIND.gusts)
     one = qr.closed_loop(p, res.config["K"], dt=0.005, steps=100, wind=w, full=False)
-    assert rel_err(res.final[0], one.x[:12]) < 1e-12
+    assert rel_err(res.final[0], one.x) < 1e-12
     path = res.save(tmp_path / "fx.npz")
     back = qr.MonteCarloResult.load(path)
     np.testing.assert_array_equal(back.samples["drag"], res.samples["drag"])
@@ -443,3 +444,19 @@ def test_montecarlo_effect_path_is_decided_per_study():
     # explicit samples survive in the result and re-run it
     np.testing.assert_array_equal(r1.samples["drag"], drag)
     assert qr.MonteCarlo.from_result(r1).run().final.tobytes() == r1.final.tobytes()
+
+
+def test_montecarlo_keeps_the_produced_forces():
+    # with lagged motors a study's final states and kept runs have 16 columns, like closed_loop's
+    p = FX
+    K = lqr12(p)
+    x0 = np.zeros((2, 12))
+    x0[:, 0] = (0.3, -0.2)
+    res = qr.MonteCarlo(p, controller=K, dt=0.005, steps=80, samples={"x0": x0}, wind=WIND,
+                        dispersion=qr.Dispersion()).run(keep=2)
+    assert res.final.shape == (2, 16) and res.trajectories.shape == (2, 81, 16)
+    np.testing.assert_array_equal(res.trajectories[:, -1], res.final)
+    assert np.all(res.trajectories[:, 0, 12:] == p.hover_force)
+    assert res.mean.shape == (81, 12)  # the statistics cover the rigid-body states
+    cl = qr.closed_loop(p, K, x0=x0, dt=0.005, steps=80, wind=qr.Wind(gusts=WIND.gusts, mean=WIND.mean))
+    assert cl.x.shape == (2, 81, 16)

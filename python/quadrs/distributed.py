@@ -55,7 +55,15 @@ from typing import Any, Dict, List, NamedTuple, Optional, Tuple, Union
 import numpy as np
 
 from . import _core
-from .mc_engine import STAT_BLOCK, STATUS_NAMES, Accumulator, core_study, params_samples, progress_bar
+from .mc_engine import (
+    STAT_BLOCK,
+    STATUS_NAMES,
+    Accumulator,
+    core_study,
+    params_samples,
+    progress_bar,
+    state_width,
+)
 from .mc_result import MonteCarloResult
 
 __all__ = ["run_distributed", "make_client", "DaskCluster", "default_chunk_runs"]
@@ -140,8 +148,10 @@ class _StoreAccumulator(Accumulator):
         self.dir = Path(os.fspath(store))
         self.dir.mkdir(parents=True, exist_ok=True)
         N = study.runs
+        width = state_width(study.config())
         self.maps = {
-            name: np.lib.format.open_memmap(self.dir / f"{name}.npy", mode="w+", dtype=dt, shape=(N,) + row)
+            name: np.lib.format.open_memmap(self.dir / f"{name}.npy", mode="w+", dtype=dt,
+                                            shape=(N,) + ((width,) if name == "final" else row))
             for name, (dt, row, _) in _STORE_FILES.items()
         }
         self.status_names = np.array(STATUS_NAMES, dtype="<U9")

@@ -72,6 +72,12 @@ def core_study(cfg: Mapping[str, Any], samples: Optional[Mapping[str, np.ndarray
     )
 
 
+def state_width(cfg: Mapping[str, Any]) -> int:
+    """Columns of a study's final and kept states: 16 with lagged motors, else 12."""
+    p = cfg["params"]
+    return (p if isinstance(p, QuadParams) else QuadParams.from_dict(p)).n_states
+
+
 #: The samples a result keeps only for a study with vehicle effects (and wind).
 EFFECT_SAMPLES = ("motor_tau", "drag", "wind", "turbulence")
 
@@ -136,15 +142,16 @@ class Accumulator:
         self.study, self.keep, self.keep_final = study, min(keep, study.runs), keep_final
         N, T = study.runs, study.steps
         self.fold = _core.Fold(T)
+        n = state_width(study.config())
         if keep_final:
-            self.final = np.empty((N, 12))
+            self.final = np.empty((N, n))
             self.x0 = np.empty((N, 12))
             self.params = np.empty((N, _core.PARAM_COLUMNS))
             self.status = np.empty(N, dtype=np.int32)
             self.status_step = np.empty(N, dtype=np.int64)
             self.sat_steps = np.empty(N, dtype=np.uint64)
             self.max_tilt = np.empty(N)
-        self.kept = np.empty((self.keep, T + 1, 12))
+        self.kept = np.empty((self.keep, T + 1, n))
         self.estimating = bool(study.config().get("estimator"))
         if self.estimating:
             self.kept_est = np.empty((self.keep, T + 1, 12))

@@ -35,8 +35,9 @@ class MonteCarloResult:
     t : (T+1,) — times.
     mean, std, min, max : (T+1, 12) — over the runs still flying at each step (std: ddof = 0).
     count : (T+1,) — runs still flying (not diverged) at each step.
-    final : (N, 12) or None — final states (a stopped run: its frozen state).
-    trajectories : (keep, T+1, 12) — the first ``keep`` runs in full.
+    final : (N, n) or None — final states (a stopped run: its frozen state); n = 12, or 16 with
+        lagged motors (the produced rotor forces last).
+    trajectories : (keep, T+1, n) — the first ``keep`` runs in full.
     samples : dict — per-run values used: mass (N,), inertia (N, 3), arm, yaw_coeff,
         max_rotor_force (inf: none), x0 (N, 12).
     status : (N,) str — "ok", "diverged", "singular", "nonfinite"; status_step (N,) — when.
@@ -450,19 +451,23 @@ def _check_config(cfg: Dict[str, Any], bad: Callable[[str], FileFormatError]) ->
 def _read_arrays(z: zipfile.ZipFile, infos: Dict[str, zipfile.ZipInfo], meta: Dict[str, Any],
                  bad: Callable[[str], FileFormatError]) -> Dict[str, Any]:
     from .control import STATUS
-    from .mc_engine import EFFECT_SAMPLES
+    from .mc_engine import EFFECT_SAMPLES, state_width
     from .montecarlo import _SAMPLE_KEYS
 
     cfg = meta["config"]
     N, T = cfg["runs"], cfg["steps"]
+    try:
+        n = state_width(cfg)
+    except (ValueError, TypeError) as exc:
+        raise bad(f"'meta.config.params' is not a vehicle ({exc})") from None
     unknown = sorted(set(cfg["samples"]) - set(_SAMPLE_KEYS))
     if unknown:
         raise bad(f"'meta.config.samples' names unknown samples {unknown}")
     floats, ints = "f", "iu"
     want: Dict[str, Tuple[Tuple[Optional[int], ...], str]] = dict(
         t=((T + 1,), floats), mean=((T + 1, 12), floats), std=((T + 1, 12), floats), min=((T + 1, 12), floats),
-        max=((T + 1, 12), floats), count=((T + 1,), ints), trajectories=((None, T + 1, 12), floats),
-        final=((N, 12), floats), status=((N,), "U"), status_step=((N,), ints), saturated_steps=((N,), ints),
+        max=((T + 1, 12), floats), count=((T + 1,), ints), trajectories=((None, T + 1, n), floats),
+        final=((N, n), floats), status=((N,), "U"), status_step=((N,), ints), saturated_steps=((N,), ints),
         max_tilt=((N,), floats),
     )
     for k, w in _SAMPLE_KEYS.items():

@@ -197,7 +197,8 @@ class MonteCarlo:
     Vehicle effects on in ``params`` (motor lag, drag, angular damping) are flown by every
     run, with the coefficients dispersed by ``Dispersion.motor_tau``/``drag`` (or given as
     samples; the results record kx, ky, kz and τ, not the dispersed drag_quadratic and angular
-    drag); statistics, final states and kept trajectories cover the 12 rigid-body states. The
+    drag); the statistics cover the 12 rigid-body states, the final states and kept trajectories
+    have 16 columns with lagged motors (the produced rotor forces last). The
     default ``LQR()`` controller is designed on the paper's rigid-body model (it ignores the
     effects); ``controller`` may be a (4, 16) gain with lagged motors (it then feeds back the
     produced rotor forces).

@@ -58,6 +58,7 @@ impl Metrics {
     /// saturated steps, largest tilts, against the final setpoint `reference` (12).
     pub fn of_runs(
         final_x: &[f64],
+        width: usize,
         status: &[RunStatus],
         sat_steps: &[u64],
         max_tilt: &[f64],
@@ -65,7 +66,7 @@ impl Metrics {
     ) -> Self {
         let mut m = Metrics::new();
         for (r, st) in status.iter().enumerate() {
-            let x = &final_x[r * 12..r * 12 + 12];
+            let x = &final_x[r * width..r * width + 12];
             m.runs += 1;
             match st {
                 RunStatus::Ok => {

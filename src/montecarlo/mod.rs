@@ -35,7 +35,7 @@ use crate::kernel::estimator::{Estimating, Estimator};
 use crate::kernel::feedback::{Controller, Feedback, Feedforward, Setpoint};
 use crate::kernel::fleet::{block_lanes, Fleet, PlantKind};
 use crate::kernel::fly::{Calm, Disturb, Flight, Observer};
-use crate::kernel::lanes::lane_run;
+use crate::kernel::lanes::{lane_run, Lanes};
 use crate::kernel::motors::Instant;
 use crate::kernel::motors::Lagged;
 use crate::kernel::plant::State;
@@ -100,6 +100,16 @@ pub struct Study<'a> {
 }
 
 impl Study<'_> {
+    /// Columns of a run's final state and kept trajectory: 16 with lagged motors (the produced
+    /// rotor forces last), else 12. (The statistics cover the 12 rigid-body states.)
+    pub fn width(&self) -> usize {
+        if self.nominal.effects.has_motors() {
+            16
+        } else {
+            12
+        }
+    }
+
     /// Check everything that does not depend on the runs of a chunk.
     pub fn validate(&self) -> Result<()> {
         self.nominal.validate()?;
@@ -178,7 +188,7 @@ impl Study<'_> {
 pub struct Chunk {
     /// What the chunk contributes to the fold: first run, runs, block statistics, metrics.
     pub partial: Partial,
-    /// Final states, runs × 12.
+    /// Final states, runs × n (n = 12, or 16 with lagged motors: the produced forces last).
     pub final_x: Vec<f64>,
     /// Per run: how it ended.
     pub status: Vec<RunStatus>,
@@ -190,10 +200,12 @@ pub struct Chunk {
     pub params: Vec<f64>,
     /// Per run: initial state, runs × 12.
     pub x0: Vec<f64>,
-    /// Kept trajectories of the chunk's runs with index < keep: kept × (T+1) × 12.
+    /// Kept trajectories of the chunk's runs with index < keep: kept × (T+1) × n.
     pub kept: Vec<f64>,
     /// Number of kept runs in this chunk.
     pub kept_runs: usize,
+    /// Columns of a final state and of a kept one (12, or 16 with lagged motors).
+    pub width: usize,
     /// With an estimator: per run, the RMS of x − x̂ over the steps flown, runs × 12 (else empty).
     pub est_rms: Vec<f64>,
     /// With an estimator: the kept runs' estimates, kept × (T+1) × 12 (else empty).
@@ -232,6 +244,8 @@ struct Gather<'a> {
     kept: &'a mut [f64],
     kept_lanes: usize,
     steps: usize,
+    /// Columns of a kept state (12, or 16 with lagged motors).
+    width: usize,
     est: Option<EstGather<'a>>,
 }
 
@@ -256,9 +270,21 @@ impl Observer<LANES> for Gather<'_> {
             }
         }
         for i in 0..self.kept_lanes {
-            let at = (i * (self.steps + 1) + k) * 12;
+            let at = (i * (self.steps + 1) + k) * self.width;
             for j in 0..12 {
                 self.kept[at + j] = x[j].0[i];
+            }
+        }
+    }
+    #[inline(always)]
+    fn motors(&mut self, k: usize, f: &[Lanes<LANES>; 4]) {
+        if self.width != 16 {
+            return;
+        }
+        for i in 0..self.kept_lanes {
+            let at = (i * (self.steps + 1) + k) * 16 + 12;
+            for j in 0..4 {
+                self.kept[at + j] = f[j].0[i];
             }
         }
     }
@@ -297,7 +323,8 @@ fn fly_unit(
     stats: &mut Stats,
 ) -> Result<()> {
     let n = unit.status.len();
-    let kept_lanes_total = unit.kept.len() / (len * 12);
+    let nx = study.width();
+    let kept_lanes_total = unit.kept.len() / (len * nx);
     let mut rg = unit.rngs.into_iter();
     let mut est_stats = stats.est.take();
     if study.estimator.is_some() && est_stats.is_none() {
@@ -312,7 +339,7 @@ fn fly_unit(
         let mut drive = Feedback::new(&study.ctrl, study.setpoint, Feedforward::Zero, first, lanes);
         let (pl, xs) = block_lanes(Fleet::PerRun(plants), x0, true, first, lanes);
         let kept_here = kept_lanes_total.saturating_sub(g * LANES).min(lanes);
-        let kslice = &mut unit.kept[(g * LANES).min(kept_lanes_total) * len * 12..];
+        let kslice = &mut unit.kept[(g * LANES).min(kept_lanes_total) * len * nx..];
         let est = match (study.estimator, est_stats.as_deref_mut()) {
             (Some(est), Some(st)) => Some(EstGather {
                 est,
@@ -335,6 +362,7 @@ fn fly_unit(
             kept: kslice,
             kept_lanes: kept_here,
             steps: len - 1,
+            width: nx,
             est,
         };
         // State feedback, or output feedback through the sensors and the filter.
@@ -436,7 +464,12 @@ fn fly_unit(
         for i in 0..lanes {
             let r = g * LANES + i;
             for j in 0..12 {
-                unit.final_x[r * 12 + j] = out.x[j].0[i];
+                unit.final_x[r * nx + j] = out.x[j].0[i];
+            }
+            if nx == 16 {
+                for j in 0..4 {
+                    unit.final_x[r * nx + 12 + j] = out.f[j].0[i];
+                }
             }
             unit.status[r] = out.status[i];
             unit.sat_steps[r] = out.sat_steps[i];
@@ -556,8 +589,9 @@ pub fn run_chunk(
         airs.push(air);
     }
     let kept_runs = study.keep.saturating_sub(start).min(count);
-    let mut kept = alloc_f64("trajectories", &[kept_runs, len, 12])?;
-    let mut final_x = alloc_f64("final", &[count, 12])?;
+    let nx = study.width();
+    let mut kept = alloc_f64("trajectories", &[kept_runs, len, nx])?;
+    let mut final_x = alloc_f64("final", &[count, nx])?;
     let mut status = vec![RunStatus::Ok; count];
     let mut sat_steps = vec![0u64; count];
     let mut max_tilt = vec![0.0f64; count];
@@ -616,7 +650,8 @@ pub fn run_chunk(
     // otherwise the units of one block fly in parallel.
     let mut rng_iter = rngs.into_iter();
     let mut block_units: Vec<Vec<Unit>> = Vec::with_capacity(nblocks);
-    let kept_len = len * 12;
+    let kept_len = len * nx;
+    let est_len = len * 12;
     {
         let mut fx = &mut final_x[..];
         let mut fa = &mut status[..];
@@ -625,7 +660,7 @@ pub fn run_chunk(
         let mut kp = &mut kept[..];
         let mut er = &mut est_rms[..];
         let mut ke = &mut kept_est[..];
-        let (erw, kew) = if estimating { (12, kept_len) } else { (0, 0) };
+        let (erw, kew) = if estimating { (12, est_len) } else { (0, 0) };
         for b in 0..nblocks {
             let base = b * STAT_BLOCK;
             let n = (count - base).min(STAT_BLOCK);
@@ -635,7 +670,7 @@ pub fn run_chunk(
             for u in 0..subs {
                 let m = (n - u * SUB).min(SUB);
                 let km = kb.saturating_sub(u * SUB).min(m);
-                let (a, r1) = std::mem::take(&mut fx).split_at_mut(m * 12);
+                let (a, r1) = std::mem::take(&mut fx).split_at_mut(m * nx);
                 let (c, r2) = std::mem::take(&mut fa).split_at_mut(m);
                 let (d, r3) = std::mem::take(&mut ss).split_at_mut(m);
                 let (e, r4) = std::mem::take(&mut mt).split_at_mut(m);
@@ -713,7 +748,7 @@ pub fn run_chunk(
         Setpoint::Fixed(r) => r,
         Setpoint::Series(r) | Setpoint::PerRun(r) => &r[r.len() - 12..],
     };
-    let metrics = Metrics::of_runs(&final_x, &status, &sat_steps, &max_tilt, last);
+    let metrics = Metrics::of_runs(&final_x, nx, &status, &sat_steps, &max_tilt, last);
     Ok(Chunk {
         partial: Partial {
             start,
@@ -729,6 +764,7 @@ pub fn run_chunk(
         x0,
         kept,
         kept_runs,
+        width: nx,
         est_rms,
         kept_est,
     })

@@ -63,6 +63,7 @@ pub fn to_state<'py>(py: Python<'py>, me: &PyChunk) -> PyResult<Bound<'py, PyDic
         state.set_item(k, Array1::from(v.clone()).into_pyarray(py))?;
     }
     state.set_item("kept_runs", ch.kept_runs)?;
+    state.set_item("width", ch.width)?;
     state.set_item(
         "status",
         Array1::from_iter(ch.status.iter().map(|s| s.code() as i32)).into_pyarray(py),
@@ -148,7 +149,11 @@ pub fn _chunk_from_state(state: &Bound<'_, PyDict>) -> PyResult<PyChunk> {
         .collect::<PyResult<Vec<RunStatus>>>()?;
     let (final_x, max_tilt, params, x0) = (v("final_x")?, v("max_tilt")?, v("params")?, v("x0")?);
     let sat_steps: Vec<u64> = get("sat_steps")?.extract()?;
-    if final_x.len() != per_run * 12
+    let width: usize = get("width")?.extract()?;
+    if width != 12 && width != 16 {
+        return Err(bad("states of neither 12 nor 16 columns"));
+    }
+    if final_x.len() != per_run * width
         || x0.len() != per_run * 12
         || params.len() != per_run * crate::montecarlo::PARAM_COLUMNS
         || max_tilt.len() != per_run
@@ -157,7 +162,7 @@ pub fn _chunk_from_state(state: &Bound<'_, PyDict>) -> PyResult<PyChunk> {
         return Err(bad("per-run arrays of the wrong length"));
     }
     let (kept, kept_runs): (Vec<f64>, usize) = (v("kept")?, get("kept_runs")?.extract()?);
-    if kept_runs > runs || kept.len() != kept_runs * stride {
+    if kept_runs > runs || kept.len() != kept_runs * len * width {
         return Err(bad("kept trajectories of the wrong length"));
     }
     Ok(PyChunk {
@@ -188,6 +193,7 @@ pub fn _chunk_from_state(state: &Bound<'_, PyDict>) -> PyResult<PyChunk> {
             x0,
             kept,
             kept_runs,
+            width,
             est_rms: Vec::new(),
             kept_est: Vec::new(),
         },

@@ -407,7 +407,7 @@ impl PyChunk {
         if self.compact {
             return Err(no_runs());
         }
-        f64s(py, &self.chunk.final_x, &[self.count(), 12])
+        f64s(py, &self.chunk.final_x, &[self.count(), self.chunk.width])
     }
 
     /// Initial states flown (n, 12).
@@ -471,7 +471,11 @@ impl PyChunk {
     /// Kept trajectories (k, T+1, 12).
     #[getter]
     fn kept<'py>(&self, py: Python<'py>) -> PyResult<Bound<'py, PyArrayDyn<f64>>> {
-        f64s(py, &self.chunk.kept, &[self.chunk.kept_runs, self.len, 12])
+        f64s(
+            py,
+            &self.chunk.kept,
+            &[self.chunk.kept_runs, self.len, self.chunk.width],
+        )
     }
 
     /// With an estimator: per run, the RMS of x − x̂ over the steps flown (n, 12); else (0, 12).
@@ -516,6 +520,7 @@ impl PyChunk {
                 x0: Vec::new(),
                 kept: c.kept.clone(),
                 kept_runs: c.kept_runs,
+                width: c.width,
                 est_rms: Vec::new(),
                 kept_est: c.kept_est.clone(),
             },

@@ -369,7 +369,8 @@ def add_parser(sub: argparse._SubParsersAction[argparse.ArgumentParser]) -> argp
     a("--altitude", type=float, help="altitude of the Dryden scales, m (default 10)")
     a("--gust", type=_floats, action="append",
       help="a 1-cos gust AMPLITUDE,NORTH,EAST,DOWN,START,LENGTH (m/s, direction, s, s); repeatable")
-    a("--estimator", choices=("kf",), help="output feedback: LQG with a steady-state Kalman filter (default: full state)")
+    a("--estimator", choices=("kf",),
+      help="output feedback: LQG with a steady-state Kalman filter (default: full state)")
     a("--sensors", help="what the filter measures: outputs (x, y, z, roll, pitch, yaw), plus gyro and/or velocity, "
                         "e.g. outputs,gyro (default outputs)")
     a("--noise", type=_floats, help="sensor noise std, one value or one per output (default: the Sensors defaults)")

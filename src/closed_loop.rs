@@ -222,7 +222,7 @@ struct Recorder<'a> {
 
 impl<const W: usize> Observer<W> for Recorder<'_> {
     #[inline(always)]
-    fn estimate(&mut self, k: usize, e: &State<W>) {
+    fn estimate(&mut self, k: usize, e: &State<W>, _cov_inv: Option<&[[[f64; 12]; 12]; W]>) {
         if self.xhat.is_empty() {
             return;
         }
@@ -386,6 +386,7 @@ pub fn closed_loop(
                             xhat0_per_run,
                             prob.model == PlantKind::Nonlinear,
                             prob.ctrl.every,
+                            prob.dt,
                         );
                         let o = fly_blk(
                             prob, &flight, wind, filters, effects, full, w0, per_run, first, lanes,

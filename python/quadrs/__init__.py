@@ -26,7 +26,7 @@ from .control import (
     lqe,
     lqr,
 )
-from .estimation import KalmanFilter, Sensors, kalman, lqg, period_model
+from .estimation import ExtendedKalmanFilter, KalmanFilter, Sensors, kalman, lqg, period_model
 from .mc_result import MonteCarloResult
 from .montecarlo import LQR, Dispersion, Disturbance, InitialState, MonteCarlo
 from .nonlinear import NonlinearQuad, NonlinearTrajectory, QuadrsWarning, linearize
@@ -85,6 +85,7 @@ __all__ = [
     "default_weights",
     "dlqe",
     "KalmanFilter",
+    "ExtendedKalmanFilter",
     "Sensors",
     "kalman",
     "lqg",

@@ -339,7 +339,7 @@ def closed_loop(
                                          (list(p_true) if isinstance(p_true, (list, tuple)) else p)))
     from .estimation import resolve
 
-    kf = resolve(estimator, sensors)
+    kf = resolve(estimator, sensors, plant)
     out = _core.closed_loop(K, p, table, plant, X0, ref, per_run, ff, dt, steps, control_every,
                             env.max_tilt, env.max_position, bool(full), _threads(threads), wind,
                             None if kf is None else kf.core(p))

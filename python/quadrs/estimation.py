@@ -27,7 +27,8 @@ from .params import QuadParams
 from .riccati import dlqe, dlqr
 from .statespace import StateSpace, model_6dof
 
-__all__ = ["Sensors", "KalmanFilter", "kalman", "lqg", "period_model", "OUTPUT_NAMES", "FORMS"]
+__all__ = ["Sensors", "KalmanFilter", "ExtendedKalmanFilter", "kalman", "lqg", "period_model", "OUTPUT_NAMES",
+           "FORMS"]
 
 #: The measurable states, in state order (read from the engine).
 OUTPUT_NAMES: Tuple[str, ...] = tuple(_core.OUTPUT_NAMES)
@@ -188,6 +189,104 @@ class KalmanFilter:
                    np.array(d["L"]), np.array(d["P"]), e, float(d["dt"]), d.get("x0"))
 
 
+#: The default initial covariance of the extended filter: 10 cm, 0.1 m/s, 0.1 rad, 0.1 rad/s (1 σ).
+DEFAULT_P0 = np.diag([0.1**2] * 12)
+
+
+def _checked_matrix(name: str, value: Any, n: int, definite: bool) -> np.ndarray:
+    a = as_matrix(name, value, (n, n)).copy()
+    if not np.allclose(a, a.T, rtol=0, atol=1e-9 * max(float(np.max(np.abs(a))), np.finfo(float).tiny)):
+        raise ValueError(f"{name}: must be symmetric")
+    lo = float(np.min(np.linalg.eigvalsh((a + a.T) / 2)))
+    if (definite and lo <= 0) or lo < -1e-12 * float(np.max(np.abs(a))):
+        raise ValueError(f"{name}: must be positive {'definite' if definite else 'semidefinite'}, "
+                         f"smallest eigenvalue {lo:.3g}")
+    a.setflags(write=False)
+    return a
+
+
+@dataclasses.dataclass(frozen=True)
+class ExtendedKalmanFilter:
+    """An extended Kalman filter on the nonlinear rigid body ``p`` (the nominal vehicle), read by
+    ``sensors``, with a time-varying covariance per run (docs/estimation.md). Current form: the
+    controller acts on x̂[k|k].
+
+    Qd : (12, 12) — process-noise covariance per control period (symmetric positive semidefinite;
+        e.g. the Qd of :func:`period_model`).
+    P0 : (12, 12), optional — covariance of the initial estimate (default :data:`DEFAULT_P0`).
+    R : (m, m), optional — measurement-noise covariance (default ``sensors.R``).
+    x0 : (12,), optional — the initial estimate (None: each run's start in :func:`closed_loop`, the
+        initial mean in :class:`MonteCarlo`).
+
+    Predict: x̂⁻ = ``control_every`` RK4 steps of the nominal rigid body under the commanded
+    wrench, P⁻ = Φ P Φᵀ + Qd with Φ = I + A h + (A h)²/2 (A the analytic Jacobian at x̂, h the
+    control period). Update at the samples: K = P⁻ Cᵀ (C P⁻ Cᵀ + R)⁻¹, x̂ = x̂⁻ + K ν (angles'
+    innovations wrapped to (−π, π]), P = P⁻ − K C P⁻. Flies on the nonlinear plant only.
+    """
+
+    p: QuadParams
+    sensors: Sensors
+    Qd: Any
+    P0: Any = None
+    R: Any = None
+    x0: Optional[Tuple[float, ...]] = None
+
+    #: The form of the estimate the controller uses (x̂[k|k]).
+    form = "extended"
+
+    def __post_init__(self) -> None:
+        if not isinstance(self.p, QuadParams):
+            raise TypeError(f"p: must be a QuadParams, got {type(self.p).__name__}")
+        if not isinstance(self.sensors, Sensors):
+            raise TypeError(f"sensors: must be a quadrs.Sensors, got {type(self.sensors).__name__}")
+        m = len(self.sensors.rows)
+        object.__setattr__(self, "Qd", _checked_matrix("Qd", self.Qd, 12, False))
+        object.__setattr__(self, "P0", _checked_matrix("P0", DEFAULT_P0 if self.P0 is None else self.P0, 12, True))
+        if self.R is None and np.any(np.asarray(self.sensors.noise) <= 0):
+            raise ValueError("sensors.noise: the default R = diag(noise²) must be positive definite; give R")
+        object.__setattr__(self, "R", _checked_matrix("R", self.sensors.R if self.R is None else self.R, m, True))
+        if self.x0 is not None:
+            x = as_float_array("x0", self.x0, (1,))
+            if x.shape != (12,):
+                raise ValueError(f"x0: must have 12 entries, got shape {x.shape}")
+            object.__setattr__(self, "x0", tuple(float(v) for v in x))
+        self.core()
+
+    def with_sensors(self, sensors: Sensors) -> "ExtendedKalmanFilter":
+        """The same filter (same R) reading other sensors of the same outputs."""
+        if not isinstance(sensors, Sensors):
+            raise TypeError(f"sensors: must be a quadrs.Sensors, got {type(sensors).__name__}")
+        if sensors.rows != self.sensors.rows:
+            raise ValueError(f"sensors: measure {sensors.outputs}, the filter reads {self.sensors.outputs}")
+        return dataclasses.replace(self, sensors=sensors)
+
+    def core(self, params: Optional[QuadParams] = None) -> Any:
+        """The engine's estimator (validated once); the model is always the filter's own ``p``."""
+        s = self.sensors
+        return _core.Estimator.extended(rows=list(s.rows), noise=list(s.noise), bias=list(s.bias),
+                                        bias_std=list(s.bias_std), every=s.every, delay=s.delay, seed=s.seed,
+                                        Qd=np.ascontiguousarray(self.Qd), P0=np.ascontiguousarray(self.P0),
+                                        R=np.ascontiguousarray(self.R), params=self.p,
+                                        x0=None if self.x0 is None else list(self.x0))
+
+    def to_dict(self) -> Dict[str, Any]:
+        return dict(kind="extended", form=self.form, p=self.p.to_dict(), sensors=self.sensors.to_dict(),
+                    Qd=np.asarray(self.Qd).tolist(), P0=np.asarray(self.P0).tolist(), R=np.asarray(self.R).tolist(),
+                    x0=None if self.x0 is None else list(self.x0))
+
+    @classmethod
+    def from_dict(cls, d: Dict[str, Any]) -> "ExtendedKalmanFilter":
+        return cls(QuadParams.from_dict(d["p"]), Sensors.from_dict(d["sensors"]), np.array(d["Qd"]),
+                   np.array(d["P0"]), np.array(d["R"]), d.get("x0"))
+
+
+def from_config(d: Dict[str, Any]) -> Any:
+    """A filter from its ``to_dict`` (a KalmanFilter or an ExtendedKalmanFilter)."""
+    if d.get("kind") == "extended":
+        return ExtendedKalmanFilter.from_dict(d)
+    return KalmanFilter.from_dict(d)
+
+
 def period_model(p: QuadParams, dt: float, control_every: int = 1,
                  force_std: float = 0.0, torque_std: float = 0.0) -> Tuple[np.ndarray, np.ndarray, np.ndarray]:
     """The discrete model the closed loop flies on the linear plant over one control period:
@@ -280,16 +379,19 @@ def lqg(sysd: Any, Q: Any, R: Any, QN: Any, RN: Any = None, G: Any = None, senso
     return K, kf
 
 
-def resolve(estimator: Any, sensors: Optional[Sensors]) -> Optional[KalmanFilter]:
-    """An ``estimator=`` argument (a KalmanFilter or None) with ``sensors=`` (other sensors of the
-    same outputs) applied."""
+def resolve(estimator: Any, sensors: Optional[Sensors], plant: Optional[str] = None) -> Any:
+    """An ``estimator=`` argument (a KalmanFilter, an ExtendedKalmanFilter or None) with
+    ``sensors=`` (other sensors of the same outputs) applied; the extended filter flies on the
+    nonlinear ``plant`` only."""
     if estimator is None:
         if sensors is not None:
             raise ValueError("sensors: sensors feed an estimator; give estimator= (e.g. quadrs.kalman(...))")
         return None
     if isinstance(estimator, dict):
-        estimator = KalmanFilter.from_dict(estimator)
-    if not isinstance(estimator, KalmanFilter):
-        raise TypeError("estimator: must be a quadrs.KalmanFilter (quadrs.kalman(...)), "
-                        f"got {type(estimator).__name__}")
+        estimator = from_config(estimator)
+    if not isinstance(estimator, (KalmanFilter, ExtendedKalmanFilter)):
+        raise TypeError("estimator: must be a quadrs.KalmanFilter (quadrs.kalman(...)) or a "
+                        f"quadrs.ExtendedKalmanFilter, got {type(estimator).__name__}")
+    if isinstance(estimator, ExtendedKalmanFilter) and plant is not None and plant != "nonlinear":
+        raise ValueError(f"estimator: the extended Kalman filter flies on the nonlinear plant, got plant={plant!r}")
     return estimator if sensors is None else estimator.with_sensors(sensors)

@@ -14,7 +14,7 @@ from typing import Any, Dict, Mapping, Optional, Protocol
 import numpy as np
 
 from . import _core
-from .estimation import KalmanFilter
+from .estimation import from_config
 from .mc_result import MonteCarloResult
 from .params import QuadParams
 from .wind import Wind
@@ -68,7 +68,7 @@ def core_study(cfg: Mapping[str, Any], samples: Optional[Mapping[str, np.ndarray
         samples=dict(samples) if samples else None,
         samples_start=first_run,
         wind=Wind.from_dict(cfg["wind"]) if cfg.get("wind") else None,
-        estimator=KalmanFilter.from_dict(cfg["estimator"]).core(params) if cfg.get("estimator") else None,
+        estimator=from_config(cfg["estimator"]).core(params) if cfg.get("estimator") else None,
     )
 
 

@@ -251,7 +251,7 @@ class MonteCarlo:
             felt(self.wind, params)
         from .estimation import resolve
 
-        self.estimator = resolve(estimator, sensors)
+        self.estimator = resolve(estimator, sensors, self.plant)
         for name, v, cls in (("dispersion", self.dispersion, Dispersion), ("initial", self.initial, InitialState),
                              ("disturbance", self.disturbance, Disturbance), ("envelope", self.envelope, Envelope)):
             if not isinstance(v, cls):

@@ -12,12 +12,22 @@
 //!
 //! Without a new measurement (between samples, or before the first delayed one arrives) ν = 0.
 //! The estimate the controller used is held between control instants; it is what observers see.
+//!
+//! The extended Kalman filter ([`Estimator::extended`], current form only) keeps a covariance
+//! per run. At a control instant with a measurement: S = C P⁻ Cᵀ + R, K = P⁻ Cᵀ S⁻¹,
+//! x̂ = x̂⁻ + K ν, P = P⁻ − K C P⁻ (symmetrized); without one x̂ = x̂⁻, P = P⁻. After the
+//! command: x̂⁻ = `every` RK4 steps of dt of the nominal rigid body under the commanded wrench
+//! M_nom F (the plant's arithmetic), and P⁻ = Φ P Φᵀ + Qd with Φ = I + A h + (A h)²/2, A the
+//! analytic Jacobian ∂f/∂x at (x̂, M_nom F) and h = `every` · dt. Its NEES uses its own P.
 
 use super::feedback::Feedback;
 use super::fly::{Command, Drive};
 use super::lanes::{gather, Lanes};
+use super::plant::RigidBody;
 use super::plant::State;
 use super::sensor::{wrap, Sensor, SensorLanes};
+use super::step::rk4;
+use super::vehicle::Vehicle;
 use super::vehicle::VehicleLanes;
 use crate::error::{Error, Result};
 use crate::params::QuadParams;
@@ -80,6 +90,143 @@ pub struct Estimator {
     pub x0: Option<[f64; 12]>,
     mixer: [[f64; 4]; 4],
     thrust0: f64,
+    ekf: Option<Box<Ekf>>,
+}
+
+/// The design of an extended Kalman filter: the process noise per control period, the initial
+/// covariance, the measurement noise, and the nominal vehicle it models.
+#[derive(Debug, Clone)]
+struct Ekf {
+    qd: [[f64; 12]; 12],
+    p0: [[f64; 12]; 12],
+    r: [[f64; 12]; 12],
+    vehicle: Vehicle,
+}
+
+type Mat = [[f64; 12]; 12];
+
+/// The 12 × 12 array of a checked matrix.
+fn arr(m: &DMatrix<f64>) -> Mat {
+    let mut a = [[0.0; 12]; 12];
+    for i in 0..m.nrows() {
+        for j in 0..m.ncols() {
+            a[i][j] = m[(i, j)];
+        }
+    }
+    a
+}
+
+/// Check a symmetric (semi)definite matrix of `n` × `n` named `name`.
+fn spd(name: &str, m: &DMatrix<f64>, n: usize, definite: bool) -> Result<Mat> {
+    if m.nrows() != n || m.ncols() != n {
+        return Err(Error::value(
+            name,
+            format!("must be {n} x {n}, got {} x {}", m.nrows(), m.ncols()),
+        ));
+    }
+    all_finite(name, m.as_slice())?;
+    let asym = (m - m.transpose()).amax();
+    if asym > 1e-9 * m.amax().max(f64::MIN_POSITIVE) {
+        return Err(Error::value(name, "must be symmetric"));
+    }
+    let e = m.clone().symmetric_eigenvalues();
+    let lo = e.min();
+    let tol = 1e-12 * m.amax();
+    if (definite && lo <= 0.0) || lo < -tol {
+        let what = if definite {
+            "positive definite"
+        } else {
+            "positive semidefinite"
+        };
+        return Err(Error::value(
+            name,
+            format!("must be {what}, smallest eigenvalue {lo}"),
+        ));
+    }
+    Ok(arr(m))
+}
+
+/// The Cholesky factor of the leading `n` × `n` block of `a` (None if not positive definite).
+fn cholesky(a: &Mat, n: usize) -> Option<Mat> {
+    let mut l = [[0.0; 12]; 12];
+    for i in 0..n {
+        for j in 0..=i {
+            let mut s = a[i][j];
+            for k in 0..j {
+                s -= l[i][k] * l[j][k];
+            }
+            if i == j {
+                if !(s > 0.0) {
+                    return None;
+                }
+                l[i][i] = s.sqrt();
+            } else {
+                l[i][j] = s / l[j][j];
+            }
+        }
+    }
+    Some(l)
+}
+
+/// Solve (L Lᵀ) x = b in place for the leading `n` entries.
+fn chol_solve(l: &Mat, n: usize, b: &mut [f64; 12]) {
+    for i in 0..n {
+        let mut s = b[i];
+        for k in 0..i {
+            s -= l[i][k] * b[k];
+        }
+        b[i] = s / l[i][i];
+    }
+    for i in (0..n).rev() {
+        let mut s = b[i];
+        for k in i + 1..n {
+            s -= l[k][i] * b[k];
+        }
+        b[i] = s / l[i][i];
+    }
+}
+
+/// The symmetrized inverse of a 12 × 12 positive definite matrix (NaN when it is not).
+fn inverse(a: &Mat) -> Mat {
+    let Some(l) = cholesky(a, 12) else {
+        return [[f64::NAN; 12]; 12];
+    };
+    let mut inv = [[0.0; 12]; 12];
+    for j in 0..12 {
+        let mut e = [0.0; 12];
+        e[j] = 1.0;
+        chol_solve(&l, 12, &mut e);
+        for i in 0..12 {
+            inv[i][j] = e[i];
+        }
+    }
+    symmetrize(&mut inv);
+    inv
+}
+
+fn symmetrize(a: &mut Mat) {
+    for i in 0..12 {
+        for j in 0..i {
+            let v = 0.5 * (a[i][j] + a[j][i]);
+            a[i][j] = v;
+            a[j][i] = v;
+        }
+    }
+}
+
+fn matmul(a: &Mat, b: &Mat) -> Mat {
+    let mut c = [[0.0; 12]; 12];
+    for i in 0..12 {
+        for k in 0..12 {
+            let aik = a[i][k];
+            if aik != 0.0 {
+                for j in 0..12 {
+                    c[i][j] += aik * b[k][j];
+                }
+            }
+        }
+    }
+    c
 }
 
 impl Estimator {
@@ -153,7 +300,50 @@ impl Estimator {
             x0,
             mixer: std::array::from_fn(|i| std::array::from_fn(|j| mx[(i, j)])),
             thrust0: nominal.mass * nominal.g,
+            ekf: None,
         })
+    }
+
+    /// An extended Kalman filter on the nominal rigid body `nominal` (current form) read by
+    /// `sensor`: process noise `qd` per control period (12 × 12, symmetric positive
+    /// semidefinite), initial covariance `p0` of x̂⁻[0] (12 × 12, symmetric positive definite),
+    /// measurement noise `r` (m × m, symmetric positive definite), initial estimate `x0`.
+    pub fn extended(
+        sensor: Sensor,
+        qd: &DMatrix<f64>,
+        p0: &DMatrix<f64>,
+        r: &DMatrix<f64>,
+        x0: Option<[f64; 12]>,
+        nominal: &QuadParams,
+    ) -> Result<Self> {
+        let m = sensor.m();
+        let qd = spd("Qd", qd, 12, false)?;
+        let p0 = spd("P0", p0, 12, true)?;
+        let r = spd("R", r, m, true)?;
+        if let Some(x) = &x0 {
+            all_finite("x0", x)?;
+        }
+        let vehicle = Vehicle::new(nominal)?;
+        let mut est = Estimator::new(
+            sensor,
+            Form::Current,
+            &DMatrix::zeros(12, 12),
+            &DMatrix::zeros(12, 4),
+            &DMatrix::zeros(12, m),
+            None,
+            x0,
+            nominal,
+        )?;
+        est.phi.clear();
+        est.gamma.clear();
+        est.gain.clear();
+        est.ekf = Some(Box::new(Ekf { qd, p0, r, vehicle }));
+        Ok(est)
+    }
+
+    /// Whether this is the extended Kalman filter.
+    pub fn is_extended(&self) -> bool {
+        self.ekf.is_some()
     }
 
     /// Check the sensors against the run length and the control period (a sample must fall on
@@ -212,6 +402,18 @@ pub struct Estimating<'a, const W: usize> {
     xp: State<W>,
     /// The estimate the controller used last.
     xhat: State<W>,
+    /// The extended filter's per-lane covariances (None for the steady-state filter).
+    ekf: Option<Box<EkfLanes<W>>>,
+}
+
+/// The extended filter's state of one block: per lane the covariance of the estimate in use,
+/// of the prediction, and the inverse of the first (for the NEES).
+struct EkfLanes<const W: usize> {
+    p: [Mat; W],
+    pp: [Mat; W],
+    pinv: [Mat; W],
+    vl: VehicleLanes<W>,
+    dt: f64,
 }
 
 impl<'a, const W: usize> Estimating<'a, W> {
@@ -229,8 +431,18 @@ impl<'a, const W: usize> Estimating<'a, W> {
         per_run: bool,
         nonlinear: bool,
         every: usize,
+        dt: f64,
     ) -> Self {
         let xp: State<W> = gather(x0, per_run, first, lanes);
+        let ekf = est.ekf.as_ref().map(|e| {
+            Box::new(EkfLanes {
+                p: [e.p0; W],
+                pp: [e.p0; W],
+                pinv: [inverse(&e.p0); W],
+                vl: VehicleLanes::splat(&e.vehicle),
+                dt,
+            })
+        });
         Estimating {
             inner,
             est,
@@ -238,7 +450,110 @@ impl<'a, const W: usize> Estimating<'a, W> {
             every,
             xp,
             xhat: xp,
+            ekf,
         }
+    }
+
+    /// The extended filter's update of every lane (`nu`: the innovations, if a measurement came).
+    fn ekf_correct(&mut self, nu: Option<&[Lanes<W>; 12]>) {
+        let est = self.est;
+        let (Some(e), Some(design)) = (self.ekf.as_deref_mut(), est.ekf.as_deref()) else {
+            return;
+        };
+        let rows = &est.sensor.rows;
+        let m = rows.len();
+        for i in 0..W {
+            let pp = &e.pp[i];
+            let mut p = *pp;
+            if let Some(nu) = nu {
+                let mut s = [[0.0; 12]; 12];
+                for a in 0..m {
+                    for b in 0..m {
+                        s[a][b] = pp[rows[a]][rows[b]] + design.r[a][b];
+                    }
+                }
+                let l = cholesky(&s, m).unwrap_or([[f64::NAN; 12]; 12]);
+                // Kᵀ = S⁻¹ C P⁻ (m × 12), column by column.
+                let mut kt = [[0.0; 12]; 12];
+                for j in 0..12 {
+                    let mut col = [0.0; 12];
+                    for a in 0..m {
+                        col[a] = pp[rows[a]][j];
+                    }
+                    chol_solve(&l, m, &mut col);
+                    for a in 0..m {
+                        kt[a][j] = col[a];
+                    }
+                }
+                for j in 0..12 {
+                    let mut dx = 0.0;
+                    for a in 0..m {
+                        dx += kt[a][j] * nu[a].0[i];
+                    }
+                    self.xhat[j].0[i] += dx;
+                    for c in 0..12 {
+                        let mut d = 0.0;
+                        for a in 0..m {
+                            d += kt[a][j] * pp[rows[a]][c];
+                        }
+                        p[j][c] = pp[j][c] - d;
+                    }
+                }
+                symmetrize(&mut p);
+            }
+            e.p[i] = p;
+            e.pinv[i] = inverse(&p);
+        }
+    }
+
+    /// The extended filter's prediction of every lane from x̂ under the commanded forces `f`.
+    fn ekf_predict(&mut self, f: &[Lanes<W>; 4]) {
+        let est = self.est;
+        let (Some(e), Some(design)) = (self.ekf.as_deref_mut(), est.ekf.as_deref()) else {
+            return;
+        };
+        let mut w = [Lanes::splat(0.0); 4];
+        for (a, row) in est.mixer.iter().enumerate() {
+            w[a] = ((Lanes::splat(row[0]) * f[0] + Lanes::splat(row[1]) * f[1])
+                + Lanes::splat(row[2]) * f[2])
+                + Lanes::splat(row[3]) * f[3];
+        }
+        let h = self.every as f64 * e.dt;
+        for i in 0..W {
+            let x: [f64; 12] = std::array::from_fn(|j| self.xhat[j].0[i]);
+            let mut ah = crate::nonlinear::jacobian::rigid_a(&design.vehicle, &x, w[0].0[i]);
+            for row in ah.iter_mut() {
+                for v in row.iter_mut() {
+                    *v *= h;
+                }
+            }
+            let ah2 = matmul(&ah, &ah);
+            let mut phi = [[0.0; 12]; 12];
+            for r in 0..12 {
+                for c in 0..12 {
+                    phi[r][c] = ah[r][c] + 0.5 * ah2[r][c];
+                }
+                phi[r][r] += 1.0;
+            }
+            let fp = matmul(&phi, &e.p[i]);
+            let mut pp = design.qd;
+            for r in 0..12 {
+                for c in 0..12 {
+                    let mut s = 0.0;
+                    for k in 0..12 {
+                        s += fp[r][k] * phi[c][k];
+                    }
+                    pp[r][c] += s;
+                }
+            }
+            symmetrize(&mut pp);
+            e.pp[i] = pp;
+        }
+        let mut x = self.xhat;
+        for _ in 0..self.every {
+            x = rk4(&RigidBody, &e.vl, &x, &w, None, e.dt).0;
+        }
+        self.xp = x;
     }
 
     /// At a control instant: measure, correct (current form), and set x̂.
@@ -246,7 +561,8 @@ impl<'a, const W: usize> Estimating<'a, W> {
     fn correct(&mut self, k: usize, x: &State<W>) -> [Lanes<W>; 12] {
         let est = self.est;
         let mut nu = [Lanes::splat(0.0); 12];
-        if let Some(y) = self.sensors.measure(k, x).copied() {
+        let y = self.sensors.measure(k, x).copied();
+        if let Some(y) = y {
             for (o, &r) in est.sensor.rows.iter().enumerate() {
                 let d = y[o] - self.xp[r];
                 nu[o] = if self.sensors.wraps(o) {
@@ -257,6 +573,10 @@ impl<'a, const W: usize> Estimating<'a, W> {
             }
         }
         self.xhat = self.xp;
+        if self.ekf.is_some() {
+            self.ekf_correct(y.is_some().then_some(&nu));
+            return nu;
+        }
         if est.form == Form::Current {
             apply(&est.gain, &nu, &mut self.xhat);
         }
@@ -266,6 +586,10 @@ impl<'a, const W: usize> Estimating<'a, W> {
     /// After the command: the next prediction from x̂, the commanded forces and ν.
     #[inline(always)]
     fn predict(&mut self, nu: &[Lanes<W>; 12], f: &[Lanes<W>; 4]) {
+        if self.ekf.is_some() {
+            self.ekf_predict(f);
+            return;
+        }
         let est = self.est;
         let mut u = [Lanes::splat(0.0); 4];
         for (a, row) in est.mixer.iter().enumerate() {
@@ -329,6 +653,11 @@ impl<const W: usize> Drive<W> for Estimating<'_, W> {
     #[inline(always)]
     fn estimate(&self) -> Option<&State<W>> {
         Some(&self.xhat)
+    }
+
+    #[inline(always)]
+    fn cov_inv(&self) -> Option<&[Mat; W]> {
+        self.ekf.as_deref().map(|e| &e.pinv)
     }
 
     #[inline(always)]

@@ -82,6 +82,12 @@ pub trait Drive<const W: usize> {
     fn estimate(&self) -> Option<&State<W>> {
         None
     }
+    /// The inverse of the covariance of x − x̂ per lane, when the drive's filter keeps its own
+    /// (the extended Kalman filter; for the NEES).
+    #[inline(always)]
+    fn cov_inv(&self) -> Option<&[[[f64; 12]; 12]; W]> {
+        None
+    }
     /// After the last step T: bring the estimate to x̂[T] from the state x[T].
     #[inline(always)]
     fn finish(&mut self, _k: usize, _x: &State<W>) {}
@@ -130,7 +136,7 @@ pub trait Observer<const W: usize> {
     fn motors(&mut self, _k: usize, _f: &[Lanes<W>; 4]) {}
     /// The estimate x̂[k] of an estimating drive (after [`Observer::state`] of the same k).
     #[inline(always)]
-    fn estimate(&mut self, _k: usize, _xhat: &State<W>) {}
+    fn estimate(&mut self, _k: usize, _xhat: &State<W>, _cov_inv: Option<&[[[f64; 12]; 12]; W]>) {}
 }
 
 /// Records nothing.
@@ -316,7 +322,7 @@ pub fn fly<
 fn report_estimate<const W: usize, D: Drive<W>, O: Observer<W>>(drive: &D, obs: &mut O, k: usize) {
     if D::ESTIMATES {
         if let Some(e) = drive.estimate() {
-            obs.estimate(k, e);
+            obs.estimate(k, e, drive.cov_inv());
         }
     }
 }

@@ -130,12 +130,31 @@ pub struct EstGather<'a> {
 impl EstGather<'_> {
     /// The estimate x̂[k] (after the state x[k] was seen).
     #[inline(always)]
-    pub fn estimate(&mut self, k: usize, xhat: &State<LANES>) {
+    pub fn estimate(
+        &mut self,
+        k: usize,
+        xhat: &State<LANES>,
+        cov_inv: Option<&[[[f64; 12]; 12]; LANES]>,
+    ) {
         let mut e = [Lanes::splat(0.0); 12];
         for j in 0..12 {
             e[j] = self.x[j] - xhat[j];
         }
-        let nees = self.est.nees(&e);
+        let nees = match cov_inv {
+            None => self.est.nees(&e),
+            // The filter's own covariance per lane (the extended Kalman filter).
+            Some(pi) => Lanes(std::array::from_fn(|i| {
+                let mut s = 0.0;
+                for a in 0..12 {
+                    let mut r = 0.0;
+                    for b in 0..12 {
+                        r += pi[i][a][b] * e[b].0[i];
+                    }
+                    s += e[a].0[i] * r;
+                }
+                s
+            })),
+        };
         self.stats
             .push_group(k, &e, &nees, &self.active, self.lanes);
         for i in 0..self.lanes {

@@ -237,9 +237,14 @@ struct Gather<'a> {
 
 impl Observer<LANES> for Gather<'_> {
     #[inline(always)]
-    fn estimate(&mut self, k: usize, xhat: &State<LANES>) {
+    fn estimate(
+        &mut self,
+        k: usize,
+        xhat: &State<LANES>,
+        cov_inv: Option<&[[[f64; 12]; 12]; LANES]>,
+    ) {
         if let Some(e) = &mut self.est {
-            e.estimate(k, xhat);
+            e.estimate(k, xhat, cov_inv);
         }
     }
     #[inline(always)]
@@ -363,6 +368,7 @@ fn fly_unit(
                             false,
                             nonlinear,
                             study.ctrl.every,
+                            flight.dt,
                         );
                         fly_block(
                             study.model,

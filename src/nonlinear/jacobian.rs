@@ -147,52 +147,68 @@ fn jacobian(plant: &Vehicle, x: &[f64; 12], w: &[f64; 4]) -> Result<(DMatrix<f64
             ),
         ));
     }
-    let (p, q, r) = (x[9], x[10], x[11]);
-    let a = w[0] * plant.inv_mass;
-    let mut am = DMatrix::zeros(12, 12);
+    let a = rigid_a(plant, x, w[0]);
+    let am = DMatrix::from_fn(12, 12, |i, j| a[i][j]);
     let mut bm = DMatrix::zeros(12, 4);
-    for i in 0..3 {
-        am[(i, i + 3)] = 1.0;
-    }
     // v̇ = g e3 − a c3, c3 = R e3.
     let c3 = [cs * st * cf + ss * sf, ss * st * cf - cs * sf, ct * cf];
+    for i in 0..3 {
+        bm[(3 + i, 0)] = -c3[i] * plant.inv_mass;
+    }
+    let [ix, iy, iz] = plant.inv_inertia;
+    bm[(9, 1)] = ix;
+    bm[(10, 2)] = iy;
+    bm[(11, 3)] = iz;
+    Ok((am, bm))
+}
+
+/// The rigid body's ∂f/∂x (12 × 12, row-major) at `x` under the total thrust `thrust` (the
+/// torques do not enter it), without the singularity check: the Jacobian of [`linearize`] and
+/// of the extended Kalman filter's covariance prediction.
+pub(crate) fn rigid_a(plant: &Vehicle, x: &[f64; 12], thrust: f64) -> [[f64; 12]; 12] {
+    let (sf, cf) = sincos(x[6]);
+    let (st, ct) = sincos(x[7]);
+    let (ss, cs) = sincos(x[8]);
+    let (p, q, r) = (x[9], x[10], x[11]);
+    let a = thrust * plant.inv_mass;
+    let mut am = [[0.0; 12]; 12];
+    for i in 0..3 {
+        am[i][i + 3] = 1.0;
+    }
+    // v̇ = g e3 − a c3, c3 = R e3.
     let dphi = [-cs * st * sf + ss * cf, -ss * st * sf - cs * cf, -ct * sf];
     let dth = [cs * ct * cf, ss * ct * cf, -st * cf];
     let dpsi = [-ss * st * cf + cs * sf, cs * st * cf + ss * sf, 0.0];
     for i in 0..3 {
-        am[(3 + i, 6)] = -a * dphi[i];
-        am[(3 + i, 7)] = -a * dth[i];
-        am[(3 + i, 8)] = -a * dpsi[i];
-        bm[(3 + i, 0)] = -c3[i] * plant.inv_mass;
+        am[3 + i][6] = -a * dphi[i];
+        am[3 + i][7] = -a * dth[i];
+        am[3 + i][8] = -a * dpsi[i];
     }
     // Euler kinematics.
     let u = sf * q + cf * r;
     let v = cf * q - sf * r;
     let tt = st / ct;
     let ic = 1.0 / ct;
-    am[(6, 6)] = tt * v;
-    am[(6, 7)] = u * ic * ic;
-    am[(6, 9)] = 1.0;
-    am[(6, 10)] = tt * sf;
-    am[(6, 11)] = tt * cf;
-    am[(7, 6)] = -u;
-    am[(7, 10)] = cf;
-    am[(7, 11)] = -sf;
-    am[(8, 6)] = v * ic;
-    am[(8, 7)] = u * st * ic * ic;
-    am[(8, 10)] = sf * ic;
-    am[(8, 11)] = cf * ic;
+    am[6][6] = tt * v;
+    am[6][7] = u * ic * ic;
+    am[6][9] = 1.0;
+    am[6][10] = tt * sf;
+    am[6][11] = tt * cf;
+    am[7][6] = -u;
+    am[7][10] = cf;
+    am[7][11] = -sf;
+    am[8][6] = v * ic;
+    am[8][7] = u * st * ic * ic;
+    am[8][10] = sf * ic;
+    am[8][11] = cf * ic;
     // Euler's equations.
     let [ix, iy, iz] = plant.inv_inertia;
     let [g0, g1, g2] = plant.gyro;
-    am[(9, 10)] = -g0 * r * ix;
-    am[(9, 11)] = -g0 * q * ix;
-    am[(10, 9)] = -g1 * r * iy;
-    am[(10, 11)] = -g1 * p * iy;
-    am[(11, 9)] = -g2 * q * iz;
-    am[(11, 10)] = -g2 * p * iz;
-    bm[(9, 1)] = ix;
-    bm[(10, 2)] = iy;
-    bm[(11, 3)] = iz;
-    Ok((am, bm))
+    am[9][10] = -g0 * r * ix;
+    am[9][11] = -g0 * q * ix;
+    am[10][9] = -g1 * r * iy;
+    am[10][11] = -g1 * p * iy;
+    am[11][9] = -g2 * q * iz;
+    am[11][10] = -g2 * p * iz;
+    am
 }

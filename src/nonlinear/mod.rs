@@ -38,7 +38,7 @@ use crate::kernel::vehicle::{clip_lanes, mix_lanes, VehicleLanes};
 use crate::kernel::Lanes;
 
 mod batch;
-mod jacobian;
+pub(crate) mod jacobian;
 
 pub use crate::kernel::open_loop::InputKind;
 pub use crate::kernel::sincos::{sincos, SINCOS_MAX};

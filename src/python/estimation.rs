@@ -65,6 +65,48 @@ impl PyEstimator {
         Ok(PyEstimator { est })
     }
 
+    /// An extended Kalman filter on the nominal rigid body ``params`` (current form): ``Qd``
+    /// (12, 12) process noise per control period, ``P0`` (12, 12) initial covariance, ``R``
+    /// (m, m) measurement noise, ``x0`` the initial estimate.
+    #[staticmethod]
+    #[pyo3(signature = (*, rows, noise, bias, bias_std, every, delay, seed, Qd, P0, R, params, x0=None))]
+    #[allow(clippy::too_many_arguments, non_snake_case)]
+    fn extended(
+        rows: Vec<usize>,
+        noise: Vec<f64>,
+        bias: Vec<f64>,
+        bias_std: Vec<f64>,
+        every: usize,
+        delay: usize,
+        seed: u64,
+        Qd: PyReadonlyArray2<'_, f64>,
+        P0: PyReadonlyArray2<'_, f64>,
+        R: PyReadonlyArray2<'_, f64>,
+        params: PyParams,
+        x0: Option<[f64; 12]>,
+    ) -> PyResult<Self> {
+        let sensor = Sensor {
+            rows,
+            noise,
+            bias,
+            bias_std,
+            every,
+            delay,
+            seed,
+        };
+        sensor.validate(usize::MAX)?;
+        let nominal = params.to_params()?;
+        let est = Estimator::extended(
+            sensor,
+            &matrix(&Qd),
+            &matrix(&P0),
+            &matrix(&R),
+            x0,
+            &nominal,
+        )?;
+        Ok(PyEstimator { est })
+    }
+
     /// Outputs m.
     #[getter]
     fn outputs(&self) -> usize {

@@ -93,7 +93,9 @@ from .effects import motor_response as motor_response
 from .effects import wind_series as wind_series
 
 # The estimation module's public names (listed in estimation.__all__).
+from .estimation import ekf_closed_loop as ekf_closed_loop
 from .estimation import lqg_closed_loop as lqg_closed_loop
+from .estimation import rigid_jacobian as rigid_jacobian
 from .estimation import nees as nees
 from .estimation import normals_needed as normals_needed
 from .flatness import FlatState as FlatState

@@ -338,6 +338,29 @@ def estimation(quick):
                                        p_true=pt, xhat0=np.zeros(12))
     t_q, t_b = paired(lambda: mc_small.run(threads=2, keep=0), base, 2, T / sub)
     row(f"MC LQG (KF) N={n_ref:,} T={T}, 2 threads", t_q, t_b, "NumPy reference loop", n_ref * T)
+    ekf_row(p, mc_full.K, kw, Qd)
+
+
+def ekf_row(p, K, kw, Qd, N=10_000, sub=20):
+    """EKF Monte Carlo (the extended Kalman filter on the rigid body) vs the NumPy reference's EKF
+    loop with the same sensor normals (timed on ``sub`` steps and scaled, alternated)."""
+    T, dt = kw["steps"], kw["dt"]
+    ekf = qr.ExtendedKalmanFilter(p, qr.Sensors(bias_std=0.01), Qd, P0=np.diag([0.5**2] * 3 + [0.1**2] * 3
+                                                                            + [0.2**2] * 3 + [0.1**2] * 3))
+    mc = qr.MonteCarlo(p, controller=K, estimator=ekf, **{**kw, "runs": N})
+    res = mc.run(keep=0)
+    x0 = res.samples["x0"]
+    pt = dict(mass=res.samples["mass"], inertia=res.samples["inertia"], arm=res.samples["arm"],
+              yaw_coeff=res.samples["yaw_coeff"], layout=p.layout)
+    s = ekf.sensors
+    sens = dict(rows=s.rows, noise=s.noise, bias=s.bias, bias_std=s.bias_std, every=s.every, delay=s.delay)
+    q = ref.normals_needed(len(s.rows), sub, s.every)
+    z = np.stack([qr._core.sensor_normals(kw["seed"], i, q) for i in range(N)])
+    filt = dict(Qd=ekf.Qd, P0=ekf.P0, R=ekf.R)
+    base = lambda: ref.ekf_closed_loop(p, K, x0, np.zeros(12), dt, sub, sens, filt, z, p_true=pt,
+                                       xhat0=np.zeros(12))
+    t_q, t_b = paired(lambda: mc.run(threads=2, keep=0), base, 2, T / sub)
+    row(f"MC EKF N={N:,} T={T}, 2 threads", t_q, t_b, "NumPy reference EKF loop", N * T)
 
 
 # ---- issue 12: the paths users call (batches with inputs, small calls, one long run) --------

@@ -186,32 +186,20 @@ fn chol_solve(l: &Mat, n: usize, b: &mut [f64; 12]) {
     }
 }
 
-/// The symmetrized inverse of a 12 × 12 positive definite matrix (NaN when it is not).
-fn inverse(a: &Mat) -> Mat {
-    let Some(l) = cholesky(a, 12) else {
-        return [[f64::NAN; 12]; 12];
-    };
-    let mut inv = [[0.0; 12]; 12];
-    for j in 0..12 {
-        let mut e = [0.0; 12];
-        e[j] = 1.0;
-        chol_solve(&l, 12, &mut e);
-        for i in 0..12 {
-            inv[i][j] = e[i];
-        }
-    }
-    symmetrize(&mut inv);
-    inv
-}
-
-fn symmetrize(a: &mut Mat) {
+/// eᵀ (L Lᵀ)⁻¹ e = ‖L⁻¹ e‖² for a lower-triangular Cholesky factor L (12 × 12).
+#[inline(always)]
+pub fn chol_nees(l: &Mat, e: &[f64; 12]) -> f64 {
+    let mut y = [0.0; 12];
+    let mut s = 0.0;
     for i in 0..12 {
-        for j in 0..i {
-            let v = 0.5 * (a[i][j] + a[j][i]);
-            a[i][j] = v;
-            a[j][i] = v;
+        let mut v = e[i];
+        for k in 0..i {
+            v -= l[i][k] * y[k];
         }
+        y[i] = v / l[i][i];
+        s += y[i] * y[i];
     }
+    s
 }
 
 fn matmul(a: &Mat, b: &Mat) -> Mat {
@@ -407,11 +395,11 @@ pub struct Estimating<'a, const W: usize> {
 }
 
 /// The extended filter's state of one block: per lane the covariance of the estimate in use,
-/// of the prediction, and the inverse of the first (for the NEES).
+/// of the prediction, and the Cholesky factor of the first (for the NEES).
 struct EkfLanes<const W: usize> {
     p: [Mat; W],
     pp: [Mat; W],
-    pinv: [Mat; W],
+    chol: [Mat; W],
     vl: VehicleLanes<W>,
     dt: f64,
 }
@@ -438,7 +426,7 @@ impl<'a, const W: usize> Estimating<'a, W> {
             Box::new(EkfLanes {
                 p: [e.p0; W],
                 pp: [e.p0; W],
-                pinv: [inverse(&e.p0); W],
+                chol: [cholesky(&e.p0, 12).unwrap_or([[f64::NAN; 12]; 12]); W],
                 vl: VehicleLanes::splat(&e.vehicle),
                 dt,
             })
@@ -491,18 +479,19 @@ impl<'a, const W: usize> Estimating<'a, W> {
                         dx += kt[a][j] * nu[a].0[i];
                     }
                     self.xhat[j].0[i] += dx;
-                    for c in 0..12 {
+                    // The upper triangle, mirrored (exactly symmetric).
+                    for c in j..12 {
                         let mut d = 0.0;
                         for a in 0..m {
                             d += kt[a][j] * pp[rows[a]][c];
                         }
                         p[j][c] = pp[j][c] - d;
+                        p[c][j] = p[j][c];
                     }
                 }
-                symmetrize(&mut p);
             }
             e.p[i] = p;
-            e.pinv[i] = inverse(&p);
+            e.chol[i] = cholesky(&p, 12).unwrap_or([[f64::NAN; 12]; 12]);
         }
     }
 
@@ -535,19 +524,41 @@ impl<'a, const W: usize> Estimating<'a, W> {
                 }
                 phi[r][r] += 1.0;
             }
-            let fp = matmul(&phi, &e.p[i]);
-            let mut pp = design.qd;
+            // Φ's nonzero columns per row (Φ is sparse: the attitude does not feel the position).
+            let mut nz = [[0u8; 12]; 12];
+            let mut cnt = [0usize; 12];
             for r in 0..12 {
-                for c in 0..12 {
-                    let mut s = 0.0;
-                    for k in 0..12 {
-                        s += fp[r][k] * phi[c][k];
+                for k in 0..12 {
+                    if phi[r][k] != 0.0 {
+                        nz[r][cnt[r]] = k as u8;
+                        cnt[r] += 1;
                     }
-                    pp[r][c] += s;
                 }
             }
-            symmetrize(&mut pp);
-            e.pp[i] = pp;
+            let p = &e.p[i];
+            let mut fp = [[0.0; 12]; 12];
+            for r in 0..12 {
+                for &k in &nz[r][..cnt[r]] {
+                    let a = phi[r][k as usize];
+                    let pk = &p[k as usize];
+                    for j in 0..12 {
+                        fp[r][j] += a * pk[j];
+                    }
+                }
+            }
+            // P⁻ = Φ P Φᵀ + Qd: the upper triangle, mirrored (exactly symmetric).
+            let pp = &mut e.pp[i];
+            for r in 0..12 {
+                for c in r..12 {
+                    let mut s = 0.0;
+                    for &k in &nz[c][..cnt[c]] {
+                        s += fp[r][k as usize] * phi[c][k as usize];
+                    }
+                    let v = design.qd[r][c] + s;
+                    pp[r][c] = v;
+                    pp[c][r] = v;
+                }
+            }
         }
         let mut x = self.xhat;
         for _ in 0..self.every {
@@ -656,8 +667,8 @@ impl<const W: usize> Drive<W> for Estimating<'_, W> {
     }
 
     #[inline(always)]
-    fn cov_inv(&self) -> Option<&[Mat; W]> {
-        self.ekf.as_deref().map(|e| &e.pinv)
+    fn cov_factor(&self) -> Option<&[Mat; W]> {
+        self.ekf.as_deref().map(|e| &e.chol)
     }
 
     #[inline(always)]

@@ -82,10 +82,10 @@ pub trait Drive<const W: usize> {
     fn estimate(&self) -> Option<&State<W>> {
         None
     }
-    /// The inverse of the covariance of x − x̂ per lane, when the drive's filter keeps its own
-    /// (the extended Kalman filter; for the NEES).
+    /// The Cholesky factor L (P = L Lᵀ, lower triangular) of the covariance of x − x̂ per lane,
+    /// when the drive's filter keeps its own (the extended Kalman filter; for the NEES).
     #[inline(always)]
-    fn cov_inv(&self) -> Option<&[[[f64; 12]; 12]; W]> {
+    fn cov_factor(&self) -> Option<&[[[f64; 12]; 12]; W]> {
         None
     }
     /// After the last step T: bring the estimate to x̂[T] from the state x[T].
@@ -136,7 +136,13 @@ pub trait Observer<const W: usize> {
     fn motors(&mut self, _k: usize, _f: &[Lanes<W>; 4]) {}
     /// The estimate x̂[k] of an estimating drive (after [`Observer::state`] of the same k).
     #[inline(always)]
-    fn estimate(&mut self, _k: usize, _xhat: &State<W>, _cov_inv: Option<&[[[f64; 12]; 12]; W]>) {}
+    fn estimate(
+        &mut self,
+        _k: usize,
+        _xhat: &State<W>,
+        _cov_factor: Option<&[[[f64; 12]; 12]; W]>,
+    ) {
+    }
 }
 
 /// Records nothing.
@@ -322,7 +328,7 @@ pub fn fly<
 fn report_estimate<const W: usize, D: Drive<W>, O: Observer<W>>(drive: &D, obs: &mut O, k: usize) {
     if D::ESTIMATES {
         if let Some(e) = drive.estimate() {
-            obs.estimate(k, e, drive.cov_inv());
+            obs.estimate(k, e, drive.cov_factor());
         }
     }
 }

@@ -134,25 +134,17 @@ impl EstGather<'_> {
         &mut self,
         k: usize,
         xhat: &State<LANES>,
-        cov_inv: Option<&[[[f64; 12]; 12]; LANES]>,
+        cov_factor: Option<&[[[f64; 12]; 12]; LANES]>,
     ) {
         let mut e = [Lanes::splat(0.0); 12];
         for j in 0..12 {
             e[j] = self.x[j] - xhat[j];
         }
-        let nees = match cov_inv {
+        let nees = match cov_factor {
             None => self.est.nees(&e),
             // The filter's own covariance per lane (the extended Kalman filter).
-            Some(pi) => Lanes(std::array::from_fn(|i| {
-                let mut s = 0.0;
-                for a in 0..12 {
-                    let mut r = 0.0;
-                    for b in 0..12 {
-                        r += pi[i][a][b] * e[b].0[i];
-                    }
-                    s += e[a].0[i] * r;
-                }
-                s
+            Some(l) => Lanes(std::array::from_fn(|i| {
+                crate::kernel::estimator::chol_nees(&l[i], &std::array::from_fn(|j| e[j].0[i]))
             })),
         };
         self.stats

@@ -241,10 +241,10 @@ impl Observer<LANES> for Gather<'_> {
         &mut self,
         k: usize,
         xhat: &State<LANES>,
-        cov_inv: Option<&[[[f64; 12]; 12]; LANES]>,
+        cov_factor: Option<&[[[f64; 12]; 12]; LANES]>,
     ) {
         if let Some(e) = &mut self.est {
-            e.estimate(k, xhat, cov_inv);
+            e.estimate(k, xhat, cov_factor);
         }
     }
     #[inline(always)]

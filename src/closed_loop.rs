@@ -222,7 +222,7 @@ struct Recorder<'a> {
 
 impl<const W: usize> Observer<W> for Recorder<'_> {
     #[inline(always)]
-    fn estimate(&mut self, k: usize, e: &State<W>, _cov_factor: Option<&[[[f64; 12]; 12]; W]>) {
+    fn estimate(&mut self, k: usize, e: &State<W>, _cov_factor: Option<&[[Lanes<W>; 12]; 12]>) {
         if self.xhat.is_empty() {
             return;
         }

@@ -79,11 +79,16 @@ OUTPUT_NAMES: List[str]
 ESTIMATOR_FORMS: List[str]
 
 class Estimator:
-    """A steady-state Kalman filter with its sensors (use ``quadrs.KalmanFilter.core``)."""
+    """A steady-state or extended Kalman filter with its sensors (use ``quadrs.KalmanFilter.core`` or
+    ``quadrs.ExtendedKalmanFilter.core``)."""
 
     def __init__(self, *, rows: List[int], noise: List[float], bias: List[float], bias_std: List[float], every: int,
                  delay: int, seed: int, form: str, Phi: _F, Gamma: _F, L: _F, params: QuadParamsLike,
                  P: Optional[_F] = None, x0: Optional[List[float]] = None) -> None: ...
+    @staticmethod
+    def extended(*, rows: List[int], noise: List[float], bias: List[float], bias_std: List[float], every: int,
+                 delay: int, seed: int, Qd: _F, P0: _F, R: _F, params: QuadParamsLike,
+                 x0: Optional[List[float]] = None) -> "Estimator": ...
     @property
     def outputs(self) -> int: ...
 def nl_derivative(p: QuadParamsLike, x: _F, u: _F, wrench: bool, wind: Optional[_F] = None) -> _F: ...

@@ -146,75 +146,63 @@ fn spd(name: &str, m: &DMatrix<f64>, n: usize, definite: bool) -> Result<Mat> {
     Ok(arr(m))
 }
 
-/// The Cholesky factor of the leading `n` × `n` block of `a` (None if not positive definite).
-fn cholesky(a: &Mat, n: usize) -> Option<Mat> {
-    let mut l = [[0.0; 12]; 12];
+/// A 12 × 12 matrix per lane.
+pub type LMat<const W: usize> = [[Lanes<W>; 12]; 12];
+
+/// The Cholesky factor of the leading `n` × `n` block of `a`, lane by lane (NaN in a lane where
+/// it is not positive definite).
+#[inline(always)]
+fn cholesky_lanes<const W: usize>(a: &LMat<W>, n: usize) -> LMat<W> {
+    let mut l = [[Lanes::splat(0.0); 12]; 12];
     for i in 0..n {
         for j in 0..=i {
             let mut s = a[i][j];
             for k in 0..j {
-                s -= l[i][k] * l[j][k];
+                s = s - l[i][k] * l[j][k];
             }
             if i == j {
-                if !(s > 0.0) {
-                    return None;
-                }
-                l[i][i] = s.sqrt();
+                l[i][i] = Lanes(s.0.map(|v| if v > 0.0 { v.sqrt() } else { f64::NAN }));
             } else {
                 l[i][j] = s / l[j][j];
             }
         }
     }
-    Some(l)
+    l
 }
 
-/// Solve (L Lᵀ) x = b in place for the leading `n` entries.
-fn chol_solve(l: &Mat, n: usize, b: &mut [f64; 12]) {
+/// Solve (L Lᵀ) x = b in place for the leading `n` entries, lane by lane.
+#[inline(always)]
+fn solve_lanes<const W: usize>(l: &LMat<W>, n: usize, b: &mut [Lanes<W>; 12]) {
     for i in 0..n {
         let mut s = b[i];
         for k in 0..i {
-            s -= l[i][k] * b[k];
+            s = s - l[i][k] * b[k];
         }
         b[i] = s / l[i][i];
     }
     for i in (0..n).rev() {
         let mut s = b[i];
         for k in i + 1..n {
-            s -= l[k][i] * b[k];
+            s = s - l[k][i] * b[k];
         }
         b[i] = s / l[i][i];
     }
 }
 
-/// eᵀ (L Lᵀ)⁻¹ e = ‖L⁻¹ e‖² for a lower-triangular Cholesky factor L (12 × 12).
+/// eᵀ (L Lᵀ)⁻¹ e = ‖L⁻¹ e‖² per lane, for a lower-triangular Cholesky factor L.
 #[inline(always)]
-pub fn chol_nees(l: &Mat, e: &[f64; 12]) -> f64 {
-    let mut y = [0.0; 12];
-    let mut s = 0.0;
+pub fn chol_nees<const W: usize>(l: &LMat<W>, e: &[Lanes<W>; 12]) -> Lanes<W> {
+    let mut y = [Lanes::splat(0.0); 12];
+    let mut s = Lanes::splat(0.0);
     for i in 0..12 {
         let mut v = e[i];
         for k in 0..i {
-            v -= l[i][k] * y[k];
+            v = v - l[i][k] * y[k];
         }
         y[i] = v / l[i][i];
-        s += y[i] * y[i];
+        s = s + y[i] * y[i];
     }
     s
-}
-
-fn matmul(a: &Mat, b: &Mat) -> Mat {
-    let mut c = [[0.0; 12]; 12];
-    for i in 0..12 {
-        for k in 0..12 {
-            let aik = a[i][k];
-            if aik != 0.0 {
-                for j in 0..12 {
-                    c[i][j] += aik * b[k][j];
-                }
-            }
-        }
-    }
-    c
 }
 
 impl Estimator {
@@ -397,9 +385,9 @@ pub struct Estimating<'a, const W: usize> {
 /// The extended filter's state of one block: per lane the covariance of the estimate in use,
 /// of the prediction, and the Cholesky factor of the first (for the NEES).
 struct EkfLanes<const W: usize> {
-    p: [Mat; W],
-    pp: [Mat; W],
-    chol: [Mat; W],
+    p: LMat<W>,
+    pp: LMat<W>,
+    chol: LMat<W>,
     vl: VehicleLanes<W>,
     dt: f64,
 }
@@ -424,9 +412,9 @@ impl<'a, const W: usize> Estimating<'a, W> {
         let xp: State<W> = gather(x0, per_run, first, lanes);
         let ekf = est.ekf.as_ref().map(|e| {
             Box::new(EkfLanes {
-                p: [e.p0; W],
-                pp: [e.p0; W],
-                chol: [cholesky(&e.p0, 12).unwrap_or([[f64::NAN; 12]; 12]); W],
+                p: e.p0.map(|r| r.map(Lanes::splat)),
+                pp: e.p0.map(|r| r.map(Lanes::splat)),
+                chol: cholesky_lanes(&e.p0.map(|r| r.map(Lanes::splat)), 12),
                 vl: VehicleLanes::splat(&e.vehicle),
                 dt,
             })
@@ -443,6 +431,7 @@ impl<'a, const W: usize> Estimating<'a, W> {
     }
 
     /// The extended filter's update of every lane (`nu`: the innovations, if a measurement came).
+    #[inline(always)]
     fn ekf_correct(&mut self, nu: Option<&[Lanes<W>; 12]>) {
         let est = self.est;
         let (Some(e), Some(design)) = (self.ekf.as_deref_mut(), est.ekf.as_deref()) else {
@@ -450,52 +439,52 @@ impl<'a, const W: usize> Estimating<'a, W> {
         };
         let rows = &est.sensor.rows;
         let m = rows.len();
-        for i in 0..W {
-            let pp = &e.pp[i];
-            let mut p = *pp;
-            if let Some(nu) = nu {
-                let mut s = [[0.0; 12]; 12];
-                for a in 0..m {
-                    for b in 0..m {
-                        s[a][b] = pp[rows[a]][rows[b]] + design.r[a][b];
-                    }
-                }
-                let l = cholesky(&s, m).unwrap_or([[f64::NAN; 12]; 12]);
-                // Kᵀ = S⁻¹ C P⁻ (m × 12), column by column.
-                let mut kt = [[0.0; 12]; 12];
-                for j in 0..12 {
-                    let mut col = [0.0; 12];
-                    for a in 0..m {
-                        col[a] = pp[rows[a]][j];
-                    }
-                    chol_solve(&l, m, &mut col);
-                    for a in 0..m {
-                        kt[a][j] = col[a];
-                    }
-                }
-                for j in 0..12 {
-                    let mut dx = 0.0;
-                    for a in 0..m {
-                        dx += kt[a][j] * nu[a].0[i];
-                    }
-                    self.xhat[j].0[i] += dx;
-                    // The upper triangle, mirrored (exactly symmetric).
-                    for c in j..12 {
-                        let mut d = 0.0;
-                        for a in 0..m {
-                            d += kt[a][j] * pp[rows[a]][c];
-                        }
-                        p[j][c] = pp[j][c] - d;
-                        p[c][j] = p[j][c];
-                    }
+        let pp = &e.pp;
+        let mut p = *pp;
+        if let Some(nu) = nu {
+            let z = Lanes::splat(0.0);
+            let mut s = [[z; 12]; 12];
+            for a in 0..m {
+                for b in 0..m {
+                    s[a][b] = pp[rows[a]][rows[b]] + Lanes::splat(design.r[a][b]);
                 }
             }
-            e.p[i] = p;
-            e.chol[i] = cholesky(&p, 12).unwrap_or([[f64::NAN; 12]; 12]);
+            let l = cholesky_lanes(&s, m);
+            // Kᵀ = S⁻¹ C P⁻ (m × 12), column by column.
+            let mut kt = [[z; 12]; 12];
+            for j in 0..12 {
+                let mut col = [z; 12];
+                for a in 0..m {
+                    col[a] = pp[rows[a]][j];
+                }
+                solve_lanes(&l, m, &mut col);
+                for a in 0..m {
+                    kt[a][j] = col[a];
+                }
+            }
+            for j in 0..12 {
+                let mut dx = z;
+                for a in 0..m {
+                    dx = dx + kt[a][j] * nu[a];
+                }
+                self.xhat[j] = self.xhat[j] + dx;
+                // The upper triangle, mirrored (exactly symmetric).
+                for c in j..12 {
+                    let mut d = z;
+                    for a in 0..m {
+                        d = d + kt[a][j] * pp[rows[a]][c];
+                    }
+                    p[j][c] = pp[j][c] - d;
+                    p[c][j] = p[j][c];
+                }
+            }
         }
+        e.p = p;
+        e.chol = cholesky_lanes(&p, 12);
     }
 
     /// The extended filter's prediction of every lane from x̂ under the commanded forces `f`.
+    #[inline(always)]
     fn ekf_predict(&mut self, f: &[Lanes<W>; 4]) {
         let est = self.est;
         let (Some(e), Some(design)) = (self.ekf.as_deref_mut(), est.ekf.as_deref()) else {
@@ -508,56 +497,76 @@ impl<'a, const W: usize> Estimating<'a, W> {
                 + Lanes::splat(row[3]) * f[3];
         }
         let h = self.every as f64 * e.dt;
+        let z = Lanes::splat(0.0);
+        // A h per lane, and its structural pattern (nonzero in some lane).
+        let mut ah = [[z; 12]; 12];
+        let mut an = [[false; 12]; 12];
         for i in 0..W {
             let x: [f64; 12] = std::array::from_fn(|j| self.xhat[j].0[i]);
-            let mut ah = crate::nonlinear::jacobian::rigid_a(&design.vehicle, &x, w[0].0[i]);
-            for row in ah.iter_mut() {
-                for v in row.iter_mut() {
-                    *v *= h;
-                }
-            }
-            let ah2 = matmul(&ah, &ah);
-            let mut phi = [[0.0; 12]; 12];
+            let a = crate::nonlinear::jacobian::rigid_a(&design.vehicle, &x, w[0].0[i]);
             for r in 0..12 {
                 for c in 0..12 {
-                    phi[r][c] = ah[r][c] + 0.5 * ah2[r][c];
+                    ah[r][c].0[i] = a[r][c] * h;
+                    an[r][c] |= a[r][c] != 0.0;
                 }
-                phi[r][r] += 1.0;
             }
-            // Φ's nonzero columns per row (Φ is sparse: the attitude does not feel the position).
-            let mut nz = [[0u8; 12]; 12];
-            let mut cnt = [0usize; 12];
-            for r in 0..12 {
-                for k in 0..12 {
-                    if phi[r][k] != 0.0 {
-                        nz[r][cnt[r]] = k as u8;
-                        cnt[r] += 1;
+        }
+        // Φ = I + A h + (A h)²/2, with the pattern of its nonzero columns per row.
+        let half = Lanes::splat(0.5);
+        let mut phi = ah;
+        let mut pn = an;
+        for r in 0..12 {
+            let mut sq = [z; 12];
+            let mut sn = [false; 12];
+            for k in 0..12 {
+                if an[r][k] {
+                    for c in 0..12 {
+                        if an[k][c] {
+                            sq[c] = sq[c] + ah[r][k] * ah[k][c];
+                            sn[c] = true;
+                        }
                     }
                 }
             }
-            let p = &e.p[i];
-            let mut fp = [[0.0; 12]; 12];
-            for r in 0..12 {
-                for &k in &nz[r][..cnt[r]] {
-                    let a = phi[r][k as usize];
-                    let pk = &p[k as usize];
-                    for j in 0..12 {
-                        fp[r][j] += a * pk[j];
-                    }
+            for c in 0..12 {
+                phi[r][c] = ah[r][c] + half * sq[c];
+                pn[r][c] |= sn[c];
+            }
+            phi[r][r] = phi[r][r] + Lanes::splat(1.0);
+            pn[r][r] = true;
+        }
+        let mut nz = [[0u8; 12]; 12];
+        let mut cnt = [0usize; 12];
+        for r in 0..12 {
+            for k in 0..12 {
+                if pn[r][k] {
+                    nz[r][cnt[r]] = k as u8;
+                    cnt[r] += 1;
                 }
             }
-            // P⁻ = Φ P Φᵀ + Qd: the upper triangle, mirrored (exactly symmetric).
-            let pp = &mut e.pp[i];
-            for r in 0..12 {
-                for c in r..12 {
-                    let mut s = 0.0;
-                    for &k in &nz[c][..cnt[c]] {
-                        s += fp[r][k as usize] * phi[c][k as usize];
-                    }
-                    let v = design.qd[r][c] + s;
-                    pp[r][c] = v;
-                    pp[c][r] = v;
+        }
+        let p = &e.p;
+        let mut fp = [[z; 12]; 12];
+        for r in 0..12 {
+            for &k in &nz[r][..cnt[r]] {
+                let a = phi[r][k as usize];
+                let pk = &p[k as usize];
+                for j in 0..12 {
+                    fp[r][j] = fp[r][j] + a * pk[j];
                 }
+            }
+        }
+        // P⁻ = Φ P Φᵀ + Qd: the upper triangle, mirrored (exactly symmetric).
+        let pp = &mut e.pp;
+        for r in 0..12 {
+            for c in r..12 {
+                let mut s = z;
+                for &k in &nz[c][..cnt[c]] {
+                    s = s + fp[r][k as usize] * phi[c][k as usize];
+                }
+                let v = Lanes::splat(design.qd[r][c]) + s;
+                pp[r][c] = v;
+                pp[c][r] = v;
             }
         }
         let mut x = self.xhat;
@@ -667,7 +676,7 @@ impl<const W: usize> Drive<W> for Estimating<'_, W> {
     }
 
     #[inline(always)]
-    fn cov_factor(&self) -> Option<&[Mat; W]> {
+    fn cov_factor(&self) -> Option<&LMat<W>> {
         self.ekf.as_deref().map(|e| &e.chol)
     }
 

@@ -85,7 +85,7 @@ pub trait Drive<const W: usize> {
     /// The Cholesky factor L (P = L Lᵀ, lower triangular) of the covariance of x − x̂ per lane,
     /// when the drive's filter keeps its own (the extended Kalman filter; for the NEES).
     #[inline(always)]
-    fn cov_factor(&self) -> Option<&[[[f64; 12]; 12]; W]> {
+    fn cov_factor(&self) -> Option<&[[Lanes<W>; 12]; 12]> {
         None
     }
     /// After the last step T: bring the estimate to x̂[T] from the state x[T].
@@ -140,7 +140,7 @@ pub trait Observer<const W: usize> {
         &mut self,
         _k: usize,
         _xhat: &State<W>,
-        _cov_factor: Option<&[[[f64; 12]; 12]; W]>,
+        _cov_factor: Option<&[[Lanes<W>; 12]; 12]>,
     ) {
     }
 }

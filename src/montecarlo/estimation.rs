@@ -134,7 +134,7 @@ impl EstGather<'_> {
         &mut self,
         k: usize,
         xhat: &State<LANES>,
-        cov_factor: Option<&[[[f64; 12]; 12]; LANES]>,
+        cov_factor: Option<&[[Lanes<LANES>; 12]; 12]>,
     ) {
         let mut e = [Lanes::splat(0.0); 12];
         for j in 0..12 {
@@ -143,9 +143,7 @@ impl EstGather<'_> {
         let nees = match cov_factor {
             None => self.est.nees(&e),
             // The filter's own covariance per lane (the extended Kalman filter).
-            Some(l) => Lanes(std::array::from_fn(|i| {
-                crate::kernel::estimator::chol_nees(&l[i], &std::array::from_fn(|j| e[j].0[i]))
-            })),
+            Some(l) => crate::kernel::estimator::chol_nees(l, &e),
         };
         self.stats
             .push_group(k, &e, &nees, &self.active, self.lanes);

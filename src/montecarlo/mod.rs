@@ -35,7 +35,7 @@ use crate::kernel::estimator::{Estimating, Estimator};
 use crate::kernel::feedback::{Controller, Feedback, Feedforward, Setpoint};
 use crate::kernel::fleet::{block_lanes, Fleet, PlantKind};
 use crate::kernel::fly::{Calm, Disturb, Flight, Observer};
-use crate::kernel::lanes::lane_run;
+use crate::kernel::lanes::{lane_run, Lanes};
 use crate::kernel::motors::Instant;
 use crate::kernel::motors::Lagged;
 use crate::kernel::plant::State;
@@ -241,7 +241,7 @@ impl Observer<LANES> for Gather<'_> {
         &mut self,
         k: usize,
         xhat: &State<LANES>,
-        cov_factor: Option<&[[[f64; 12]; 12]; LANES]>,
+        cov_factor: Option<&[[Lanes<LANES>; 12]; 12]>,
     ) {
         if let Some(e) = &mut self.est {
             e.estimate(k, xhat, cov_factor);

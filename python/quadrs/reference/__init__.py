@@ -95,9 +95,9 @@ from .effects import wind_series as wind_series
 # The estimation module's public names (listed in estimation.__all__).
 from .estimation import ekf_closed_loop as ekf_closed_loop
 from .estimation import lqg_closed_loop as lqg_closed_loop
-from .estimation import rigid_jacobian as rigid_jacobian
 from .estimation import nees as nees
 from .estimation import normals_needed as normals_needed
+from .estimation import rigid_jacobian as rigid_jacobian
 from .flatness import FlatState as FlatState
 from .flatness import flat_to_state as flat_to_state
 from .linear import (

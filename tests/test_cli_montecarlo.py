@@ -246,10 +246,13 @@ def test_estimator_flags(tmp_path):
     assert r.returncode == 0, r.stderr
     res = qr.MonteCarloResult.load(out)
     assert res.estimation is not None and np.isfinite(res.estimation["nees"][-1])
+    r = run("--runs", "200", "--steps", "50", "--estimator", "ekf", "--out", "", "--no-plot", "--no-progress")
+    assert r.returncode == 0, r.stderr
     for args, flag in ((("--noise", "0.1"), "--noise"), (("--estimator", "kf", "--sensors", "sonar"), "--sensors"),
                        (("--estimator", "kf", "--noise", "1,2"), "--noise"),
                        (("--estimator", "kf", "--sensor-every", "0"), "--sensor-every"),
                        (("--estimator", "kf", "--process-noise", "-1"), "--process-noise"),
-                       (("--estimator", "ukf"), "--estimator")):
+                       (("--estimator", "ukf"), "--estimator"),
+                       (("--estimator", "ekf", "--plant", "linear"), "--estimator")):
         r = run("--runs", "10", "--steps", "5", "--out", "", "--no-plot", *args)
         assert r.returncode == 2 and f"error: {flag}" in r.stderr, (args, r.stderr)

@@ -12,12 +12,22 @@
 //!
 //! Without a new measurement (between samples, or before the first delayed one arrives) ν = 0.
 //! The estimate the controller used is held between control instants; it is what observers see.
+//!
+//! The extended Kalman filter ([`Estimator::extended`], current form only) keeps a covariance
+//! per run. At a control instant with a measurement: S = C P⁻ Cᵀ + R, K = P⁻ Cᵀ S⁻¹,
+//! x̂ = x̂⁻ + K ν, P = P⁻ − K C P⁻ (symmetrized); without one x̂ = x̂⁻, P = P⁻. After the
+//! command: x̂⁻ = `every` RK4 steps of dt of the nominal rigid body under the commanded wrench
+//! M_nom F (the plant's arithmetic), and P⁻ = Φ P Φᵀ + Qd with Φ = I + A h + (A h)²/2, A the
+//! analytic Jacobian ∂f/∂x at (x̂, M_nom F) and h = `every` · dt. Its NEES uses its own P.
 
 use super::feedback::Feedback;
 use super::fly::{Command, Drive};
 use super::lanes::{gather, Lanes};
+use super::plant::RigidBody;
 use super::plant::State;
 use super::sensor::{wrap, Sensor, SensorLanes};
+use super::step::rk4;
+use super::vehicle::Vehicle;
 use super::vehicle::VehicleLanes;
 use crate::error::{Error, Result};
 use crate::params::QuadParams;
@@ -80,6 +90,119 @@ pub struct Estimator {
     pub x0: Option<[f64; 12]>,
     mixer: [[f64; 4]; 4],
     thrust0: f64,
+    ekf: Option<Box<Ekf>>,
+}
+
+/// The design of an extended Kalman filter: the process noise per control period, the initial
+/// covariance, the measurement noise, and the nominal vehicle it models.
+#[derive(Debug, Clone)]
+struct Ekf {
+    qd: [[f64; 12]; 12],
+    p0: [[f64; 12]; 12],
+    r: [[f64; 12]; 12],
+    vehicle: Vehicle,
+}
+
+type Mat = [[f64; 12]; 12];
+
+/// The 12 × 12 array of a checked matrix.
+fn arr(m: &DMatrix<f64>) -> Mat {
+    let mut a = [[0.0; 12]; 12];
+    for i in 0..m.nrows() {
+        for j in 0..m.ncols() {
+            a[i][j] = m[(i, j)];
+        }
+    }
+    a
+}
+
+/// Check a symmetric (semi)definite matrix of `n` × `n` named `name`.
+fn spd(name: &str, m: &DMatrix<f64>, n: usize, definite: bool) -> Result<Mat> {
+    if m.nrows() != n || m.ncols() != n {
+        return Err(Error::value(
+            name,
+            format!("must be {n} x {n}, got {} x {}", m.nrows(), m.ncols()),
+        ));
+    }
+    all_finite(name, m.as_slice())?;
+    let asym = (m - m.transpose()).amax();
+    if asym > 1e-9 * m.amax().max(f64::MIN_POSITIVE) {
+        return Err(Error::value(name, "must be symmetric"));
+    }
+    let e = m.clone().symmetric_eigenvalues();
+    let lo = e.min();
+    let tol = 1e-12 * m.amax();
+    if (definite && lo <= 0.0) || lo < -tol {
+        let what = if definite {
+            "positive definite"
+        } else {
+            "positive semidefinite"
+        };
+        return Err(Error::value(
+            name,
+            format!("must be {what}, smallest eigenvalue {lo}"),
+        ));
+    }
+    Ok(arr(m))
+}
+
+/// A 12 × 12 matrix per lane.
+pub type LMat<const W: usize> = [[Lanes<W>; 12]; 12];
+
+/// The Cholesky factor of the leading `n` × `n` block of `a`, lane by lane (NaN in a lane where
+/// it is not positive definite).
+#[inline(always)]
+fn cholesky_lanes<const W: usize>(a: &LMat<W>, n: usize) -> LMat<W> {
+    let mut l = [[Lanes::splat(0.0); 12]; 12];
+    for i in 0..n {
+        for j in 0..=i {
+            let mut s = a[i][j];
+            for k in 0..j {
+                s = s - l[i][k] * l[j][k];
+            }
+            if i == j {
+                l[i][i] = Lanes(s.0.map(|v| if v > 0.0 { v.sqrt() } else { f64::NAN }));
+            } else {
+                l[i][j] = s / l[j][j];
+            }
+        }
+    }
+    l
+}
+
+/// Solve (L Lᵀ) x = b in place for the leading `n` entries, lane by lane.
+#[inline(always)]
+fn solve_lanes<const W: usize>(l: &LMat<W>, n: usize, b: &mut [Lanes<W>; 12]) {
+    for i in 0..n {
+        let mut s = b[i];
+        for k in 0..i {
+            s = s - l[i][k] * b[k];
+        }
+        b[i] = s / l[i][i];
+    }
+    for i in (0..n).rev() {
+        let mut s = b[i];
+        for k in i + 1..n {
+            s = s - l[k][i] * b[k];
+        }
+        b[i] = s / l[i][i];
+    }
+}
+
+/// eᵀ (L Lᵀ)⁻¹ e = ‖L⁻¹ e‖² per lane, for a lower-triangular Cholesky factor L.
+#[inline(always)]
+pub fn chol_nees<const W: usize>(l: &LMat<W>, e: &[Lanes<W>; 12]) -> Lanes<W> {
+    let mut y = [Lanes::splat(0.0); 12];
+    let mut s = Lanes::splat(0.0);
+    for i in 0..12 {
+        let mut v = e[i];
+        for k in 0..i {
+            v = v - l[i][k] * y[k];
+        }
+        y[i] = v / l[i][i];
+        s = s + y[i] * y[i];
+    }
+    s
 }
 
 impl Estimator {
@@ -153,7 +276,50 @@ impl Estimator {
             x0,
             mixer: std::array::from_fn(|i| std::array::from_fn(|j| mx[(i, j)])),
             thrust0: nominal.mass * nominal.g,
+            ekf: None,
         })
+    }
+
+    /// An extended Kalman filter on the nominal rigid body `nominal` (current form) read by
+    /// `sensor`: process noise `qd` per control period (12 × 12, symmetric positive
+    /// semidefinite), initial covariance `p0` of x̂⁻[0] (12 × 12, symmetric positive definite),
+    /// measurement noise `r` (m × m, symmetric positive definite), initial estimate `x0`.
+    pub fn extended(
+        sensor: Sensor,
+        qd: &DMatrix<f64>,
+        p0: &DMatrix<f64>,
+        r: &DMatrix<f64>,
+        x0: Option<[f64; 12]>,
+        nominal: &QuadParams,
+    ) -> Result<Self> {
+        let m = sensor.m();
+        let qd = spd("Qd", qd, 12, false)?;
+        let p0 = spd("P0", p0, 12, true)?;
+        let r = spd("R", r, m, true)?;
+        if let Some(x) = &x0 {
+            all_finite("x0", x)?;
+        }
+        let vehicle = Vehicle::new(nominal)?;
+        let mut est = Estimator::new(
+            sensor,
+            Form::Current,
+            &DMatrix::zeros(12, 12),
+            &DMatrix::zeros(12, 4),
+            &DMatrix::zeros(12, m),
+            None,
+            x0,
+            nominal,
+        )?;
+        est.phi.clear();
+        est.gamma.clear();
+        est.gain.clear();
+        est.ekf = Some(Box::new(Ekf { qd, p0, r, vehicle }));
+        Ok(est)
+    }
+
+    /// Whether this is the extended Kalman filter.
+    pub fn is_extended(&self) -> bool {
+        self.ekf.is_some()
     }
 
     /// Check the sensors against the run length and the control period (a sample must fall on
@@ -212,6 +378,18 @@ pub struct Estimating<'a, const W: usize> {
     xp: State<W>,
     /// The estimate the controller used last.
     xhat: State<W>,
+    /// The extended filter's per-lane covariances (None for the steady-state filter).
+    ekf: Option<Box<EkfLanes<W>>>,
+}
+
+/// The extended filter's state of one block: per lane the covariance of the estimate in use,
+/// of the prediction, and the Cholesky factor of the first (for the NEES).
+struct EkfLanes<const W: usize> {
+    p: LMat<W>,
+    pp: LMat<W>,
+    chol: LMat<W>,
+    vl: VehicleLanes<W>,
+    dt: f64,
 }
 
 impl<'a, const W: usize> Estimating<'a, W> {
@@ -229,8 +407,18 @@ impl<'a, const W: usize> Estimating<'a, W> {
         per_run: bool,
         nonlinear: bool,
         every: usize,
+        dt: f64,
     ) -> Self {
         let xp: State<W> = gather(x0, per_run, first, lanes);
+        let ekf = est.ekf.as_ref().map(|e| {
+            Box::new(EkfLanes {
+                p: e.p0.map(|r| r.map(Lanes::splat)),
+                pp: e.p0.map(|r| r.map(Lanes::splat)),
+                chol: cholesky_lanes(&e.p0.map(|r| r.map(Lanes::splat)), 12),
+                vl: VehicleLanes::splat(&e.vehicle),
+                dt,
+            })
+        });
         Estimating {
             inner,
             est,
@@ -238,7 +426,154 @@ impl<'a, const W: usize> Estimating<'a, W> {
             every,
             xp,
             xhat: xp,
+            ekf,
         }
+    }
+
+    /// The extended filter's update of every lane (`nu`: the innovations, if a measurement came).
+    #[inline(always)]
+    fn ekf_correct(&mut self, nu: Option<&[Lanes<W>; 12]>) {
+        let est = self.est;
+        let (Some(e), Some(design)) = (self.ekf.as_deref_mut(), est.ekf.as_deref()) else {
+            return;
+        };
+        let rows = &est.sensor.rows;
+        let m = rows.len();
+        let pp = &e.pp;
+        let mut p = *pp;
+        if let Some(nu) = nu {
+            let z = Lanes::splat(0.0);
+            let mut s = [[z; 12]; 12];
+            for a in 0..m {
+                for b in 0..m {
+                    s[a][b] = pp[rows[a]][rows[b]] + Lanes::splat(design.r[a][b]);
+                }
+            }
+            let l = cholesky_lanes(&s, m);
+            // Kᵀ = S⁻¹ C P⁻ (m × 12), column by column.
+            let mut kt = [[z; 12]; 12];
+            for j in 0..12 {
+                let mut col = [z; 12];
+                for a in 0..m {
+                    col[a] = pp[rows[a]][j];
+                }
+                solve_lanes(&l, m, &mut col);
+                for a in 0..m {
+                    kt[a][j] = col[a];
+                }
+            }
+            for j in 0..12 {
+                let mut dx = z;
+                for a in 0..m {
+                    dx = dx + kt[a][j] * nu[a];
+                }
+                self.xhat[j] = self.xhat[j] + dx;
+                // The upper triangle, mirrored (exactly symmetric).
+                for c in j..12 {
+                    let mut d = z;
+                    for a in 0..m {
+                        d = d + kt[a][j] * pp[rows[a]][c];
+                    }
+                    p[j][c] = pp[j][c] - d;
+                    p[c][j] = p[j][c];
+                }
+            }
+        }
+        e.p = p;
+        e.chol = cholesky_lanes(&p, 12);
+    }
+
+    /// The extended filter's prediction of every lane from x̂ under the commanded forces `f`.
+    #[inline(always)]
+    fn ekf_predict(&mut self, f: &[Lanes<W>; 4]) {
+        let est = self.est;
+        let (Some(e), Some(design)) = (self.ekf.as_deref_mut(), est.ekf.as_deref()) else {
+            return;
+        };
+        let mut w = [Lanes::splat(0.0); 4];
+        for (a, row) in est.mixer.iter().enumerate() {
+            w[a] = ((Lanes::splat(row[0]) * f[0] + Lanes::splat(row[1]) * f[1])
+                + Lanes::splat(row[2]) * f[2])
+                + Lanes::splat(row[3]) * f[3];
+        }
+        let h = self.every as f64 * e.dt;
+        let z = Lanes::splat(0.0);
+        // A h per lane, and its structural pattern (nonzero in some lane).
+        let mut ah = [[z; 12]; 12];
+        let mut an = [[false; 12]; 12];
+        for i in 0..W {
+            let x: [f64; 12] = std::array::from_fn(|j| self.xhat[j].0[i]);
+            let a = crate::nonlinear::jacobian::rigid_a(&design.vehicle, &x, w[0].0[i]);
+            for r in 0..12 {
+                for c in 0..12 {
+                    ah[r][c].0[i] = a[r][c] * h;
+                    an[r][c] |= a[r][c] != 0.0;
+                }
+            }
+        }
+        // Φ = I + A h + (A h)²/2, with the pattern of its nonzero columns per row.
+        let half = Lanes::splat(0.5);
+        let mut phi = ah;
+        let mut pn = an;
+        for r in 0..12 {
+            let mut sq = [z; 12];
+            let mut sn = [false; 12];
+            for k in 0..12 {
+                if an[r][k] {
+                    for c in 0..12 {
+                        if an[k][c] {
+                            sq[c] = sq[c] + ah[r][k] * ah[k][c];
+                            sn[c] = true;
+                        }
+                    }
+                }
+            }
+            for c in 0..12 {
+                phi[r][c] = ah[r][c] + half * sq[c];
+                pn[r][c] |= sn[c];
+            }
+            phi[r][r] = phi[r][r] + Lanes::splat(1.0);
+            pn[r][r] = true;
+        }
+        let mut nz = [[0u8; 12]; 12];
+        let mut cnt = [0usize; 12];
+        for r in 0..12 {
+            for k in 0..12 {
+                if pn[r][k] {
+                    nz[r][cnt[r]] = k as u8;
+                    cnt[r] += 1;
+                }
+            }
+        }
+        let p = &e.p;
+        let mut fp = [[z; 12]; 12];
+        for r in 0..12 {
+            for &k in &nz[r][..cnt[r]] {
+                let a = phi[r][k as usize];
+                let pk = &p[k as usize];
+                for j in 0..12 {
+                    fp[r][j] = fp[r][j] + a * pk[j];
+                }
+            }
+        }
+        // P⁻ = Φ P Φᵀ + Qd: the upper triangle, mirrored (exactly symmetric).
+        let pp = &mut e.pp;
+        for r in 0..12 {
+            for c in r..12 {
+                let mut s = z;
+                for &k in &nz[c][..cnt[c]] {
+                    s = s + fp[r][k as usize] * phi[c][k as usize];
+                }
+                let v = Lanes::splat(design.qd[r][c]) + s;
+                pp[r][c] = v;
+                pp[c][r] = v;
+            }
+        }
+        let mut x = self.xhat;
+        for _ in 0..self.every {
+            x = rk4(&RigidBody, &e.vl, &x, &w, None, e.dt).0;
+        }
+        self.xp = x;
     }
 
     /// At a control instant: measure, correct (current form), and set x̂.
@@ -246,7 +581,8 @@ impl<'a, const W: usize> Estimating<'a, W> {
     fn correct(&mut self, k: usize, x: &State<W>) -> [Lanes<W>; 12] {
         let est = self.est;
         let mut nu = [Lanes::splat(0.0); 12];
-        if let Some(y) = self.sensors.measure(k, x).copied() {
+        let y = self.sensors.measure(k, x).copied();
+        if let Some(y) = y {
             for (o, &r) in est.sensor.rows.iter().enumerate() {
                 let d = y[o] - self.xp[r];
                 nu[o] = if self.sensors.wraps(o) {
@@ -257,6 +593,10 @@ impl<'a, const W: usize> Estimating<'a, W> {
             }
         }
         self.xhat = self.xp;
+        if self.ekf.is_some() {
+            self.ekf_correct(y.is_some().then_some(&nu));
+            return nu;
+        }
         if est.form == Form::Current {
             apply(&est.gain, &nu, &mut self.xhat);
         }
@@ -266,6 +606,10 @@ impl<'a, const W: usize> Estimating<'a, W> {
     /// After the command: the next prediction from x̂, the commanded forces and ν.
     #[inline(always)]
     fn predict(&mut self, nu: &[Lanes<W>; 12], f: &[Lanes<W>; 4]) {
+        if self.ekf.is_some() {
+            self.ekf_predict(f);
+            return;
+        }
         let est = self.est;
         let mut u = [Lanes::splat(0.0); 4];
         for (a, row) in est.mixer.iter().enumerate() {
@@ -329,6 +673,11 @@ impl<const W: usize> Drive<W> for Estimating<'_, W> {
     #[inline(always)]
     fn estimate(&self) -> Option<&State<W>> {
         Some(&self.xhat)
+    }
+
+    #[inline(always)]
+    fn cov_factor(&self) -> Option<&LMat<W>> {
+        self.ekf.as_deref().map(|e| &e.chol)
     }
 
     #[inline(always)]

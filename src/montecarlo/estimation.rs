@@ -130,12 +130,21 @@ pub struct EstGather<'a> {
 impl EstGather<'_> {
     /// The estimate x̂[k] (after the state x[k] was seen).
     #[inline(always)]
-    pub fn estimate(&mut self, k: usize, xhat: &State<LANES>) {
+    pub fn estimate(
+        &mut self,
+        k: usize,
+        xhat: &State<LANES>,
+        cov_factor: Option<&[[Lanes<LANES>; 12]; 12]>,
+    ) {
         let mut e = [Lanes::splat(0.0); 12];
         for j in 0..12 {
             e[j] = self.x[j] - xhat[j];
         }
-        let nees = self.est.nees(&e);
+        let nees = match cov_factor {
+            None => self.est.nees(&e),
+            // The filter's own covariance per lane (the extended Kalman filter).
+            Some(l) => crate::kernel::estimator::chol_nees(l, &e),
+        };
         self.stats
             .push_group(k, &e, &nees, &self.active, self.lanes);
         for i in 0..self.lanes {

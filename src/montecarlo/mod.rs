@@ -251,9 +251,14 @@ struct Gather<'a> {
 
 impl Observer<LANES> for Gather<'_> {
     #[inline(always)]
-    fn estimate(&mut self, k: usize, xhat: &State<LANES>) {
+    fn estimate(
+        &mut self,
+        k: usize,
+        xhat: &State<LANES>,
+        cov_factor: Option<&[[Lanes<LANES>; 12]; 12]>,
+    ) {
         if let Some(e) = &mut self.est {
-            e.estimate(k, xhat);
+            e.estimate(k, xhat, cov_factor);
         }
     }
     #[inline(always)]
@@ -391,6 +396,7 @@ fn fly_unit(
                             false,
                             nonlinear,
                             study.ctrl.every,
+                            flight.dt,
                         );
                         fly_block(
                             study.model,

@@ -157,8 +157,12 @@ def _estimator(p: QuadParams, s: Dict[str, Any], lab: Dict[str, str]) -> Any:
             if s[k] != MC_DEFAULTS[k]:
                 raise UsageError(f"{lab[k]}: sensors feed an estimator; give {lab['estimator']} kf")
         return None, None
-    if s["estimator"] != "kf":
-        raise UsageError(f"{lab['estimator']}: must be 'kf' (the steady-state Kalman filter), got {s['estimator']!r}")
+    if s["estimator"] not in ("kf", "ekf"):
+        raise UsageError(f"{lab['estimator']}: must be 'kf' (the steady-state Kalman filter) or 'ekf' (the extended "
+                         f"one), got {s['estimator']!r}")
+    if s["estimator"] == "ekf" and s["plant"] != "nonlinear":
+        raise UsageError(f"{lab['estimator']}: the extended Kalman filter flies on the nonlinear plant "
+                         f"({lab['plant']} nonlinear)")
     kinds = set((s["sensors"] or "outputs").replace(" ", "").split(","))
     unknown = sorted(kinds - {"outputs", "gyro", "velocity"})
     if unknown:
@@ -170,6 +174,10 @@ def _estimator(p: QuadParams, s: Dict[str, Any], lab: Dict[str, str]) -> Any:
         Phi, Gamma, Qd = period_model(p, s["dt"], s["control_every"], s["force_std"], s["torque_std"])
         Qn = Qd + s["process_noise"] ** 2 * np.eye(12)
         K, kf = lqg((Phi, Gamma), *default_weights(p), Qn, G=np.eye(12), sensors=sens)
+        if s["estimator"] == "ekf":
+            from ..estimation import ExtendedKalmanFilter
+
+            kf = ExtendedKalmanFilter(p, sens, Qn)
     except (ValueError, TypeError) as exc:
         raise _relabel(exc, {"sensors.noise": lab["noise"], "sensors.bias_std": lab["sensor_bias_std"],
                              "sensors.every": lab["sensor_every"], "sensors.delay": lab["sensor_delay"],
@@ -369,8 +377,8 @@ def add_parser(sub: argparse._SubParsersAction[argparse.ArgumentParser]) -> argp
     a("--altitude", type=float, help="altitude of the Dryden scales, m (default 10)")
     a("--gust", type=_floats, action="append",
       help="a 1-cos gust AMPLITUDE,NORTH,EAST,DOWN,START,LENGTH (m/s, direction, s, s); repeatable")
-    a("--estimator", choices=("kf",),
-      help="output feedback: LQG with a steady-state Kalman filter (default: full state)")
+    a("--estimator", choices=("kf", "ekf"),
+      help="output feedback: LQG with a steady-state (kf) or extended (ekf) Kalman filter (default: full state)")
     a("--sensors", help="what the filter measures: outputs (x, y, z, roll, pitch, yaw), plus gyro and/or velocity, "
                         "e.g. outputs,gyro (default outputs)")
     a("--noise", type=_floats, help="sensor noise std, one value or one per output (default: the Sensors defaults)")

@@ -173,7 +173,8 @@ def _estimator(p: QuadParams, s: Dict[str, Any], lab: Dict[str, str]) -> Any:
                        bias_std=s["sensor_bias_std"], every=s["sensor_every"], delay=s["sensor_delay"])
         Phi, Gamma, Qd = period_model(p, s["dt"], s["control_every"], s["force_std"], s["torque_std"])
         Qn = Qd + s["process_noise"] ** 2 * np.eye(12)
-        K, kf = lqg((Phi, Gamma), *default_weights(p), Qn, G=np.eye(12), sensors=sens)
+        K, steady = lqg((Phi, Gamma), *default_weights(p), Qn, G=np.eye(12), sensors=sens)
+        kf: Any = steady
         if s["estimator"] == "ekf":
             from ..estimation import ExtendedKalmanFilter
 

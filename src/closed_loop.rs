@@ -25,13 +25,12 @@ use crate::kernel::estimator::Estimating;
 use crate::kernel::fleet::block_lanes;
 use crate::kernel::fly::Drive;
 use crate::kernel::fly::{Calm, Command, Disturb, Flight, Nothing, Observer, Outcome};
-use crate::kernel::lanes::{lane_run, Lanes};
+use crate::kernel::lanes::Lanes;
 use crate::kernel::motors::{Instant, Lagged, Rotors};
 use crate::kernel::plant::State;
 use crate::kernel::vehicle::VehicleLanes;
-use crate::kernel::weather::{LaneAir, Weather};
+use crate::kernel::weather::Weather;
 use crate::kernel::{fly_block, LANES};
-use crate::montecarlo::stream;
 use crate::nonlinear::gather_with_motors;
 use crate::threads;
 use crate::validate::{all_finite, checked_len, positive};
@@ -444,14 +443,7 @@ fn fly_blk<D: Drive<LANES>>(
         let (pl, _) = block_lanes(prob.fleet, &[0.0; 12], false, first, lanes);
         let (x0, f0) = gather_with_motors(prob.x0, w0, per_run, first, lanes, &pl);
         let mut motors = Lagged::new(&pl, f0, prob.dt);
-        let rngs = (0..LANES)
-            .map(|i| stream(wind.seed, lane_run(first, lanes, i)))
-            .collect();
-        let air = [LaneAir {
-            mean: wind.mean,
-            turbulence: filters,
-        }; LANES];
-        let mut weather = Weather::<LANES, false>::new(rngs, 0.0, 0.0, air, &wind.gusts, prob.dt);
+        let mut weather = Weather::<LANES, false>::of_wind(wind, filters, first, lanes, prob.dt);
         let blk = Blk {
             prob,
             flight,

@@ -115,6 +115,36 @@ def path(name: str, value: Any) -> str:
     return p
 
 
+def vector3(name: str, value: Any, what: str = "three numbers") -> tuple:
+    """Three finite real numbers (a 3-vector field), each checked and named ``name[i]``."""
+    if isinstance(value, (str, bytes)) or np.ndim(value) == 0:
+        raise TypeError(f"{name}: must be {what}, got {value!r}")
+    items = tuple(np.asarray(value, dtype=object).ravel().tolist())
+    if len(items) != 3:
+        raise ValueError(f"{name}: must be {what}, got {len(items)}")
+    return tuple(real(f"{name}[{i}]", v) for i, v in enumerate(items))
+
+
+def toml_table(name: str, value: Any, table: str) -> Any:
+    """The data of the TOML file ``value``: its ``[table]`` table if it has one, else the top
+    level (errors name ``name``)."""
+    import sys
+
+    if sys.version_info >= (3, 11):
+        import tomllib
+    else:  # pragma: no cover - exercised only on Python < 3.11
+        import tomli as tomllib
+    file = path(name, value)
+    with open(file, "rb") as f:
+        try:
+            data = tomllib.load(f)
+        except tomllib.TOMLDecodeError as exc:
+            raise ValueError(f"{name}: {file} is not valid TOML ({exc})") from None
+    if table in data and isinstance(data[table], dict):
+        data = data[table]
+    return data
+
+
 def image_path(name: str, value: Any) -> str:
     """A path for a plot: :func:`path`, ending in an image type that matplotlib writes (so that
     the file written is exactly the one named). Without matplotlib only :func:`path` is checked."""

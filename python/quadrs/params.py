@@ -4,19 +4,12 @@ from __future__ import annotations
 
 import dataclasses
 import os
-import sys
 from typing import Any, Dict, Mapping, Optional, Tuple, Union
 
 import numpy as np
 
 from . import _core
-from ._validate import path as _path
-from ._validate import real
-
-if sys.version_info >= (3, 11):
-    import tomllib
-else:  # pragma: no cover - exercised only on Python < 3.11
-    import tomli as tomllib
+from ._validate import real, toml_table, vector3
 
 __all__ = ["QuadParams", "presets", "PRESETS"]
 
@@ -43,12 +36,7 @@ _VECTORS = ("inertia", "drag", "angular_drag")
 
 def _three(name: str, value: Any) -> Tuple[float, float, float]:
     """Three finite numbers (a 3-vector field), each checked and named."""
-    if isinstance(value, (str, bytes)) or np.ndim(value) == 0:
-        raise TypeError(f"{name}: must be three numbers, got {value!r}")
-    items = tuple(np.asarray(value, dtype=object).ravel().tolist())
-    if len(items) != 3:
-        raise ValueError(f"{name}: must be three numbers, got {len(items)}")
-    a, b, c = (real(f"{name}[{i}]", v) for i, v in enumerate(items))
+    a, b, c = vector3(name, value)
     return (a, b, c)
 
 
@@ -174,15 +162,7 @@ class QuadParams:
     @classmethod
     def from_toml(cls, path: Union[str, os.PathLike]) -> "QuadParams":
         """From a TOML file: the fields at top level or in a ``[params]`` table."""
-        name = _path("path", path)
-        with open(name, "rb") as f:
-            try:
-                data = tomllib.load(f)
-            except tomllib.TOMLDecodeError as exc:
-                raise ValueError(f"path: {name} is not valid TOML ({exc})") from None
-        if "params" in data and isinstance(data["params"], dict):
-            data = data["params"]
-        return cls.from_dict(data)
+        return cls.from_dict(toml_table("path", path, "params"))
 
     def to_dict(self) -> Dict[str, Any]:
         """The fields as a plain dict (inertia as a list), suitable for JSON/TOML."""

@@ -10,19 +10,12 @@ from __future__ import annotations
 
 import dataclasses
 import os
-import sys
 from typing import Any, Dict, Mapping, Optional, Tuple, Union
 
 import numpy as np
 
 from . import _core
-from ._validate import count, real
-from ._validate import path as _path
-
-if sys.version_info >= (3, 11):
-    import tomllib
-else:  # pragma: no cover - exercised only on Python < 3.11
-    import tomli as tomllib
+from ._validate import count, real, toml_table, vector3
 
 __all__ = ["Wind", "Dryden", "Gust", "INTENSITIES"]
 
@@ -33,12 +26,7 @@ Vector = Tuple[float, float, float]
 
 
 def _vector(name: str, value: Any) -> Vector:
-    if isinstance(value, (str, bytes)) or np.ndim(value) == 0:
-        raise TypeError(f"{name}: must be three numbers (north, east, down), got {value!r}")
-    items = tuple(np.asarray(value, dtype=object).ravel().tolist())
-    if len(items) != 3:
-        raise ValueError(f"{name}: must be three numbers (north, east, down), got {len(items)}")
-    a, b, c = (real(f"{name}[{i}]", v) for i, v in enumerate(items))
+    a, b, c = vector3(name, value, "three numbers (north, east, down)")
     return (a, b, c)
 
 
@@ -217,15 +205,7 @@ class Wind:
     @classmethod
     def from_toml(cls, path: Union[str, os.PathLike]) -> "Wind":
         """From a TOML file: the keys at top level or in a ``[wind]`` table."""
-        name = _path("path", path)
-        with open(name, "rb") as f:
-            try:
-                data = tomllib.load(f)
-            except tomllib.TOMLDecodeError as exc:
-                raise ValueError(f"path: {name} is not valid TOML ({exc})") from None
-        if "wind" in data and isinstance(data["wind"], dict):
-            data = data["wind"]
-        return cls.from_dict(data)
+        return cls.from_dict(toml_table("path", path, "wind"))
 
 
 def felt(wind: Optional[Wind], vehicles: Any) -> None:

@@ -7,8 +7,8 @@
 //! normals start the filters, then five per step advance them after the step's wind was read.
 
 use super::fly::Disturb;
-use super::lanes::Lanes;
-use crate::wind::{Filters, Gust};
+use super::lanes::{lane_run, Lanes};
+use crate::wind::{Filters, Gust, Wind};
 use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
 use rand_distr::StandardNormal;
@@ -90,6 +90,28 @@ impl<'a, const W: usize, const NOISE: bool> Weather<'a, W, NOISE> {
             gusts,
             dt,
         }
+    }
+}
+
+impl<'a, const W: usize> Weather<'a, W, false> {
+    /// The weather of runs `first .. first + lanes` of an open or closed loop flown in `wind`
+    /// (no force noise): run i's stream is (wind.seed, i), every lane the same air (`filters`:
+    /// the wind's turbulence discretized for `dt`, if any). Padding lanes repeat the last run.
+    pub fn of_wind(
+        wind: &'a Wind,
+        filters: Option<Filters>,
+        first: usize,
+        lanes: usize,
+        dt: f64,
+    ) -> Self {
+        let rngs = (0..W)
+            .map(|i| crate::montecarlo::stream(wind.seed, lane_run(first, lanes, i)))
+            .collect();
+        let air = [LaneAir {
+            mean: wind.mean,
+            turbulence: filters,
+        }; W];
+        Weather::new(rngs, 0.0, 0.0, air, &wind.gusts, dt)
     }
 }
 

@@ -18,9 +18,8 @@ use crate::kernel::open_loop::{FromArrays, InputKind, InputLayout};
 use crate::kernel::plant::State;
 use crate::kernel::status::RunStatus;
 use crate::kernel::vehicle::{Vehicle, VehicleLanes};
-use crate::kernel::weather::{LaneAir, Weather};
+use crate::kernel::weather::Weather;
 use crate::kernel::{fly_block, LANES};
-use crate::montecarlo::stream;
 use crate::threads;
 use crate::validate::checked_len;
 use crate::wind::{Filters, Wind};
@@ -299,14 +298,7 @@ fn run_batch(
         } else {
             let (x, f0) = gather_with_motors(x0s, w0, x0_per_run, first, lanes, &vl);
             let mut motors = Lagged::new(&vl, f0, dt);
-            let rngs = (0..LANES)
-                .map(|i| stream(wind.seed, lane_run(first, lanes, i)))
-                .collect();
-            let air = [LaneAir {
-                mean: wind.mean,
-                turbulence: filters,
-            }; LANES];
-            let mut weather = Weather::<LANES, false>::new(rngs, 0.0, 0.0, air, &wind.gusts, dt);
+            let mut weather = Weather::<LANES, false>::of_wind(wind, filters, first, lanes, dt);
             if keep_all {
                 fly_block(
                     PlantKind::Nonlinear,

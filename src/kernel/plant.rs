@@ -63,13 +63,7 @@ impl<const W: usize> Plant<W> for RigidBody {
         extra: Option<&[Lanes<W>; 3]>,
         _wind: &[Lanes<W>; 3],
     ) -> (State<W>, Lanes<W>) {
-        let (mut d, c) = rigid_derivative(v, x, w);
-        if let Some(acc) = extra {
-            for j in 0..3 {
-                d[3 + j] = d[3 + j] + acc[j];
-            }
-        }
-        (d, c)
+        with_extra(rigid_derivative(v, x, w), extra)
     }
 
     #[inline(always)]
@@ -85,6 +79,20 @@ impl<const W: usize> Plant<W> for RigidBody {
         }
         out
     }
+}
+
+/// A derivative with the extra world-frame acceleration (if any) added to v̇.
+#[inline(always)]
+fn with_extra<const W: usize>(
+    (mut d, c): (State<W>, Lanes<W>),
+    extra: Option<&[Lanes<W>; 3]>,
+) -> (State<W>, Lanes<W>) {
+    if let Some(acc) = extra {
+        for j in 0..3 {
+            d[3 + j] = d[3 + j] + acc[j];
+        }
+    }
+    (d, c)
 }
 
 /// The rigid body's derivative under a wrench, and cos θ (for the singularity test).
@@ -235,13 +243,7 @@ impl<const W: usize> Plant<W> for RigidAero {
         extra: Option<&[Lanes<W>; 3]>,
         wind: &[Lanes<W>; 3],
     ) -> (State<W>, Lanes<W>) {
-        let (mut d, c) = rigid_core::<W, true>(pl, x, w, wind);
-        if let Some(acc) = extra {
-            for j in 0..3 {
-                d[3 + j] = d[3 + j] + acc[j];
-            }
-        }
-        (d, c)
+        with_extra(rigid_core::<W, true>(pl, x, w, wind), extra)
     }
 
     #[inline(always)]

@@ -151,6 +151,8 @@ fn montecarlo(c: &mut Criterion) {
             keep: 0,
             wind: None,
             estimator: None,
+            feedforward: Feedforward::Zero,
+            track: None,
         };
         for threads in [1usize, 2] {
             g.bench_function(format!("{model:?}_threads{threads}"), |b| {

@@ -181,6 +181,14 @@ impl Problem<'_> {
                 )?;
                 all_finite("feedforward", v)?;
             }
+            Feedforward::Staged(v) => {
+                want(
+                    "feedforward",
+                    v.len(),
+                    checked_len("feedforward", &[2 * self.steps + 1, 4])?,
+                )?;
+                all_finite("feedforward", v)?;
+            }
         }
         Ok(())
     }

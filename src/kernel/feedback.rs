@@ -79,6 +79,18 @@ pub enum Feedforward<'a> {
     Fixed(&'a [f64]),
     /// A series (T × 4).
     Series(&'a [f64]),
+    /// A series at every half step, t = j dt/2 for j = 0 ..= 2T ((2T+1) × 4): evaluated at the
+    /// RK4 stage times of every step (t_k, t_k + dt/2, t_k + dt) and added to the feedback
+    /// held since the last control instant (a trajectory's feed-forward wrench; the commanded
+    /// rotor forces then vary within the step).
+    Staged(&'a [f64]),
+}
+
+impl Feedforward<'_> {
+    /// True for a feed-forward evaluated at the RK4 stage times.
+    pub fn is_staged(&self) -> bool {
+        matches!(self, Feedforward::Staged(_))
+    }
 }
 
 /// State feedback for one block: U = −K (x − x_ref[k]) + ff[k], F = M_nom⁻¹ (U + [m g, 0, 0, 0])
@@ -91,6 +103,8 @@ pub struct Feedback<'a, const W: usize> {
     per_run: Option<State<W>>,
     cmd: Command<W>,
     any_sat: [bool; W],
+    /// K (x − x_ref) (and the motor feedback) of the last control instant.
+    ke: [Lanes<W>; 4],
 }
 
 impl<'a, const W: usize> Feedback<'a, W> {
@@ -113,12 +127,14 @@ impl<'a, const W: usize> Feedback<'a, W> {
             per_run,
             cmd: Command::default(),
             any_sat: [false; W],
+            ke: [Lanes::splat(0.0); 4],
         }
     }
 }
 
 impl<const W: usize> Feedback<'_, W> {
-    /// Recompute the command at a control instant (every `every` steps; held between).
+    /// Recompute the feedback K (x − x_ref) at a control instant (every `every` steps; held
+    /// between), and the command from it and the feed-forward `ff`.
     #[inline(always)]
     fn update(
         &mut self,
@@ -128,23 +144,16 @@ impl<const W: usize> Feedback<'_, W> {
         pl: &VehicleLanes<W>,
     ) {
         let ctrl = self.ctrl;
-        let cmd = &mut self.cmd;
         if k.is_multiple_of(ctrl.every) {
             let r: State<W> = match self.setpoint {
                 Setpoint::Fixed(r) => splat12(r),
                 Setpoint::Series(r) => splat12(&r[k * 12..k * 12 + 12]),
                 Setpoint::PerRun(_) => self.per_run.unwrap_or([Lanes::splat(0.0); 12]),
             };
-            let ff: [f64; 4] = match self.feedforward {
-                Feedforward::Zero => [0.0; 4],
-                Feedforward::Fixed(v) => [v[0], v[1], v[2], v[3]],
-                Feedforward::Series(v) => [v[k * 4], v[k * 4 + 1], v[k * 4 + 2], v[k * 4 + 3]],
-            };
             let mut e = [Lanes::splat(0.0); 12];
             for j in 0..12 {
                 e[j] = x[j] - r[j];
             }
-            let u = &mut cmd.u;
             for (a, row) in ctrl.k.iter().enumerate() {
                 let mut s = Lanes::splat(0.0);
                 for j in 0..12 {
@@ -155,24 +164,73 @@ impl<const W: usize> Feedback<'_, W> {
                         s = s + Lanes::splat(km[a][j]) * (f[j] - Lanes::splat(ctrl.force0));
                     }
                 }
-                u[a] = Lanes::splat(ff[a]) - s;
+                self.ke[a] = s;
             }
-            let shifted = [u[0] + Lanes::splat(ctrl.thrust0), u[1], u[2], u[3]];
-            for (rr, row) in ctrl.minv.iter().enumerate() {
-                let raw = ((Lanes::splat(row[0]) * shifted[0] + Lanes::splat(row[1]) * shifted[1])
-                    + Lanes::splat(row[2]) * shifted[2])
-                    + Lanes::splat(row[3]) * shifted[3];
-                for i in 0..W {
-                    let v = raw.0[i];
-                    let c = v.max(0.0).min(pl.fmax.0[i]);
-                    cmd.sat[rr][i] = c != v;
-                    cmd.f[rr].0[i] = c;
-                }
-            }
+            let ff: [f64; 4] = match self.feedforward {
+                Feedforward::Zero => [0.0; 4],
+                Feedforward::Fixed(v) => [v[0], v[1], v[2], v[3]],
+                Feedforward::Series(v) => [v[k * 4], v[k * 4 + 1], v[k * 4 + 2], v[k * 4 + 3]],
+                Feedforward::Staged(v) => [v[k * 8], v[k * 8 + 1], v[k * 8 + 2], v[k * 8 + 3]],
+            };
+            self.any_sat = self.mix(&ff, pl);
+        }
+    }
+
+    /// The command U = ff − K e and its clipped rotor forces F = M_nom⁻¹ (U + [m g, 0, 0, 0])
+    /// into `cmd`; per lane whether any rotor was clipped.
+    #[inline(always)]
+    fn mix(&mut self, ff: &[f64; 4], pl: &VehicleLanes<W>) -> [bool; W] {
+        let ctrl = self.ctrl;
+        let cmd = &mut self.cmd;
+        let u = &mut cmd.u;
+        for a in 0..4 {
+            u[a] = Lanes::splat(ff[a]) - self.ke[a];
+        }
+        let shifted = [u[0] + Lanes::splat(ctrl.thrust0), u[1], u[2], u[3]];
+        for (rr, row) in ctrl.minv.iter().enumerate() {
+            let raw = ((Lanes::splat(row[0]) * shifted[0] + Lanes::splat(row[1]) * shifted[1])
+                + Lanes::splat(row[2]) * shifted[2])
+                + Lanes::splat(row[3]) * shifted[3];
             for i in 0..W {
-                self.any_sat[i] = cmd.sat[0][i] || cmd.sat[1][i] || cmd.sat[2][i] || cmd.sat[3][i];
+                let v = raw.0[i];
+                let c = v.max(0.0).min(pl.fmax.0[i]);
+                cmd.sat[rr][i] = c != v;
+                cmd.f[rr].0[i] = c;
             }
         }
+        let mut any = [false; W];
+        for i in 0..W {
+            any[i] = cmd.sat[0][i] || cmd.sat[1][i] || cmd.sat[2][i] || cmd.sat[3][i];
+        }
+        any
+    }
+
+    /// The clipped rotor forces at the three RK4 stage times of step `k` under a staged
+    /// feed-forward (the command recorded is the one at t_k), and per lane whether any rotor
+    /// was clipped at any stage.
+    #[inline(always)]
+    fn staged_forces(
+        &mut self,
+        v: &[f64],
+        k: usize,
+        x: &State<W>,
+        produced: Option<&[Lanes<W>; 4]>,
+        pl: &VehicleLanes<W>,
+    ) -> ([[Lanes<W>; 4]; 3], [bool; W]) {
+        self.update(k, x, produced, pl);
+        let at = |j: usize| [v[j * 4], v[j * 4 + 1], v[j * 4 + 2], v[j * 4 + 3]];
+        let mut f = [[Lanes::splat(0.0); 4]; 3];
+        let mut any = [false; W];
+        // Stages at t_k + dt and t_k + dt/2 first, then t_k: `cmd` ends as the command at t_k.
+        for s in [2, 1, 0] {
+            let sat = self.mix(&at(2 * k + s), pl);
+            f[s] = self.cmd.f;
+            for i in 0..W {
+                any[i] |= sat[i];
+            }
+        }
+        self.any_sat = any;
+        (f, any)
     }
 }
 
@@ -213,6 +271,20 @@ impl<const W: usize> Drive<W> for Feedback<'_, W> {
 
     fn last(&self, _: &VehicleLanes<W>) -> Command<W> {
         self.cmd
+    }
+
+    #[inline(always)]
+    fn staged(
+        &mut self,
+        k: usize,
+        x: &State<W>,
+        produced: Option<&[Lanes<W>; 4]>,
+        pl: &VehicleLanes<W>,
+    ) -> Option<([[Lanes<W>; 4]; 3], [bool; W])> {
+        let Feedforward::Staged(v) = self.feedforward else {
+            return None;
+        };
+        Some(self.staged_forces(v, k, x, produced, pl))
     }
 }
 

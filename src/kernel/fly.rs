@@ -75,6 +75,19 @@ pub trait Drive<const W: usize> {
         produced: &[Lanes<W>; 4],
         v: &VehicleLanes<W>,
     ) -> ([Lanes<W>; 4], [bool; W]);
+    /// The clipped rotor forces at the three RK4 stage times of step `k` (t_k, t_k + dt/2,
+    /// t_k + dt) and the clipping mask, when the drive's command varies within the step (a
+    /// staged feed-forward); `None` (the default) when it holds one command over the step.
+    #[inline(always)]
+    fn staged(
+        &mut self,
+        _k: usize,
+        _x: &State<W>,
+        _produced: Option<&[Lanes<W>; 4]>,
+        _v: &VehicleLanes<W>,
+    ) -> Option<([[Lanes<W>; 4]; 3], [bool; W])> {
+        None
+    }
     /// True when the drive acts on an estimate of the state (else the loop never asks for it).
     const ESTIMATES: bool = false;
     /// The estimate x̂ of the last command (estimating drives only).
@@ -239,12 +252,17 @@ pub fn fly<
         if M::LAG {
             // Lagged rotors: the exact produced forces at the stage times, their wrenches,
             // the disturbance torque added to each, the wind held over the step.
-            let (fc, any_sat) = drive.rotors(k, &x, motors.produced(), v);
+            let (f, any_sat) = match drive.staged(k, &x, Some(motors.produced()), v) {
+                Some((fc, sat)) => (motors.stages_of(&fc), sat),
+                None => {
+                    let (fc, sat) = drive.rotors(k, &x, motors.produced(), v);
+                    (motors.stages(&fc), sat)
+                }
+            };
             report_estimate(drive, obs, k);
             if O::INPUTS {
                 obs.input(k, &drive.last(v));
             }
-            let f = motors.stages(&fc);
             let mut w = [
                 mix_lanes(v, &f[0]),
                 mix_lanes(v, &f[1]),
@@ -282,6 +300,41 @@ pub fn fly<
             }
             obs.state(k + 1, &x, &active);
             obs.motors(k + 1, motors.produced());
+            continue;
+        }
+        if let Some((f, sat)) = drive.staged(k, &x, None, v) {
+            // A command that varies within the step: its wrench at each RK4 stage time.
+            report_estimate(drive, obs, k);
+            if O::INPUTS {
+                obs.input(k, &drive.last(v));
+            }
+            let mut w = [
+                mix_lanes(v, &f[0]),
+                mix_lanes(v, &f[1]),
+                mix_lanes(v, &f[2]),
+            ];
+            let mut acc = [Lanes::splat(0.0); 3];
+            if X::ACTIVE {
+                for i in 0..W {
+                    let (force, torque) = disturb.draw(k, i);
+                    for j in 0..3 {
+                        acc[j].0[i] = force[j] * v.inv_mass.0[i];
+                        for ws in w.iter_mut() {
+                            ws[1 + j].0[i] += torque[j];
+                        }
+                    }
+                }
+            }
+            let calm = [Lanes::splat(0.0); 3];
+            let extra = if X::ACTIVE { Some(&acc) } else { None };
+            let (xn, code) =
+                rk4_staged(plant, v, &x, [&w[0], &w[1], &w[2]], extra, &calm, flight.dt);
+            count_saturated::<W, D>(&mut sat_steps, &active, &code, &sat);
+            finish_step(&mut x, &xn, &code, &mut active, &mut status, k);
+            if let Some(env) = &flight.envelope {
+                env.check(&x, k + 1, &mut active, &mut status);
+            }
+            obs.state(k + 1, &x, &active);
             continue;
         }
         let (wrench, any_sat) = drive.command(k, &x, v);

@@ -23,6 +23,10 @@ pub trait Rotors<const W: usize> {
     fn produced(&self) -> &[Lanes<W>; 4];
     /// The produced forces at t = 0, dt/2 and dt under the command `fc`.
     fn stages(&self, fc: &[Lanes<W>; 4]) -> [[Lanes<W>; 4]; 3];
+    /// The produced forces at the stage times under a command that varies within the step
+    /// (`fc[s]` at stage time s): instant rotors produce it; a lagged lane follows the
+    /// command at the step's start, `fc[0]`, held over the step.
+    fn stages_of(&self, fc: &[[Lanes<W>; 4]; 3]) -> [[Lanes<W>; 4]; 3];
     /// Move to `end` in the lanes that took their step.
     fn take(&mut self, end: &[Lanes<W>; 4], take: &[bool; W]);
 }
@@ -42,6 +46,10 @@ impl<const W: usize> Rotors<W> for Instant {
     #[inline(always)]
     fn stages(&self, fc: &[Lanes<W>; 4]) -> [[Lanes<W>; 4]; 3] {
         [*fc; 3]
+    }
+    #[inline(always)]
+    fn stages_of(&self, fc: &[[Lanes<W>; 4]; 3]) -> [[Lanes<W>; 4]; 3] {
+        *fc
     }
     #[inline(always)]
     fn take(&mut self, _: &[Lanes<W>; 4], _: &[bool; W]) {}
@@ -114,6 +122,20 @@ impl<const W: usize> Rotors<W> for Lagged<W> {
                     // τ = 0: the command at every stage (and the step ends at it)
                     for st in out.iter_mut() {
                         st[r].0[i] = fc[r].0[i];
+                    }
+                }
+            }
+        }
+        out
+    }
+    #[inline(always)]
+    fn stages_of(&self, fc: &[[Lanes<W>; 4]; 3]) -> [[Lanes<W>; 4]; 3] {
+        let mut out = self.stages(&fc[0]);
+        for (s, st) in out.iter_mut().enumerate() {
+            for r in 0..4 {
+                for i in 0..W {
+                    if self.instant[i] {
+                        st[r].0[i] = fc[s][r].0[i];
                     }
                 }
             }

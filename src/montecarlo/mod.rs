@@ -97,7 +97,26 @@ pub struct Study<'a> {
     /// The sensors and filter the controller acts through, if any: run i's sensor draws from
     /// the stream (seed, i) at word 2⁶⁴; the filter starts from its x0 or `x0_mean`.
     pub estimator: Option<&'a Estimator>,
+    /// Feed-forward added to the controller's U (a trajectory's: [`Feedforward::Staged`]).
+    pub feedforward: Feedforward<'a>,
+    /// The path the runs track, if any: per-run position-error metrics against it.
+    pub track: Option<Track<'a>>,
 }
+
+/// A tracked path: the reference position at every step and the tolerance of the time-within
+/// metric.
+#[derive(Debug, Clone, Copy)]
+pub struct Track<'a> {
+    /// Reference positions at t_k, k = 0 ..= T, (T+1) × 3.
+    pub positions: &'a [f64],
+    /// A step counts as within tolerance when |p − p_ref| ≤ this (m, > 0).
+    pub tolerance: f64,
+}
+
+/// Columns of a run's tracking metrics: the RMS and the maximum of |p − p_ref| over the states
+/// it flew (x[0] included, m), and the time it spent within the tolerance (s: dt per step whose
+/// end state is within it).
+pub const TRACK_COLUMNS: [&str; 3] = ["rms", "max", "time_within"];
 
 impl Study<'_> {
     /// Columns of a run's final state and kept trajectory: 16 with lagged motors (the produced
@@ -167,6 +186,34 @@ impl Study<'_> {
                 ));
             }
         }
+        match self.feedforward {
+            Feedforward::Zero => {}
+            Feedforward::Staged(v)
+                if v.len() == checked_len("feedforward", &[2 * self.steps + 1, 4])? =>
+            {
+                all_finite("feedforward", v)?
+            }
+            _ => {
+                return Err(Error::value(
+                    "feedforward",
+                    "a study's feed-forward must be staged: (2T+1) x 4 values at t = j dt/2",
+                ))
+            }
+        }
+        if let Some(t) = &self.track {
+            if t.positions.len() != checked_len("track", &[self.steps + 1, 3])? {
+                return Err(Error::value(
+                    "track",
+                    format!(
+                        "expected (T+1) x 3 = {} positions, got {}",
+                        (self.steps + 1) * 3,
+                        t.positions.len()
+                    ),
+                ));
+            }
+            all_finite("track", t.positions)?;
+            positive("tolerance", t.tolerance)?;
+        }
         match self.setpoint {
             Setpoint::Fixed(r) if r.len() == 12 => all_finite("reference", r)?,
             Setpoint::Series(r) if r.len() == checked_len("reference", &[self.steps, 12])? => {
@@ -210,6 +257,46 @@ pub struct Chunk {
     pub est_rms: Vec<f64>,
     /// With an estimator: the kept runs' estimates, kept × (T+1) × 12 (else empty).
     pub kept_est: Vec<f64>,
+    /// With a tracked path: per run, [`TRACK_COLUMNS`], runs × 3 (else empty).
+    pub track: Vec<f64>,
+}
+
+/// Per lane, the position error against a tracked path: sum of squares, maximum, steps within
+/// the tolerance, steps flown.
+struct TrackGather<'a> {
+    track: Track<'a>,
+    sq: [f64; LANES],
+    max: [f64; LANES],
+    within: [u64; LANES],
+    n: [u64; LANES],
+}
+
+impl TrackGather<'_> {
+    #[inline(always)]
+    fn state(&mut self, k: usize, x: &State<LANES>, active: &[bool; LANES], lanes: usize) {
+        let r = &self.track.positions[k * 3..k * 3 + 3];
+        for i in 0..lanes {
+            if active[i] {
+                let d: [f64; 3] = std::array::from_fn(|j| x[j].0[i] - r[j]);
+                let d2 = (d[0] * d[0] + d[1] * d[1]) + d[2] * d[2];
+                let e = d2.sqrt();
+                self.sq[i] += d2;
+                self.max[i] = self.max[i].max(e);
+                // the time within: the steps ending within the tolerance (k ≥ 1)
+                self.within[i] += (k > 0 && e <= self.track.tolerance) as u64;
+                self.n[i] += 1;
+            }
+        }
+    }
+
+    /// [`TRACK_COLUMNS`] of lane i (NaN RMS for a run that never flew).
+    fn metrics(&self, i: usize, dt: f64) -> [f64; 3] {
+        [
+            (self.sq[i] / self.n[i] as f64).sqrt(),
+            self.max[i],
+            self.within[i] as f64 * dt,
+        ]
+    }
 }
 
 struct Noise {
@@ -247,6 +334,7 @@ struct Gather<'a> {
     /// Columns of a kept state (12, or 16 with lagged motors).
     width: usize,
     est: Option<EstGather<'a>>,
+    track: Option<TrackGather<'a>>,
 }
 
 impl Observer<LANES> for Gather<'_> {
@@ -268,6 +356,9 @@ impl Observer<LANES> for Gather<'_> {
             e.active = *active;
         }
         self.stats.push_group(k, x, active, self.lanes);
+        if let Some(t) = &mut self.track {
+            t.state(k, x, active, self.lanes);
+        }
         for i in 0..self.lanes {
             let tilt = x[6].0[i].abs().max(x[7].0[i].abs());
             if active[i] && tilt > self.max_tilt[i] {
@@ -310,6 +401,7 @@ struct Unit<'a> {
     rngs: Vec<ChaCha8Rng>,
     est_rms: &'a mut [f64],
     kept_est: &'a mut [f64],
+    track: &'a mut [f64],
     /// The study's index of the unit's first run (its sensors' streams).
     run0: usize,
 }
@@ -341,7 +433,7 @@ fn fly_unit(
         flight.cancel.check()?;
         let first = unit.first + g * LANES;
         let lanes = (n - g * LANES).min(LANES);
-        let mut drive = Feedback::new(&study.ctrl, study.setpoint, Feedforward::Zero, first, lanes);
+        let mut drive = Feedback::new(&study.ctrl, study.setpoint, study.feedforward, first, lanes);
         let (pl, xs) = block_lanes(Fleet::PerRun(plants), x0, true, first, lanes);
         let kept_here = kept_lanes_total.saturating_sub(g * LANES).min(lanes);
         let kslice = &mut unit.kept[(g * LANES).min(kept_lanes_total) * len * nx..];
@@ -369,6 +461,13 @@ fn fly_unit(
             steps: len - 1,
             width: nx,
             est,
+            track: study.track.map(|track| TrackGather {
+                track,
+                sq: [0.0; LANES],
+                max: [0.0; LANES],
+                within: [0; LANES],
+                n: [0; LANES],
+            }),
         };
         // State feedback, or output feedback through the sensors and the filter.
         macro_rules! fly {
@@ -465,6 +564,12 @@ fn fly_unit(
             for i in 0..lanes {
                 let r = g * LANES + i;
                 unit.est_rms[r * 12..r * 12 + 12].copy_from_slice(&e.rms(i));
+            }
+        }
+        if let Some(t) = &obs.track {
+            for i in 0..lanes {
+                let r = g * LANES + i;
+                unit.track[r * 3..r * 3 + 3].copy_from_slice(&t.metrics(i, study.dt));
             }
         }
         for i in 0..lanes {
@@ -607,6 +712,8 @@ pub fn run_chunk(
         "trajectories",
         &[if estimating { kept_runs } else { 0 }, len, 12],
     )?;
+    let tw = if study.track.is_some() { 3 } else { 0 };
+    let mut track = alloc_f64("track", &[count, tw])?;
     let nblocks = count.div_ceil(STAT_BLOCK);
     let flight = Flight {
         dt: study.dt,
@@ -666,6 +773,7 @@ pub fn run_chunk(
         let mut kp = &mut kept[..];
         let mut er = &mut est_rms[..];
         let mut ke = &mut kept_est[..];
+        let mut tr = &mut track[..];
         let (erw, kew) = if estimating { (12, est_len) } else { (0, 0) };
         for b in 0..nblocks {
             let base = b * STAT_BLOCK;
@@ -684,7 +792,8 @@ pub fn run_chunk(
                 (fx, fa, ss, mt, kp) = (r1, r2, r3, r4, r5);
                 let (g, r6) = std::mem::take(&mut er).split_at_mut(m * erw);
                 let (h, r7) = std::mem::take(&mut ke).split_at_mut(km * kew);
-                (er, ke) = (r6, r7);
+                let (tk, r8) = std::mem::take(&mut tr).split_at_mut(m * tw);
+                (er, ke, tr) = (r6, r7, r8);
                 let rngs: Vec<ChaCha8Rng> = rng_iter.by_ref().take(m).collect();
                 units.push(Unit {
                     first: base + u * SUB,
@@ -696,6 +805,7 @@ pub fn run_chunk(
                     rngs,
                     est_rms: g,
                     kept_est: h,
+                    track: tk,
                     run0: start + base + u * SUB,
                 });
             }
@@ -773,6 +883,7 @@ pub fn run_chunk(
         width: nx,
         est_rms,
         kept_est,
+        track,
     })
 }
 

@@ -48,6 +48,8 @@ fn study(runs: usize, keep: usize) -> Study<'static> {
         keep,
         wind: None,
         estimator: None,
+        feedforward: Feedforward::Zero,
+        track: None,
     }
 }
 

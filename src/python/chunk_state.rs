@@ -59,6 +59,7 @@ pub fn to_state<'py>(py: Python<'py>, me: &PyChunk) -> PyResult<Bound<'py, PyDic
         ("params", &ch.params),
         ("x0", &ch.x0),
         ("kept", &ch.kept),
+        ("track", &ch.track),
     ] {
         state.set_item(k, Array1::from(v.clone()).into_pyarray(py))?;
     }
@@ -161,6 +162,11 @@ pub fn _chunk_from_state(state: &Bound<'_, PyDict>) -> PyResult<PyChunk> {
     {
         return Err(bad("per-run arrays of the wrong length"));
     }
+    // A tracked study's per-run metrics (3 per run), else none.
+    let track = v("track")?;
+    if !(track.is_empty() || track.len() == per_run * 3) {
+        return Err(bad("per-run tracking metrics of the wrong length"));
+    }
     let (kept, kept_runs): (Vec<f64>, usize) = (v("kept")?, get("kept_runs")?.extract()?);
     if kept_runs > runs || kept.len() != kept_runs * len * width {
         return Err(bad("kept trajectories of the wrong length"));
@@ -196,6 +202,7 @@ pub fn _chunk_from_state(state: &Bound<'_, PyDict>) -> PyResult<PyChunk> {
             width,
             est_rms: Vec::new(),
             kept_est: Vec::new(),
+            track,
         },
     })
 }

@@ -76,6 +76,8 @@ fn py_closed_loop<'py>(
     };
     let ff = match (ffs, &feedforward) {
         (Some(v), Some(a)) if a.shape()[0] == 1 => Feedforward::Fixed(v),
+        // (2T+1) rows: at every half step, evaluated at the RK4 stage times (a trajectory's)
+        (Some(v), Some(a)) if steps > 0 && a.shape()[0] == 2 * steps + 1 => Feedforward::Staged(v),
         (Some(v), Some(_)) => Feedforward::Series(v),
         _ => Feedforward::Zero,
     };

@@ -3,10 +3,10 @@
 
 use super::convert::{matrix, shaped, PyParams};
 use super::interrupt::{detach_interruptible, CancelToken};
-use crate::closed_loop::{Controller, Envelope, PlantKind, Setpoint};
+use crate::closed_loop::{Controller, Envelope, Feedforward, PlantKind, Setpoint};
 use crate::error::Error;
 use crate::montecarlo::{
-    self, Chunk, Dispersion, Fold, Kind, Metrics, Samples, Stats, Study, SAMPLE_COLUMNS,
+    self, Chunk, Dispersion, Fold, Kind, Metrics, Samples, Stats, Study, Track, SAMPLE_COLUMNS,
 };
 use crate::params::QuadParams;
 use crate::validate::all_finite;
@@ -43,6 +43,10 @@ pub struct PyStudy {
     sample_rows: usize,
     /// The sensors and filter, if any.
     estimator: Option<crate::kernel::estimator::Estimator>,
+    /// A staged feed-forward ((2T+1) × 4), if any.
+    feedforward: Option<Vec<f64>>,
+    /// The tracked path's positions ((T+1) × 3) and tolerance, if any.
+    track: Option<(Vec<f64>, f64)>,
 }
 
 impl PyStudy {
@@ -69,6 +73,14 @@ impl PyStudy {
             keep,
             wind: self.wind.as_ref(),
             estimator: self.estimator.as_ref(),
+            feedforward: match &self.feedforward {
+                Some(v) => Feedforward::Staged(v),
+                None => Feedforward::Zero,
+            },
+            track: self.track.as_ref().map(|(positions, tolerance)| Track {
+                positions,
+                tolerance: *tolerance,
+            }),
         }
     }
 
@@ -173,7 +185,8 @@ impl PyStudy {
     #[new]
     #[pyo3(signature = (*, params, gain, plant, reference, dt, steps, runs, seed, dispersion, kind,
                         initial_mean, initial_std, force_std, torque_std, max_tilt, max_position,
-                        control_every, samples=None, samples_start=0, wind=None, estimator=None))]
+                        control_every, samples=None, samples_start=0, wind=None, estimator=None,
+                        feedforward=None, track=None, tolerance=0.1))]
     #[allow(clippy::too_many_arguments)]
     fn new(
         params: PyParams,
@@ -197,6 +210,9 @@ impl PyStudy {
         samples_start: usize,
         wind: Option<super::wind::PyWind>,
         estimator: Option<PyRef<'_, super::estimation::PyEstimator>>,
+        feedforward: Option<PyReadonlyArray2<'_, f64>>,
+        track: Option<PyReadonlyArray2<'_, f64>>,
+        tolerance: f64,
     ) -> PyResult<Self> {
         let sample_rows = match &samples {
             Some(d) if !d.is_empty() => {
@@ -266,6 +282,8 @@ impl PyStudy {
             sample_rows,
             wind: wind.map(|w| w.to_wind()).transpose()?,
             estimator: estimator.map(|e| e.est.clone()),
+            feedforward: feedforward.map(|f| f.as_array().iter().copied().collect()),
+            track: track.map(|t| (t.as_array().iter().copied().collect(), tolerance)),
         };
         me.study(0).validate()?;
         Ok(me)
@@ -491,6 +509,16 @@ impl PyChunk {
         )
     }
 
+    /// With a tracked path: per run, the RMS and maximum position error (m) and the time within
+    /// the tolerance (s), (n, 3); else (0, 3).
+    #[getter]
+    fn track<'py>(&self, py: Python<'py>) -> PyResult<Bound<'py, PyArrayDyn<f64>>> {
+        if self.compact {
+            return Err(no_runs());
+        }
+        f64s(py, &self.chunk.track, &[self.chunk.track.len() / 3, 3])
+    }
+
     /// With an estimator: the kept runs' estimates (k, T+1, 12); else (0, T+1, 12).
     #[getter]
     fn kept_estimates<'py>(&self, py: Python<'py>) -> PyResult<Bound<'py, PyArrayDyn<f64>>> {
@@ -523,6 +551,7 @@ impl PyChunk {
                 width: c.width,
                 est_rms: Vec::new(),
                 kept_est: c.kept_est.clone(),
+                track: Vec::new(),
             },
             compact: true,
         }

@@ -93,6 +93,7 @@ pub fn register(m: &Bound<'_, PyModule>) -> PyResult<()> {
         "DISPERSION_FIELDS",
         crate::montecarlo::DISPERSION_FIELDS.to_vec(),
     )?;
+    m.add("TRACK_COLUMNS", crate::montecarlo::TRACK_COLUMNS.to_vec())?;
     m.add("PARAM_COLUMNS", crate::montecarlo::PARAM_COLUMNS)?;
     m.add("SAMPLE_COLUMNS", SAMPLE_COLUMNS.to_vec())?;
     m.add("FLEET_COLUMNS", FLEET_COLUMNS.to_vec())?;

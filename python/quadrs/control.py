@@ -89,7 +89,7 @@ def default_weights(p: QuadParams) -> Tuple[np.ndarray, np.ndarray]:
 
 @dataclasses.dataclass(frozen=True)
 class Envelope:
-    """Flight envelope: a run with |φ| or |θ| > ``max_tilt`` (rad) or a position coordinate
+    """Flight envelope: a run with ``|φ|`` or ``|θ|`` > ``max_tilt`` (rad) or a position coordinate
     beyond ``max_position`` (m) is marked diverged and frozen. ``inf`` switches a bound off."""
 
     max_tilt: float = _core.ENVELOPE_DEFAULT[0]

@@ -336,13 +336,22 @@ def make_client(scheduler: Optional[str] = None, workers: Optional[int] = None,
                 threads_per_worker: int = 1, **cluster_kwargs: Any) -> DaskCluster:
     """A Dask client for a Monte Carlo study.
 
-    scheduler : address of a running scheduler (``tcp://HOST:PORT``): connect to it.
-    workers : otherwise, start a ``LocalCluster`` of this many worker processes (default: Dask's
-        choice for this machine) with ``threads_per_worker`` threads each, on loopback
-        (127.0.0.1) with no dashboard; ``cluster_kwargs`` go to ``LocalCluster``.
+    Parameters
+    ----------
+    scheduler : str, optional
+        Address of a running scheduler (``tcp://HOST:PORT``): connect to it.
+    workers : int, optional
+        Otherwise, start a ``LocalCluster`` of this many worker processes (default: Dask's
+        choice for this machine) on loopback (127.0.0.1) with no dashboard.
+    threads_per_worker : int
+        Threads of each local worker.
+    **cluster_kwargs
+        Passed to ``LocalCluster``.
 
-    Returns a :class:`DaskCluster` ``(client, cluster_or_None)``; ``close()`` it or use it in a
-    ``with`` block.
+    Returns
+    -------
+    DaskCluster
+        ``(client, cluster_or_None)``; ``close()`` it or use it in a ``with`` block.
     """
     distributed = _require_dask()
     from ._validate import count as _count

@@ -57,13 +57,23 @@ def _per_output(name: str, value: Any, m: int, default: Optional[np.ndarray] = N
 class Sensors:
     """The measurement model y = C x + b + v (see the module docstring).
 
-    gyro, velocity : bool — also measure the body rates (p, q, r) / the velocities.
-    noise : scalar or (m,) — white-noise std per output (default :data:`DEFAULT_NOISE`).
-    bias : scalar or (m,) — a fixed bias per output; bias_std: std of a per-run random bias.
-    every : int — sample period in plant steps (a multiple of the control period).
-    delay : int — samples between taking a measurement and the filter receiving it.
-    seed : int — the closed loop's sensor seed (a Monte Carlo study uses its own seed): run i
-        draws from the stream (seed, i) at word 2⁶⁴.
+    Parameters
+    ----------
+    gyro, velocity : bool
+        Also measure the body rates (p, q, r) / the velocities.
+    noise : scalar or (m,)
+        White-noise std per output (default ``DEFAULT_NOISE``).
+    bias : scalar or (m,)
+        A fixed bias per output.
+    bias_std : scalar or (m,)
+        Std of a per-run random bias.
+    every : int
+        Sample period in plant steps (a multiple of the control period).
+    delay : int
+        Samples between taking a measurement and the filter receiving it.
+    seed : int
+        The closed loop's sensor seed (a Monte Carlo study uses its own seed): run i draws from
+        the stream (seed, i) at word 2⁶⁴.
     """
 
     gyro: bool = False
@@ -211,13 +221,25 @@ class ExtendedKalmanFilter:
     ``sensors``, with a time-varying covariance per run (docs/estimation.md). Current form: the
     controller acts on x̂[k|k].
 
-    Qd : (12, 12) — process-noise covariance per control period (symmetric positive semidefinite;
-        e.g. the Qd of :func:`period_model`).
-    P0 : (12, 12), optional — covariance of the initial estimate (default :data:`DEFAULT_P0`).
-    R : (m, m), optional — measurement-noise covariance (default ``sensors.R``).
-    x0 : (12,), optional — the initial estimate (None: each run's start in :func:`closed_loop`, the
-        initial mean in :class:`MonteCarlo`).
+    Parameters
+    ----------
+    p : QuadParams
+        The nominal vehicle.
+    sensors : Sensors
+        What is measured.
+    Qd : (12, 12)
+        Process-noise covariance per control period (symmetric positive semidefinite; e.g. the Qd
+        of :func:`period_model`).
+    P0 : (12, 12), optional
+        Covariance of the initial estimate (default ``DEFAULT_P0``).
+    R : (m, m), optional
+        Measurement-noise covariance (default ``sensors.R``).
+    x0 : (12,), optional
+        The initial estimate (None: each run's start in :func:`closed_loop`, the initial mean in
+        :class:`MonteCarlo`).
 
+    Notes
+    -----
     Predict: x̂⁻ = ``control_every`` RK4 steps of the nominal rigid body under the commanded
     wrench, P⁻ = Φ P Φᵀ + Qd with Φ = I + A h + (A h)²/2 (A the analytic Jacobian at x̂, h the
     control period). Update at the samples: K = P⁻ Cᵀ (C P⁻ Cᵀ + R)⁻¹, x̂ = x̂⁻ + K ν (angles'

@@ -41,7 +41,7 @@ class MonteCarloResult:
     samples : dict — per-run values used: mass (N,), inertia (N, 3), arm, yaw_coeff,
         max_rotor_force (inf: none), x0 (N, 12).
     status : (N,) str — "ok", "diverged", "singular", "nonfinite"; status_step (N,) — when.
-    saturated_steps : (N,) — steps with a rotor clipped; max_tilt (N,) — largest |φ|, |θ|.
+    saturated_steps : (N,) — steps with a rotor clipped; max_tilt (N,) — largest ``|φ|``, ``|θ|``.
     metrics : dict — settled fraction, diverged counts, max tilt, saturation fraction, …
     estimation : dict or None — with an estimator: ``mean``, ``std``, ``min``, ``max`` (T+1, 12)
         of the estimation error x − x̂ over the runs still flying, ``nees`` (T+1,) their average

@@ -121,9 +121,13 @@ class Disturbance:
 class LQR:
     """An LQR controller designed on the nominal vehicle's 6DOF model.
 
-    Q, R : default :func:`quadrs.control.default_weights` (Bryson's rule).
-    discrete : design with :func:`dlqr` on the ZOH model at the control period (default), or
-        with :func:`lqr` on the continuous model.
+    Parameters
+    ----------
+    Q, R : array_like, optional
+        The weights; default :func:`quadrs.default_weights` (Bryson's rule).
+    discrete : bool
+        Design with :func:`dlqr` on the ZOH model at the control period (default), or with
+        :func:`lqr` on the continuous model.
     """
 
     Q: Any = None

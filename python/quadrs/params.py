@@ -71,7 +71,7 @@ class QuadParams:
     drag : (float, float, float)
         Rotor-drag coefficients (kx, ky, kz) on the body-frame air-relative velocity, N·s/m (≥ 0).
     drag_quadratic : float
-        Parasitic drag ½ ρ C_d A, kg/m (≥ 0): force −c |v_rel| v_rel.
+        Parasitic drag ½ ρ C_d A, kg/m (≥ 0): force ``−c |v_rel| v_rel``.
     angular_drag : (float, float, float)
         Damping torque −(kp p, kq q, kr r), N·m·s/rad (≥ 0).
 

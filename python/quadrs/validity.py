@@ -76,7 +76,7 @@ class ValidityResult:
     pos_err_max, pos_err_rms : (N,) m
         Max and RMS over time of ‖position_lin − position_nl‖.
     vert_err_max : (N,) m
-        Max over time of |z_lin − z_nl|: the part of the position error due to the lost lift
+        Max over time of ``|z_lin − z_nl|``: the part of the position error due to the lost lift
         (the tilted thrust m g cos θ no longer carries the weight; the linear model has z̈ = 0).
     att_err_max, att_err_rms : (N,) rad
         Max and RMS over time of ‖(φ, θ, ψ)_lin − (φ, θ, ψ)_nl‖.

@@ -35,7 +35,7 @@ modules, one concern each:
 * ``_common``: private helpers shared by the modules above.
 
 Conventions (the README's "Conventions" section)
----------------------------------------
+------------------------------------------------
 * NED frame (z down), ZYX Euler angles, body-to-world rotation ``R = Rz(psi) Ry(theta) Rx(phi)``,
   thrust along body ``-z``.
 * "+" layout: rotor 1 front (+x), 2 left (-y), 3 rear (-x), 4 right (+y); "x" layout: the "+"

@@ -1,5 +1,5 @@
 # The few commands a developer repeats. The README's Quick start is the reference for CI.
-.PHONY: build-dev build test test-py test-rs lint bench bench-rs
+.PHONY: build-dev build test test-py test-rs lint bench bench-rs docs docs-clean
 
 build-dev:            ## optimized editable build (fast to compile): needs an active virtualenv
 	maturin develop --profile dev-opt
@@ -19,7 +19,7 @@ lint:
 	cargo fmt --all -- --check
 	cargo clippy --all-targets -- -D warnings
 	cargo clippy --features python --lib -- -D warnings
-	ruff check python tests benches
+	ruff check python tests benches examples docs
 	mypy
 
 bench:                ## the Python comparison table (quadrs vs NumPy reference and scipy)
@@ -27,3 +27,9 @@ bench:                ## the Python comparison table (quadrs vs NumPy reference 
 
 bench-rs:             ## criterion benches of the Rust core
 	cargo bench
+
+docs:                 ## the documentation site in docs/_build/html, warnings as errors (pip install ".[docs]")
+	sphinx-build -W --keep-going -b html docs docs/_build/html
+
+docs-clean:           ## remove the built site, the generated gallery and the API stubs
+	rm -rf docs/_build docs/auto_examples docs/api/generated docs/sg_execution_times.rst

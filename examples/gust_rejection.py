@@ -1,10 +1,17 @@
-"""Gust rejection: the same LQR-flown F450 (with its drag and a 20 ms motor lag) hovering in
-still air and in a 5 m/s wind with moderate Dryden turbulence and a 4 m/s lateral gust;
-the envelope (min..max over 200 dispersed runs) of the north and east positions.
+"""
+Gust rejection
+==============
+
+How well does the LQR hold the f450 in wind? The same LQR-flown F450 (with its drag and a 20 ms
+motor lag) hovers in still air and in a 5 m/s wind with moderate Dryden turbulence and a 4 m/s
+lateral gust; the figure shows the envelope (min..max over 200 dispersed runs) of the north and
+east positions. ::
 
     python examples/gust_rejection.py [out.png]
 """
 
+# %%
+import os
 import sys
 
 import matplotlib
@@ -16,10 +23,14 @@ import quadrs as qr  # noqa: E402
 p = qr.QuadParams.preset("f450", effects=True, motor_tau=0.02)
 wind = qr.Wind(mean=(5.0, 0.0, 0.0), turbulence=qr.Dryden(intensity="moderate", altitude=10.0),
                gusts=[qr.Gust(4.0, direction=(0, 1, 0), start=3.0, length=1.0)])
-common = dict(dt=0.005, steps=2000, runs=200, seed=1, dispersion=qr.Dispersion(mass=0.05, inertia=0.05))
-still = qr.MonteCarlo(p, **common).run(keep=200)
-windy = qr.MonteCarlo(p, wind=wind, **common).run(keep=200)
+SMALL = os.environ.get("QUADRS_GALLERY_SMALL") == "1"
+runs = 50 if SMALL else 200
+common = dict(dt=0.005, steps=2000, runs=runs, seed=1, dispersion=qr.Dispersion(mass=0.05, inertia=0.05))
+still = qr.MonteCarlo(p, **common).run(keep=runs)
+windy = qr.MonteCarlo(p, wind=wind, **common).run(keep=runs)
 
+# %%
+# The envelope of the runs; the gust blows from t = 3 s to 4 s (shaded).
 fig, axes = plt.subplots(1, 2, figsize=(9, 3.2), sharex=True)
 for ax, j, name in ((axes[0], 0, "north x (m)"), (axes[1], 1, "east y (m)")):
     for res, label, color in ((still, "still air", "tab:blue"), (windy, "wind, turbulence, gust", "tab:red")):

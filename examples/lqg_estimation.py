@@ -1,20 +1,30 @@
-"""LQG in Monte Carlo: the f450 hovering on the paper's outputs (x, y, z, φ, θ, ψ) measured with
-noise and a per-run bias, a steady-state Kalman filter in the loop, 10,000 runs. Plots the band
-of the estimation error and the average NEES (docs/img/lqg_estimation.png).
+"""
+LQG in a Monte Carlo study
+==========================
+
+Is the Kalman filter consistent when the loop flies on its estimate? The f450 hovers on the
+paper's outputs (x, y, z, φ, θ, ψ) measured with noise, a steady-state Kalman filter in the loop,
+10,000 runs; the same study with a per-run sensor bias the filter does not model. The figure
+shows the band of the estimation error and the average NEES (docs/img/lqg_estimation.png). ::
 
     python examples/lqg_estimation.py [PATH]
 """
 
+# %%
+# The exact period model, the LQR and the filter, and three studies.
+import os
 import sys
 
 import numpy as np
 import quadrs as qr
 
+SMALL = os.environ.get("QUADRS_GALLERY_SMALL") == "1"
+runs = 2_000 if SMALL else 10_000
 p = qr.QuadParams.preset("f450")
 dt, fs, ts = 0.01, 0.05, 5e-4
 Phi, Gamma, Qd = qr.period_model(p, dt, 1, force_std=fs, torque_std=ts)    # exact for the linear plant
 K, kf = qr.lqg((Phi, Gamma), *qr.default_weights(p), Qd, G=np.eye(12))     # LQR + current-form KF
-common = dict(controller=K, dt=dt, steps=500, runs=10_000, seed=1, estimator=kf,
+common = dict(controller=K, dt=dt, steps=500, runs=runs, seed=1, estimator=kf,
               initial=qr.InitialState(std=[0.1] * 3 + [0] * 9),
               disturbance=qr.Disturbance(force_std=fs, torque_std=ts))
 lin = qr.MonteCarlo(p, plant="linear", **common).run(keep=4)
@@ -25,6 +35,9 @@ for name, r in (("linear", lin), ("nonlinear", nl), ("linear, 2 cm bias", biased
     print(f"{name:>18}: final NEES {r.estimation['nees'][-1]:.3f}, final |x - x̂| std "
           f"{r.estimation['std'][-1, 0] * 100:.3f} cm")
 
+# %%
+# The estimation error of x and θ against the filter's ± 3 √P, and the average NEES (12 for a
+# consistent filter of 12 states).
 import matplotlib  # noqa: E402
 
 matplotlib.use("Agg")
@@ -35,7 +48,7 @@ for ax, j, label, unit in ((axes[0], 0, "x − x̂", "cm"), (axes[1], 7, "θ −
     scale = 100 if unit == "cm" else 1000
     e = lin.estimation
     lo, hi = (e["mean"][:, j] - 3 * e["std"][:, j]) * scale, (e["mean"][:, j] + 3 * e["std"][:, j]) * scale
-    ax.fill_between(lin.t, lo, hi, color="tab:orange", alpha=0.3, label="mean ± 3 std (10,000 runs)")
+    ax.fill_between(lin.t, lo, hi, color="tab:orange", alpha=0.3, label=f"mean ± 3 std ({runs:,} runs)")
     ax.plot(lin.t, 3 * np.sqrt(kf.P[j, j]) * scale * np.ones_like(lin.t), "k--", lw=1, label="± 3 √P (filter)")
     ax.plot(lin.t, -3 * np.sqrt(kf.P[j, j]) * scale * np.ones_like(lin.t), "k--", lw=1)
     for tr, x in zip(e["trajectories"], lin.trajectories):

@@ -88,4 +88,6 @@ html_theme_options = {
     "navbar_align": "left",
     "header_links_before_dropdown": 7,
 }
-html_sidebars = {"index": [], "getting-started": [], "performance": []}
+# The guide's pages are one column (no section navigation, which they do not have); the gallery
+# and the API reference keep theirs.
+html_sidebars = {p.stem: [] for p in HERE.glob("*.md")}

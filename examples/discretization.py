@@ -5,10 +5,13 @@ Discretization methods compared
 How far are Euler and Tustin from the continuous solution, and is ZOH really exact? The 6DOF
 model flies a pitch-torque doublet at a coarse step (50 ms); the continuous solution is the exact
 flow of the piecewise-constant input (ZOH at a 100× finer step, which equals it on the grid).
+
+ZOH is exact up to rounding. So is RK4 here: the model's A is nilpotent (A⁴ = 0, a chain of
+integrators), so the fourth-order Taylor polynomial of RK4's one-step map is the exponential itself.
+Euler drifts at first order in dt, Tustin at second.
 """
 
 # %%
-import os
 import sys
 
 import matplotlib
@@ -18,7 +21,6 @@ import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
 import quadrs as qr  # noqa: E402
 
-SMALL = os.environ.get("QUADRS_GALLERY_SMALL") == "1"
 p = qr.QuadParams.preset("f450")
 s6 = qr.model_6dof(p)
 dt, horizon, fine = 0.05, 2.0, 100

@@ -198,15 +198,6 @@ class MonteCarlo:
         turbulence draws from a generator seeded by the run's own stream (README, "Vehicle
         effects").
 
-    Vehicle effects on in ``params`` (motor lag, drag, angular damping) are flown by every
-    run, with the coefficients dispersed by ``Dispersion.motor_tau``/``drag`` (or given as
-    samples; the results record kx, ky, kz and τ, not the dispersed drag_quadratic and angular
-    drag); the statistics cover the 12 rigid-body states, the final states and kept trajectories
-    have 16 columns with lagged motors (the produced rotor forces last). The
-    default ``LQR()`` controller is designed on the paper's rigid-body model (it ignores the
-    effects); ``controller`` may be a (4, 16) gain with lagged motors (it then feeds back the
-    produced rotor forces).
-
     estimator : KalmanFilter, optional
         Output feedback: every run's controller acts on the estimate of this steady-state
         Kalman filter (``quadrs.kalman``), fed by its sensors; run i's sensor draws its bias and
@@ -215,6 +206,17 @@ class MonteCarlo:
         RMS errors, the kept runs' estimates). Local runs only (not on a Dask cluster).
     sensors : Sensors, optional
         Other sensors of the filter's outputs to fly (bias, delay or noise it was not designed for).
+
+    Notes
+    -----
+    Vehicle effects on in ``params`` (motor lag, drag, angular damping) are flown by every
+    run, with the coefficients dispersed by ``Dispersion.motor_tau``/``drag`` (or given as
+    samples; the results record kx, ky, kz and τ, not the dispersed drag_quadratic and angular
+    drag); the statistics cover the 12 rigid-body states, the final states and kept trajectories
+    have 16 columns with lagged motors (the produced rotor forces last). The
+    default ``LQR()`` controller is designed on the paper's rigid-body model (it ignores the
+    effects); ``controller`` may be a (4, 16) gain with lagged motors (it then feeds back the
+    produced rotor forces).
     """
 
     def __init__(

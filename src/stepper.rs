@@ -11,6 +11,7 @@
 
 use crate::error::{Error, Result};
 use crate::kernel::cancel::Cancel;
+use crate::kernel::envelope::Envelope;
 use crate::kernel::fleet::PlantKind;
 use crate::kernel::fly::{Calm, Flight, Nothing};
 use crate::kernel::lanes::gather;
@@ -51,6 +52,9 @@ pub enum StepPlant {
         kind: InputKind,
         /// Step, s.
         dt: f64,
+        /// The envelope: a vehicle whose new state leaves it stops there (status left the
+        /// envelope), as in a closed loop; None: no bounds.
+        envelope: Option<Envelope>,
     },
 }
 
@@ -109,7 +113,35 @@ impl Stepper {
                 v
             })
             .collect();
-        Self::new(StepPlant::Nonlinear { blocks, kind, dt }, runs)
+        Self::new(
+            StepPlant::Nonlinear {
+                blocks,
+                kind,
+                dt,
+                envelope: None,
+            },
+            runs,
+        )
+    }
+
+    /// Stop each nonlinear vehicle whose state leaves `envelope` (checked before and after
+    /// every step, as the closed loop checks it); None switches the bounds off. Errors name
+    /// `"envelope"` (a linear plant has none) or the bound.
+    pub fn set_envelope(&mut self, envelope: Option<Envelope>) -> Result<()> {
+        if let Some(e) = &envelope {
+            e.validate()?;
+        }
+        match &mut self.plant {
+            StepPlant::Nonlinear { envelope: env, .. } => {
+                *env = envelope;
+                Ok(())
+            }
+            StepPlant::Linear { .. } if envelope.is_none() => Ok(()),
+            StepPlant::Linear { .. } => Err(Error::value(
+                "envelope",
+                "only a nonlinear plant has a flight envelope",
+            )),
+        }
     }
 
     fn new(plant: StepPlant, runs: usize) -> Result<Self> {
@@ -151,6 +183,24 @@ impl Stepper {
         self.status.fill(RunStatus::Ok);
         self.saturated_steps.fill(0);
         self.steps = 0;
+    }
+
+    /// Clear the status and saturation count of the vehicles `runs` only (their states are the
+    /// caller's to write; the step count is kept): the reset of one vehicle of a fleet whose
+    /// episodes end at different steps. Errors name `"runs"`.
+    pub fn reset_runs(&mut self, runs: &[usize]) -> Result<()> {
+        let n = self.runs();
+        if let Some(&i) = runs.iter().find(|&&i| i >= n) {
+            return Err(Error::value(
+                "runs",
+                format!("vehicle {i} out of range for a fleet of {n}"),
+            ));
+        }
+        for &i in runs {
+            self.status[i] = RunStatus::Ok;
+            self.saturated_steps[i] = 0;
+        }
+        Ok(())
     }
 
     /// Advance every flying vehicle one step in place: `x` is N × n, `u` is m values for every
@@ -197,11 +247,16 @@ impl Stepper {
                     }
                 }
             }
-            StepPlant::Nonlinear { blocks, kind, dt } => {
+            StepPlant::Nonlinear {
+                blocks,
+                kind,
+                dt,
+                envelope,
+            } => {
                 let flight = Flight {
                     dt: *dt,
                     steps: 1,
-                    envelope: None,
+                    envelope: *envelope,
                     cancel: &Cancel::new(),
                 };
                 let layout = if per_run {
@@ -238,6 +293,10 @@ impl Stepper {
                         st[i] = match o.status[i] {
                             RunStatus::Singular { .. } => RunStatus::Singular { step: k },
                             RunStatus::NonFinite { .. } => RunStatus::NonFinite { step: k },
+                            // checked at x[k] (s = 0) and x[k + 1] (s = 1)
+                            RunStatus::LeftEnvelope { step: s } => {
+                                RunStatus::LeftEnvelope { step: k + s }
+                            }
                             other => other,
                         };
                     }
@@ -267,6 +326,38 @@ impl Stepper {
         self.steps += 1;
         Ok(())
     }
+}
+
+/// The word of a run's stream (seed, run) where the draws of its episodes start (2⁶⁵: beyond
+/// the vehicle, start and disturbance draws from word 0 and the sensor's from 2⁶⁴).
+pub const EPISODE_WORD: u128 = 1 << 65;
+
+/// The words of the stream given to one episode (2²⁰ words: 2¹⁹ uniforms).
+pub const EPISODE_WORDS: u128 = 1 << 20;
+
+/// The largest episode index whose words stay inside a ChaCha8 stream (2⁶⁸ words).
+pub const MAX_EPISODE: u64 = (((1u128 << 68) - EPISODE_WORD) / EPISODE_WORDS - 1) as u64;
+
+/// The first `count` uniforms in [0, 1) of episode `episode` of vehicle `run`: the run's own
+/// ChaCha8 stream (seed, run), as Monte Carlo derives it, read from word
+/// `EPISODE_WORD + episode · EPISODE_WORDS`. Errors name `"episode"` and `"count"`.
+pub fn episode_uniforms(seed: u64, run: usize, episode: u64, count: usize) -> Result<Vec<f64>> {
+    use rand::Rng;
+    if episode > MAX_EPISODE {
+        return Err(Error::value(
+            "episode",
+            format!("must be ≤ {MAX_EPISODE}, got {episode}"),
+        ));
+    }
+    if count as u128 * 2 > EPISODE_WORDS {
+        return Err(Error::value(
+            "count",
+            format!("must be ≤ {}, got {count}", EPISODE_WORDS / 2),
+        ));
+    }
+    let mut r = crate::montecarlo::stream(seed, run);
+    r.set_word_pos(EPISODE_WORD + episode as u128 * EPISODE_WORDS);
+    Ok((0..count).map(|_| r.random::<f64>()).collect())
 }
 
 /// x ← Φ x + Γ u for one vehicle, summed as the batch kernels sum it.

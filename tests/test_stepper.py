@@ -137,3 +137,67 @@ def test_per_vehicle_inputs_must_have_the_fleets_shape() -> None:
     s.step(np.zeros((3, 3)))
     with pytest.raises(ValueError, match=r"^x0: "):
         s.reset(np.zeros((2, 2)))
+
+
+def test_a_vehicle_leaving_the_envelope_stops_there_as_in_a_closed_loop() -> None:
+    nl = qr.NonlinearQuad(CF)
+    X0 = np.zeros((3, 12))
+    X0[1, 9] = 3.0  # rolling at 3 rad/s: leaves |phi| <= 0.5 after about 0.17 s
+    X0[2, 0] = 1.95  # drifts out of |x| <= 2 at 1 m/s
+    X0[2, 3] = 1.0
+    env = qr.Envelope(max_tilt=0.5, max_position=2.0)
+    bounded = qr.Stepper(nl, X0, dt=0.01, envelope=env)
+    free = qr.Stepper(nl, X0, dt=0.01)
+    F = np.full(4, CF.hover_force)
+    seen = []
+    for _ in range(30):
+        bounded.step(F)
+        seen.append(free.step(F).copy())
+    assert list(bounded.status) == ["ok", "diverged", "diverged"]
+    s1, s2 = bounded.status_step[1], bounded.status_step[2]
+    assert abs(seen[s1 - 1][1, 6]) > 0.5 >= abs(seen[s1 - 2][1, 6])  # x[k] is outside, x[k - 1] was not
+    assert _bits(bounded.x[1], seen[s1 - 1][1]) and _bits(bounded.x[2], seen[s2 - 1][2])  # frozen where it left
+    assert _bits(bounded.x[0], free.x[0])
+    with pytest.raises(ValueError, match="^envelope: "):
+        qr.Stepper(qr.model_6dof(CF), np.zeros(12), dt=0.01, envelope=env)
+    with pytest.raises(TypeError, match="^envelope: "):
+        qr.Stepper(nl, X0, dt=0.01, envelope=(0.5, 2.0))
+
+
+def test_resetting_some_vehicles_leaves_the_others_flying() -> None:
+    nl = qr.NonlinearQuad(CF)
+    X0 = np.zeros((4, 12))
+    X0[2, 9] = 50.0
+    s = qr.Stepper(nl, X0, dt=0.01, envelope=qr.Envelope(max_tilt=0.5))
+    F = np.full(4, CF.hover_force)
+    for _ in range(5):
+        s.step(F)
+    assert s.status[2] == "diverged"
+    before = s.x.copy()
+    new = np.full((2, 12), 0.01)
+    s.reset(new, runs=[2, 3])
+    assert list(s.status) == ["ok"] * 4 and s.steps == 5
+    assert _bits(s.x[[0, 1]], before[[0, 1]]) and _bits(s.x[[2, 3]], new)
+    s.reset(np.zeros(12), runs=np.array([1]))
+    assert _bits(s.x[1], np.zeros(12))
+    for bad, exc in (([4], ValueError), ([-1], ValueError), ([[0]], TypeError), ([0.5], TypeError)):
+        with pytest.raises(exc, match="^runs: "):
+            s.reset(np.zeros(12), runs=bad)
+    with pytest.raises(ValueError, match="^x0: "):
+        s.reset(np.zeros((3, 12)), runs=[0, 1])
+
+
+def test_episode_uniforms_come_from_each_vehicles_own_stream() -> None:
+    from quadrs import _core
+
+    u = lambda s, r, e, n=5: _core.episode_uniforms(np.array(s, np.uint64), np.array(r, np.uint64),  # noqa: E731
+                                                    np.array(e, np.uint64), n)
+    a = u([7, 7, 7], [0, 1, 1], [0, 0, 3])
+    assert a.shape == (3, 5) and np.all((a >= 0) & (a < 1))
+    assert _bits(a[2], u([7], [1], [3])[0])  # a row depends on (seed, run, episode) only
+    assert _bits(a[1, :3], u([7], [1], [0], 3)[0])  # a prefix of the same stream
+    assert len({row.tobytes() for row in np.vstack([a, u([8], [0], [0])])}) == 4
+    with pytest.raises(ValueError, match="^count: "):
+        u([1], [0], [0], 0)
+    with pytest.raises(ValueError, match="^episode: "):
+        u([1], [0], [2**63])

@@ -26,7 +26,7 @@ import numpy as np
 from . import _core
 from ._validate import as_float_array, choice
 from ._validate import threads as _threads
-from .control import _fleet
+from .control import Envelope, _fleet
 from .nonlinear import NonlinearQuad
 from .statespace import StateSpace
 
@@ -53,6 +53,10 @@ class Stepper:
         Nonlinear plant: the vehicle(s) flown (default: the model's own, for every vehicle).
     threads : int, optional
         Worker threads for fleets of 512 vehicles or more (fewer step on the calling thread).
+    envelope : Envelope, optional
+        Nonlinear plant: a vehicle whose state leaves this flight envelope (checked before and
+        after every step, as in :func:`quadrs.closed_loop`) stops there, status "diverged",
+        until it is reset (default None: no bounds).
 
     Attributes
     ----------
@@ -65,7 +69,8 @@ class Stepper:
     """
 
     def __init__(self, plant: Union[StateSpace, NonlinearQuad], x0: Any = None, dt: Optional[float] = None, *,
-                 method: Optional[str] = None, params: Any = None, threads: Optional[int] = None) -> None:
+                 method: Optional[str] = None, params: Any = None, threads: Optional[int] = None,
+                 envelope: Optional[Envelope] = None) -> None:
         self._threads = _threads(threads)
         if isinstance(plant, StateSpace):
             n = plant.n_states
@@ -73,6 +78,8 @@ class Stepper:
             n = 12
         else:
             raise TypeError(f"plant: must be a quadrs.StateSpace or quadrs.NonlinearQuad, got {type(plant).__name__}")
+        if envelope is not None and not isinstance(envelope, Envelope):
+            raise TypeError(f"envelope: must be a quadrs.Envelope or None, got {type(envelope).__name__}")
         x = np.zeros(n) if x0 is None else as_float_array("x0", x0, (1, 2))
         if x.shape[-1] != n:
             raise ValueError(f"x0: last axis must have {n} states, got shape {x.shape}")
@@ -83,6 +90,8 @@ class Stepper:
         if isinstance(plant, StateSpace):
             if params is not None:
                 raise ValueError("params: only a nonlinear plant takes per-vehicle parameters")
+            if envelope is not None:
+                raise ValueError("envelope: only a nonlinear plant has a flight envelope")
             if plant.is_discrete:
                 phi, gam, self.dt = plant._step_matrices(dt, method)
             else:
@@ -99,7 +108,8 @@ class Stepper:
             if params is None and plant.p.has_effects:
                 raise ValueError("plant: the stepper flies the ideal rigid body; vehicle effects (motor_tau, drag, "
                                  "angular_drag) are flown by simulate, propagate, closed_loop and MonteCarlo")
-            self._s = _core.Stepper.nonlinear(plant.p, X, float(dt), plant.inputs == "wrench", table)
+            bounds = None if envelope is None else (envelope.max_tilt, envelope.max_position)
+            self._s = _core.Stepper.nonlinear(plant.p, X, float(dt), plant.inputs == "wrench", table, bounds)
             self.dt = float(dt)
             self.n_inputs = 4
         self._x = self._s.x
@@ -115,13 +125,33 @@ class Stepper:
         Returns :attr:`x` (the same array every time, updated in place)."""
         return self._s.step(u)
 
-    def reset(self, x0: Any = None) -> np.ndarray:
-        """Back to step 0 from ``x0`` (default zeros), statuses and counts cleared."""
+    def reset(self, x0: Any = None, *, runs: Any = None) -> np.ndarray:
+        """Back to step 0 from ``x0`` (default zeros), statuses and counts cleared.
+
+        With ``runs`` (vehicle indices, (k,)), only those vehicles go back to ``x0`` ((n,) for
+        each, or (k, n)) with their statuses and counts cleared; the others and :attr:`steps`
+        are untouched (a fleet whose episodes end at different steps)."""
+        if runs is not None:
+            return self._reset_runs(x0, runs)
         x = np.zeros(self.n_states) if x0 is None else as_float_array("x0", x0, (1, 2))
         if x.shape[-1] != self.n_states or (x.ndim == 2 and x.shape[0] != self.runs):
             raise ValueError(f"x0: must be ({self.n_states},) or ({self.runs}, {self.n_states}), got {x.shape}")
         X = np.ascontiguousarray(np.broadcast_to(x, (self.runs, self.n_states)))
         self._s.reset(X)
+        return self.x
+
+    def _reset_runs(self, x0: Any, runs: Any) -> np.ndarray:
+        idx = np.asarray(runs)
+        if idx.ndim != 1 or not (idx.size == 0 or np.issubdtype(idx.dtype, np.integer)):
+            raise TypeError(f"runs: must be a 1-D array of vehicle indices, got {idx.dtype} of shape {idx.shape}")
+        if idx.size and (idx.min() < 0 or idx.max() >= self.runs):
+            raise ValueError(f"runs: indices must be in [0, {self.runs}), got {idx.min()} … {idx.max()}")
+        k = idx.size
+        x = np.zeros(self.n_states) if x0 is None else as_float_array("x0", x0, (1, 2))
+        if x.shape[-1] != self.n_states or (x.ndim == 2 and x.shape[0] != k):
+            raise ValueError(f"x0: must be ({self.n_states},) or ({k}, {self.n_states}), got {x.shape}")
+        X = np.ascontiguousarray(np.broadcast_to(x, (k, self.n_states)))
+        self._s.reset_runs(idx.astype(np.uint64), X)
         return self.x
 
     @property

@@ -3,14 +3,15 @@
 
 use super::convert::{matrix, PyParams};
 use crate::error::Error;
+use crate::kernel::envelope::Envelope;
 use crate::kernel::fleet::fleet_from_table;
 use crate::kernel::open_loop::InputKind;
 use crate::kernel::vehicle::Vehicle;
-use crate::stepper::Stepper;
+use crate::stepper::{episode_uniforms as episode_uniforms_core, Stepper};
 use numpy::ndarray::Array1;
 use numpy::{
-    IntoPyArray, PyArray1, PyArray2, PyArrayDyn, PyArrayMethods, PyReadonlyArray2,
-    PyUntypedArrayMethods,
+    IntoPyArray, PyArray1, PyArray2, PyArrayDyn, PyArrayMethods, PyReadonlyArray1,
+    PyReadonlyArray2, PyUntypedArrayMethods,
 };
 use pyo3::prelude::*;
 
@@ -63,9 +64,10 @@ impl PyStepper {
 
     /// A nonlinear fleet: one vehicle for all (``params``) or one per run (``table`` (N, 8) in
     /// the columns of FLEET_COLUMNS), states x0 (N, 12), step dt; ``wrench``: inputs are
-    /// [T, τx, τy, τz] (else rotor forces, clipped and counted).
+    /// [T, τx, τy, τz] (else rotor forces, clipped and counted); ``envelope``: (max_tilt,
+    /// max_position), a vehicle leaving it stops there.
     #[staticmethod]
-    #[pyo3(signature = (params, x0, dt, wrench, table=None))]
+    #[pyo3(signature = (params, x0, dt, wrench, table=None, envelope=None))]
     fn nonlinear(
         py: Python<'_>,
         params: PyParams,
@@ -73,6 +75,7 @@ impl PyStepper {
         dt: f64,
         wrench: bool,
         table: Option<PyReadonlyArray2<'_, f64>>,
+        envelope: Option<(f64, f64)>,
     ) -> PyResult<Self> {
         let nominal = params.to_params()?;
         let runs = x0.shape()[0];
@@ -100,7 +103,11 @@ impl PyStepper {
         } else {
             InputKind::RotorForces
         };
-        let inner = Stepper::nonlinear(&vehicles, kind, dt)?;
+        let mut inner = Stepper::nonlinear(&vehicles, kind, dt)?;
+        inner.set_envelope(envelope.map(|(max_tilt, max_position)| Envelope {
+            max_tilt,
+            max_position,
+        }))?;
         let x = owned(py, states(&x0, 12)?, 12)?;
         Ok(PyStepper {
             inner,
@@ -230,6 +237,42 @@ impl PyStepper {
         Ok(())
     }
 
+    /// Back to the states ``x0`` (k, n) for the vehicles ``runs`` (k,) only, their statuses and
+    /// saturation counts cleared; the others and the step count are untouched.
+    fn reset_runs(
+        &mut self,
+        py: Python<'_>,
+        runs: PyReadonlyArray1<'_, u64>,
+        x0: PyReadonlyArray2<'_, f64>,
+    ) -> PyResult<()> {
+        let n = self.inner.n_states();
+        let v = states(&x0, n)?;
+        let idx: Vec<usize> = runs.as_array().iter().map(|&i| i as usize).collect();
+        if idx.len() * n != v.len() {
+            return Err(Error::value(
+                "x0",
+                format!(
+                    "must have {} rows (one per vehicle reset), got {}",
+                    idx.len(),
+                    x0.shape()[0]
+                ),
+            )
+            .into());
+        }
+        self.inner.reset_runs(&idx)?;
+        let x = self.x.bind(py);
+        let mut xw = x.try_readwrite().map_err(|_| {
+            Error::value("x", "the state array must stay writeable and not borrowed")
+        })?;
+        let xs = xw
+            .as_slice_mut()
+            .map_err(|_| Error::value("x", "the state array must stay C-contiguous"))?;
+        for (r, &i) in idx.iter().enumerate() {
+            xs[i * n..(i + 1) * n].copy_from_slice(&v[r * n..(r + 1) * n]);
+        }
+        Ok(())
+    }
+
     /// The states (N, n), updated in place by every step.
     #[getter]
     fn x<'py>(&self, py: Python<'py>) -> Bound<'py, PyArray2<f64>> {
@@ -261,7 +304,47 @@ impl PyStepper {
     }
 }
 
+/// Row r: the first ``count`` uniforms in [0, 1) of episode ``episodes[r]`` of vehicle
+/// ``runs[r]`` under seed ``seeds[r]`` (the vehicle's own stream, see
+/// ``stepper::episode_uniforms``), shape (k, count).
+#[pyfunction]
+fn episode_uniforms<'py>(
+    py: Python<'py>,
+    seeds: PyReadonlyArray1<'py, u64>,
+    runs: PyReadonlyArray1<'py, u64>,
+    episodes: PyReadonlyArray1<'py, u64>,
+    count: usize,
+) -> PyResult<Bound<'py, PyArray2<f64>>> {
+    let (s, r, e) = (seeds.as_array(), runs.as_array(), episodes.as_array());
+    let k = s.len();
+    if r.len() != k || e.len() != k {
+        return Err(Error::value(
+            "runs",
+            format!(
+                "seeds, runs and episodes must have one length, got {k}, {}, {}",
+                r.len(),
+                e.len()
+            ),
+        )
+        .into());
+    }
+    if count == 0 {
+        return Err(Error::value("count", "must be ≥ 1, got 0").into());
+    }
+    crate::validate::checked_len("count", &[k, count, 8])?;
+    let rows: Vec<(u64, u64, u64)> = (0..k).map(|i| (s[i], r[i], e[i])).collect();
+    let v = py.detach(|| -> crate::error::Result<Vec<f64>> {
+        let mut out = Vec::with_capacity(k * count);
+        for (seed, run, ep) in rows {
+            out.extend(episode_uniforms_core(seed, run as usize, ep, count)?);
+        }
+        Ok(out)
+    })?;
+    owned(py, v, count)
+}
+
 pub fn register(m: &Bound<'_, PyModule>) -> PyResult<()> {
     m.add_class::<PyStepper>()?;
+    m.add_function(wrap_pyfunction!(episode_uniforms, m)?)?;
     Ok(())
 }

@@ -534,6 +534,49 @@ def stepper(quick):
     ROWS.append((name, tq, tb, "vectorized NumPy RK4 step", n))
 
 
+def gym(quick):
+    """Issue 16 item 5: the hover VectorEnv's throughput (env-steps/s) under random actions, against
+    a plain-NumPy vectorized env of the same dynamics, observation, reward and envelope (the
+    reference's nonlinear derivative in an RK4 step; no autoreset draws), alternated, best of 3."""
+    import quadrs.gym as qg
+
+    dt, steps = 0.01, (20 if quick else 100)
+    for n in (1, 100, 10_000):
+        env = qg.QuadrotorVectorEnv(n, max_episode_steps=10**6)
+        env.reset(seed=0)
+        p, cfg = env.cfg.params, env.cfg
+        acts = np.random.default_rng(0).uniform(-1, 1, size=(steps, n, 4)).astype(np.float32)
+        lo, hi, ah = cfg.lo, cfg.hi, cfg.a_hover
+        ref_x = np.zeros(12)
+        ref_x[:3] = cfg.targets[0]
+        X = env.states
+        tilt, pos = cfg.envelope.max_tilt, cfg.envelope.max_position
+
+        def run_env():
+            for k in range(steps):
+                env.step(acts[k])
+
+        def run_np():
+            x = X.copy()
+            for k in range(steps):
+                a = np.clip(acts[k], -1, 1)
+                F = lo + (a + 1) * (0.5 * (hi - lo))
+                f = lambda y: ref.nl_derivative(p, y, F)
+                k1 = f(x)
+                k2 = f(x + dt / 2 * k1)
+                k3 = f(x + dt / 2 * k2)
+                k4 = f(x + dt * k3)
+                x = x + dt / 6 * (k1 + 2 * k2 + 2 * k3 + k4)
+                e = x - ref_x
+                _r = 1 - (e[:, :3] ** 2).sum(1) - 0.1 * (e[:, 3:9] ** 2).sum(1) - 0.01 * (e[:, 9:] ** 2).sum(1) \
+                    - 0.01 * ((a - ah) ** 2).sum(1)
+                _out = (np.abs(x[:, 6:8]) > tilt).any(1) | (np.abs(x[:, :3]) > pos).any(1)
+                _obs = e.astype(np.float32)
+
+        tq, tb = paired(run_env, run_np, 3)
+        row(f"gym VectorEnv hover, N={n:,}, {steps} steps", tq, tb, "NumPy vectorized env", n * steps)
+
+
 def w1(quick):
     """Issue 12 item 5: one discrete 6DOF ZOH run, all states, against scipy.signal.dlsim on the
     same run (dlsim timed on a tenth of the steps and scaled; alternated, best of 3)."""
@@ -552,7 +595,7 @@ def main():
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     ap.add_argument("--quick", action="store_true", help="smaller sizes")
     ap.add_argument("--only", choices=["core", "nonlinear", "closedloop", "montecarlo", "batches", "small", "stepper",
-                                       "w1", "effects", "estimation"],
+                                       "w1", "effects", "estimation", "gym"],
                     nargs="*",
                     help="run only these groups")
     ap.add_argument("--json", metavar="FILE", help="also write the rows as JSON")
@@ -565,7 +608,7 @@ def main():
     groups = {"core": core, "nonlinear": nonlinear, "closedloop": closedloop, "montecarlo": montecarlo,
               "stepper": stepper,
               "batches": batches, "small": small, "w1": w1, "effects": effects,
-              "estimation": estimation}
+              "estimation": estimation, "gym": gym}
     for name in args.only or groups:
         groups[name](args.quick)
     if args.json:

@@ -300,3 +300,14 @@ def test_the_callers_arrays_are_never_modified_nor_shared() -> None:
     s = wenv.states
     s[:] = 0.0
     assert not np.allclose(wenv.states, 0.0)
+
+
+@pytest.mark.slow
+def test_the_example_flies_the_lqr_through_the_env(tmp_path) -> None:
+    import pathlib
+
+    script = pathlib.Path(__file__).parent.parent / "examples" / "gym_hover.py"
+    out = tmp_path / "fig.png"
+    res = subprocess.run([sys.executable, str(script), "--out", str(out)], check=True, capture_output=True, text=True,
+                         cwd=tmp_path)
+    assert out.stat().st_size > 10_000 and "0 crashed" in res.stdout

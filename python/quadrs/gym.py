@@ -239,20 +239,25 @@ class _Fleet:
         self.spread = cfg.spread.vector()
         self.centre = np.zeros(12)
         self.centre[:3] = cfg.start
+        self._half_range = 0.5 * (cfg.hi - cfg.lo)
 
     # -- actions ----------------------------------------------------------------------------
 
     def to_input(self, a: np.ndarray) -> np.ndarray:
         """Input (rotor forces or wrench) of the actions, clipped to [−1, 1] first."""
+        return self._input(np.clip(a, -1.0, 1.0))
+
+    def _input(self, a: np.ndarray) -> np.ndarray:
         c = self.cfg
-        return c.lo + (np.clip(a, -1.0, 1.0) + 1.0) * (0.5 * (c.hi - c.lo))
+        return c.lo + (a + 1.0) * self._half_range
 
     def to_action(self, u: np.ndarray) -> np.ndarray:
         c = self.cfg
         return 2.0 * (u - c.lo) / (c.hi - c.lo) - 1.0
 
     def forces(self, a: np.ndarray) -> np.ndarray:
-        u = self.to_input(a)
+        """Rotor forces of actions already clipped to [−1, 1]."""
+        u = self._input(a)
         if self.cfg.actions == "rotor":
             return u
         Mi = self.cfg.mixer_inverse  # F = M⁻¹ U, summed in a fixed order (a matmul's bits depend on N)

@@ -1,11 +1,17 @@
 # The few commands a developer repeats. The README's Quick start is the reference for CI.
-.PHONY: build-dev build test test-py test-rs lint bench bench-rs
+.PHONY: build-dev build wheel wheel-smoke test test-py test-rs lint bench bench-rs
 
 build-dev:            ## optimized editable build (fast to compile): needs an active virtualenv
 	maturin develop --profile dev-opt
 
 build:                ## the release build, as pip builds it
 	pip install .
+
+wheel:                ## the abi3 wheel (CPython 3.9+) into dist/, to install without Rust
+	maturin build --release --out dist
+
+wheel-smoke:          ## build the wheel, install it in a fresh virtualenv, smoke-test it there (CI)
+	bash .ci/wheel-smoke
 
 test: test-py test-rs ## everything CI runs
 

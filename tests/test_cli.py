@@ -57,3 +57,9 @@ def test_usage_errors(args, prefix):
     r = run(*args)
     assert r.returncode == 2
     assert r.stderr.startswith(prefix) and r.stderr.count("\n") == 1, r.stderr
+
+
+def test_version():
+    out = run("--version")
+    assert out.returncode == 0 and out.stdout == f"quadrs {qr.__version__}\n", out
+    assert qr.__version__ == qr._core.__version__

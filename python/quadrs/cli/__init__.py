@@ -1,5 +1,5 @@
 """The ``quadrs`` command line: ``quadrs model``, ``demo``, ``montecarlo``, ``validity`` (and
-``python -m quadrs``).
+``python -m quadrs``); ``quadrs --version`` prints ``quadrs X.Y.Z``.
 
 Exit status: 0 on success; 2 for a bad flag or configuration value, printed as one line that
 names the flag (``--dt: must be > 0, got 0``) or the file and key
@@ -18,6 +18,7 @@ from __future__ import annotations
 import argparse
 from typing import List, Optional
 
+from .. import __version__
 from . import demo, model, montecarlo, validity
 from .common import UsageError, _Parser
 from .demo import DEMO_MAX_STEPS, cmd_demo
@@ -41,6 +42,7 @@ __all__ = [
 
 def build_parser() -> argparse.ArgumentParser:
     parser = _Parser(prog="quadrs", description="Quadcopter state-space models and simulation.")
+    parser.add_argument("--version", action="version", version=f"quadrs {__version__}")
     sub = parser.add_subparsers(dest="command", required=True)
     for command in (model, demo, montecarlo, validity):
         command.add_parser(sub)

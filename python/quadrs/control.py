@@ -137,6 +137,36 @@ class ClosedLoopResult:
         """True where the run flew to the end inside the envelope."""
         return np.asarray(self.status) == "ok" if np.ndim(self.status) else self.status == "ok"
 
+    def to_xarray(self) -> Any:
+        """The flight as a labelled ``xarray.Dataset`` (needs ``pip install 'quadrs[xarray]'``).
+
+        Returns
+        -------
+        xarray.Dataset
+            ``x`` (run, time, state) with the states x y z vx vy vz phi theta psi p q r (and
+            the produced rotor forces F1…F4 with lagged motors); with an estimator ``xhat``
+            beside it (NaN for the rotor forces, which the filter does not estimate); ``u``
+            (run, step, input) the commanded U1…U4, ``F`` and ``saturated`` (run, step, rotor);
+            ``status``, ``status_step``, ``saturated_steps`` (run,). No ``run`` for one run;
+            with ``full=False`` no ``time`` on ``x`` and ``xhat`` (final states) and no ``u``,
+            ``F``, ``saturated``. Coordinates ``time`` t (s) and ``step`` (each step's start,
+            s); SI units (m, m/s, rad, rad/s, N, N m) in ``state_unit``, ``input_unit`` and the
+            ``units`` attributes. The values are this result's arrays, bit for bit.
+
+        Raises
+        ------
+        ImportError
+            When xarray is not installed (the message names the extra).
+
+        Examples
+        --------
+        >>> ds = qr.closed_loop(p, K, reference=(1, 0, 0, 0), steps=500).to_xarray()  # doctest: +SKIP
+        >>> ds.x.sel(state="x").plot()  # doctest: +SKIP
+        """
+        from ._labels import closed_loop as dataset
+
+        return dataset(self)
+
 
 def _setpoint(reference: Any, steps: int, runs: Optional[int]) -> Tuple[np.ndarray, bool]:
     """(array to pass, per_run) from a reference of shape (4,), (12,), (T,4), (T,12), (N,1,4), (N,1,12)."""

@@ -17,6 +17,7 @@ import numpy as np
 
 from . import _validate
 from ._validate import FileFormatError
+from .nonlinear import STATES_NONLINEAR
 
 __all__ = ["MonteCarloResult", "FileFormatError", "FORMAT"]
 
@@ -67,7 +68,8 @@ class MonteCarloResult:
     estimation: Optional[Dict[str, np.ndarray]] = None
 
     def summary(self) -> str:
-        """A readable table of the study and its metrics."""
+        """A readable table of the study and its metrics (:meth:`summary_frame`: its state
+        table as a pandas DataFrame)."""
         c, m = self.config, self.metrics
         d = c["dispersion"]
         lines = [
@@ -88,10 +90,11 @@ class MonteCarloResult:
             "",
             f"  {'state':<10}{'final mean':>13}{'final std':>13}{'min':>13}{'max':>13}",
         ]
-        names = ("x", "y", "z", "vx", "vy", "vz", "phi", "theta", "psi", "p", "q", "r")
+        table = self._state_table()
+        names = table["state"]
         for j, nm in enumerate(names):
-            lines.append(f"  {nm:<10}{self.mean[-1, j]:>13.4g}{self.std[-1, j]:>13.4g}{self.min[-1, j]:>13.4g}"
-                         f"{self.max[-1, j]:>13.4g}")
+            lines.append(f"  {nm:<10}{table['final_mean'][j]:>13.4g}{table['final_std'][j]:>13.4g}"
+                         f"{table['final_min'][j]:>13.4g}{table['final_max'][j]:>13.4g}")
         est = self.estimation
         if est is not None:
             e = c.get("estimator") or {}
@@ -99,11 +102,86 @@ class MonteCarloResult:
                           f"{', '.join(names[r] for r in _rows(e))}): final NEES {est['nees'][-1]:.4g} "
                           f"(12 for a consistent filter)",
                       f"  {'error x-x̂':<10}{'final mean':>13}{'final std':>13}{'mean RMS':>13}"]
-            rms = est.get("rms")
             for j, nm in enumerate(names):
-                r = float(np.nanmean(rms[:, j])) if rms is not None else float("nan")
-                lines.append(f"  {nm:<10}{est['mean'][-1, j]:>13.4g}{est['std'][-1, j]:>13.4g}{r:>13.4g}")
+                lines.append(f"  {nm:<10}{table['error_final_mean'][j]:>13.4g}{table['error_final_std'][j]:>13.4g}"
+                             f"{table['error_mean_rms'][j]:>13.4g}")
         return "\n".join(lines)
+
+    def _state_table(self) -> Dict[str, Any]:
+        """The per-state columns of :meth:`summary`: the final mean, std, min and max over the
+        runs still flying, and with an estimator the final mean and std of x − x̂ and the mean
+        of the runs' RMS errors (NaN without per-run arrays)."""
+        table: Dict[str, Any] = dict(state=STATES_NONLINEAR, final_mean=self.mean[-1], final_std=self.std[-1],
+                                     final_min=self.min[-1], final_max=self.max[-1])
+        est = self.estimation
+        if est is not None:
+            rms = est.get("rms")
+            table.update(error_final_mean=est["mean"][-1], error_final_std=est["std"][-1],
+                         error_mean_rms=np.array([float(np.nanmean(rms[:, j])) if rms is not None else float("nan")
+                                                  for j in range(len(STATES_NONLINEAR))]))
+        return table
+
+    def summary_frame(self) -> Any:
+        """The state table of :meth:`summary` as a pandas ``DataFrame`` (needs
+        ``pip install 'quadrs[xarray]'``).
+
+        Returns
+        -------
+        pandas.DataFrame
+            One row per state (index ``state``: x y z vx vy vz phi theta psi p q r), columns
+            ``unit``, ``final_mean``, ``final_std``, ``final_min``, ``final_max`` (over the runs
+            still flying at the last step) and, with an estimator, ``error_final_mean``,
+            ``error_final_std`` and ``error_mean_rms`` of the estimation error x − x̂: the
+            numbers :meth:`summary` prints, unrounded. ``frame.attrs["metrics"]`` holds
+            :attr:`metrics`.
+
+        Raises
+        ------
+        ImportError
+            When pandas is not installed (the message names the extra).
+        """
+        from ._labels import UNITS, require
+
+        pd = require("summary_frame", "pandas")
+        table = self._state_table()
+        names = table.pop("state")
+        frame = pd.DataFrame({"unit": [UNITS[n] for n in names], **table}, index=pd.Index(list(names), name="state"))
+        frame.attrs["metrics"] = dict(self.metrics)
+        return frame
+
+    def to_xarray(self) -> Any:
+        """The study as a labelled ``xarray.Dataset`` (needs ``pip install 'quadrs[xarray]'``).
+
+        Returns
+        -------
+        xarray.Dataset
+            Dimensions ``time`` (T+1; coordinate t in s), ``state`` (x y z vx vy vz phi theta
+            psi p q r, and F1…F4 with lagged motors; SI units in ``state_unit`` and the
+            ``units`` attributes), ``run`` (N) and ``kept_run`` (the first ``keep`` runs), and
+            ``axis`` (x, y, z) for 3-vector samples. Variables, as the result carries them:
+
+            - statistics ``x_mean``, ``x_std``, ``x_min``, ``x_max`` (time, state) and ``count``
+              (time,) (NaN for the rotor forces, which they do not cover);
+            - ``x`` (kept_run, time, state): the kept runs;
+            - per run: ``final`` (run, state), ``status``, ``status_step``, ``saturated_steps``,
+              ``max_tilt`` (run,), and the samples flown ``sample_mass``, ``sample_inertia``
+              (run, axis), …, ``sample_x0`` (run, state);
+            - with an estimator: ``error_mean``, ``error_std``, ``error_min``, ``error_max``
+              (time, state) of x − x̂, ``nees`` (time,), ``error_rms`` (run, state), ``xhat``
+              (kept_run, time, state).
+
+            Attributes: ``config`` (the study, JSON), ``dt`` (s), the metrics as
+            ``metric_<name>`` and ``quadrs_version``. The values are this result's arrays, bit
+            for bit; ``ds.to_netcdf(path)`` writes it (the scipy engine needs no extra package).
+
+        Raises
+        ------
+        ImportError
+            When xarray is not installed (the message names the extra).
+        """
+        from ._labels import monte_carlo
+
+        return monte_carlo(self)
 
     # -- files ------------------------------------------------------------------------------
 

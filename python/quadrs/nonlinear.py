@@ -17,7 +17,7 @@ from __future__ import annotations
 
 import dataclasses
 import warnings
-from typing import Any, Mapping, Optional
+from typing import Any, Mapping, Optional, Tuple
 
 import numpy as np
 
@@ -25,12 +25,15 @@ from . import _core
 from ._validate import as_float_array, check_output_size, choice, count, flag, positive_float
 from ._validate import threads as _threads
 from .params import QuadParams
-from .statespace import DELTA_ROTOR_INPUTS, OUTPUTS_6DOF, STATES_6DOF, StateSpace
+from .statespace import DELTA_ROTOR_INPUTS, OUTPUTS_6DOF, ROTOR_INPUTS, STATES_6DOF, StateSpace
 from .wind import as_wind, felt
 
-__all__ = ["NonlinearQuad", "NonlinearTrajectory", "QuadrsWarning", "linearize", "STATES_NONLINEAR"]
+__all__ = ["NonlinearQuad", "NonlinearTrajectory", "QuadrsWarning", "linearize", "STATES_NONLINEAR", "WRENCH_NONLINEAR"]
 
-STATES_NONLINEAR = ("x", "y", "z", "vx", "vy", "vz", "phi", "theta", "psi", "p", "q", "r")
+#: The 12 states: x y z vx vy vz phi theta psi p q r (the Rust core's names).
+STATES_NONLINEAR = tuple(_core.OUTPUT_NAMES)
+#: The wrench inputs of ``NonlinearQuad(p, inputs="wrench")``: [T, τx, τy, τz].
+WRENCH_NONLINEAR = ("T", "tau_x", "tau_y", "tau_z")
 _STATUS = dict(enumerate(_core.STATUS_NAMES))  # the Rust core's status codes and names
 
 
@@ -47,7 +50,8 @@ class NonlinearTrajectory:
     t : (T+1,) times; x : (T+1, 12) or (N, T+1, 12) states; u : the inputs as given;
     status : "ok" / "singular" / "nonfinite" (per run for a batch);
     status_step : step at which a run stopped (−1: it did not);
-    saturated_steps : steps in which at least one rotor force was clipped.
+    saturated_steps : steps in which at least one rotor force was clipped;
+    input_names : the names of u's columns (F1…F4, or T, tau_x, tau_y, tau_z for the wrench).
     """
 
     t: np.ndarray
@@ -56,6 +60,30 @@ class NonlinearTrajectory:
     status: Any
     status_step: Any
     saturated_steps: Any
+    input_names: Tuple[str, ...] = dataclasses.field(default=ROTOR_INPUTS, repr=False)
+
+    def to_xarray(self) -> Any:
+        """The simulation as a labelled ``xarray.Dataset`` (needs ``pip install 'quadrs[xarray]'``).
+
+        Returns
+        -------
+        xarray.Dataset
+            ``x`` (run, time, state) with the states x y z vx vy vz phi theta psi p q r (and
+            the produced rotor forces F1…F4 with lagged motors); ``u`` as given: (input,) for a
+            constant input, (step, input) for one series, (run, step, input) for one per run;
+            ``status``, ``status_step``, ``saturated_steps`` (run,) — no ``run`` for one run.
+            Coordinates ``time`` t (s) and ``step`` (each step's start, s); units (m, m/s, rad,
+            rad/s, N, N m) in ``state_unit``, ``input_unit`` and the ``units`` attributes. The
+            values are this simulation's arrays, bit for bit.
+
+        Raises
+        ------
+        ImportError
+            When xarray is not installed (the message names the extra).
+        """
+        from ._labels import nonlinear_trajectory
+
+        return nonlinear_trajectory(self)
 
 
 def _params(p: Any) -> QuadParams:
@@ -195,11 +223,12 @@ class NonlinearQuad:
         if isinstance(F, np.ndarray) and np.may_share_memory(Fa, F):
             Fa = Fa.copy()  # the trajectory keeps the inputs: not the caller's array
         status = np.array([_STATUS[int(c)] for c in out["status"]])
+        names = WRENCH_NONLINEAR if self.inputs == "wrench" else ROTOR_INPUTS
         if batch:
             return NonlinearTrajectory(np.arange(T + 1) * dt, out["x"], Fa, status, out["status_step"],
-                                       out["sat_steps"])
+                                       out["sat_steps"], names)
         return NonlinearTrajectory(np.arange(T + 1) * dt, out["x"][0], Fa, str(status[0]), int(out["status_step"][0]),
-                                   int(out["sat_steps"][0]))
+                                   int(out["sat_steps"][0]), names)
 
     def propagate(self, F: Any, x0: Any = None, *, dt: float, method: str = "rk4", steps: Optional[int] = None,
                   threads: Optional[int] = None, return_status: bool = False, wind: Any = None):
@@ -259,6 +288,6 @@ def linearize(p: QuadParams, x_eq: Any = None, u_eq: Any = None, inputs: str = "
                               [float(v) for v in we])
     C = np.zeros((6, n))
     C[np.arange(6), [0, 1, 2, 6, 7, 8]] = 1.0
-    names = DELTA_ROTOR_INPUTS if inputs == "rotor" else ("dT", "tau_x", "tau_y", "tau_z")
-    states = STATES_6DOF if n == 12 else tuple(STATES_6DOF) + ("F1", "F2", "F3", "F4")
+    names = DELTA_ROTOR_INPUTS if inputs == "rotor" else ("dT",) + WRENCH_NONLINEAR[1:]
+    states = STATES_6DOF if n == 12 else tuple(STATES_6DOF) + ROTOR_INPUTS
     return StateSpace(A, B, C, np.zeros((6, 4)), states=states, inputs=names, outputs=OUTPUTS_6DOF)

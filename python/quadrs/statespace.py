@@ -49,6 +49,8 @@ class Trajectory:
         Inputs as applied (a constant input is shown broadcast over time).
     y : ndarray, shape (T, p) or (N, T, p)
         Outputs y[k] = C x[k] + D u[k], k = 0 … T−1 (computed on first access).
+    states, inputs, outputs : tuple of str or None
+        The names of the system simulated (None: x0…, u0…, y0…), for :meth:`to_xarray`.
     """
 
     t: np.ndarray
@@ -56,6 +58,9 @@ class Trajectory:
     u: np.ndarray
     C: np.ndarray = dataclasses.field(repr=False)
     D: np.ndarray = dataclasses.field(repr=False)
+    states: Optional[Tuple[str, ...]] = dataclasses.field(default=None, repr=False)
+    inputs: Optional[Tuple[str, ...]] = dataclasses.field(default=None, repr=False)
+    outputs: Optional[Tuple[str, ...]] = dataclasses.field(default=None, repr=False)
 
     @property
     def y(self) -> np.ndarray:
@@ -69,6 +74,28 @@ class Trajectory:
     def batch(self) -> bool:
         """True when the trajectory holds a batch of runs."""
         return self.x.ndim == 3
+
+    def to_xarray(self) -> Any:
+        """The trajectory as a labelled ``xarray.Dataset`` (needs ``pip install 'quadrs[xarray]'``).
+
+        Returns
+        -------
+        xarray.Dataset
+            ``x`` (run, time, state), ``u`` (run, step, input) and ``y`` (run, step, output),
+            without ``run`` for one run. Coordinates: ``time`` t (s) and ``step`` (the start of
+            each step, s); ``state``, ``input`` and ``output`` carry the system's names (for
+            :func:`model_6dof`: x, y, z, x_dot, …, psi_dot; U1…U4) with their SI units in
+            ``state_unit``, ``input_unit``, ``output_unit`` and in each variable's ``units``
+            attribute. The values are this trajectory's arrays, bit for bit.
+
+        Raises
+        ------
+        ImportError
+            When xarray is not installed (the message names the extra).
+        """
+        from ._labels import trajectory
+
+        return trajectory(self)
 
 
 def _names(name: str, given: Optional[Sequence[str]], size: int, prefix: str) -> Tuple[str, ...]:
@@ -343,7 +370,7 @@ class StateSpace:
             fast = self._fast_step().simulate_one(u, x0, self._dt)
             if fast is not None:
                 t, x, u_run = fast
-                return Trajectory(t, x, u_run, self._C, self._D)
+                return Trajectory(t, x, u_run, self._C, self._D, self._states, self._inputs, self._outputs)
         phi, gam, h = self._step_matrices(dt, method)
         x0a, ua, T, runs, batch, u_shown = self._prepare(u, x0, steps)
         check_output_size("x", runs, T + 1, self.n_states)
@@ -352,7 +379,7 @@ class StateSpace:
             x = x[0]
         t = np.arange(T + 1, dtype=np.float64)
         t *= h
-        return Trajectory(t, x, u_shown, self._C, self._D)
+        return Trajectory(t, x, u_shown, self._C, self._D, self._states, self._inputs, self._outputs)
 
     def propagate(
         self,

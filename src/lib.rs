@@ -33,6 +33,7 @@ pub mod riccati;
 pub mod simd;
 pub mod stepper;
 pub mod threads;
+pub mod trajectory;
 pub mod validate;
 pub mod wind;
 

@@ -23,14 +23,14 @@ pub struct Series {
 }
 
 impl Series {
-    /// Through `positions` (one per time of `t`, at least 2 strictly increasing times) and the
-    /// yaw `yaw` (one per time; None: 0).
+    /// Through `positions` (one per time of `t`, at least 3 strictly increasing times: through
+    /// two the natural quintic is not unique) and the yaw `yaw` (one per time; None: 0).
     pub fn new(t: &[f64], positions: &[[f64; 3]], yaw: Option<&[f64]>) -> Result<Self> {
         let n = t.len();
         if n < 2 {
             return Err(Error::value(
                 "t",
-                format!("need at least two samples, got {n}"),
+                format!("need at least three samples, got {n}"),
             ));
         }
         check_times("t", t, n, "the sample times")?;
@@ -52,6 +52,15 @@ impl Series {
                 ));
             }
             all_finite("yaw", y)?;
+        }
+        if n < 3 {
+            return Err(Error::value(
+                "t",
+                format!(
+                    "need at least three samples, got {n} (through two the natural quintic \
+                     spline is not unique)"
+                ),
+            ));
         }
         let values: Vec<[f64; 4]> = positions
             .iter()

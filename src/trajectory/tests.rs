@@ -205,7 +205,7 @@ fn bad_arguments_name_themselves() {
     assert!(message(MinimumSnap::new(&two, None, 1.0, f64::NAN)).starts_with("yaw_speed: "));
     assert!(message(MinimumSnap::new(&[[0.0; 4]; 2], None, 1.0, 1.0))
         .starts_with("waypoints: waypoints 0 and 1 coincide"));
-    assert!(message(Series::new(&[0.0], &[[0.0; 3]], None)).starts_with("t: need at least two"));
+    assert!(message(Series::new(&[0.0], &[[0.0; 3]], None)).starts_with("t: need at least three"));
     assert!(message(Series::new(&[0.0, 1.0], &[[0.0; 3]], None))
         .starts_with("positions: must have shape"));
     assert!(message(Series::new(
@@ -289,6 +289,9 @@ fn the_feedforward_alone_flies_the_figure_eight() {
     // The check: nominal vehicle, feed-forward only, RK4 at 1 ms, within 1e-4 m of a 5 s
     // figure-eight that peaks at 0.5 rad of tilt.
     let (err, tilt) = fly_open_loop(&eight(), &f450(), RigidBody, 1e-3);
+    eprintln!(
+        "figure-eight, feed-forward alone: max position error {err:e} m, peak tilt {tilt} rad"
+    );
     assert!(err < 1e-4, "position error {err:e} m");
     assert!(tilt > 0.5, "peak tilt {tilt}");
     assert!(err < 1e-8, "measured about 4e-11 m, got {err:e}");

@@ -408,7 +408,7 @@ class Series(_Reference):
 
     Parameters
     ----------
-    t : (N,) strictly increasing sample times (s), N >= 2
+    t : (N,) strictly increasing sample times (s), N >= 3
     positions : (N, 3) (NED, m)
     yaw : None (0 throughout) or (N,) (rad, used as given)
     """
@@ -420,7 +420,7 @@ class Series(_Reference):
         if t.ndim != 1:
             raise ValueError(f"t: must have shape (N,), got {t.shape}")
         if t.size < 2:
-            raise ValueError(f"t: need at least two samples, got {t.size}")
+            raise ValueError(f"t: need at least three samples, got {t.size}")
         if np.any(np.diff(t) <= 0.0):
             raise ValueError("t: must be strictly increasing")
         pos = _array("positions", positions)
@@ -434,6 +434,9 @@ class Series(_Reference):
             if psi.shape != (t.size,):
                 raise ValueError(f"yaw: must have shape (N,) = ({t.size},), got {psi.shape}")
             _finite("yaw", psi)
+        if t.size < 3:  # through two samples the natural quintic is not unique (any parabola)
+            raise ValueError(f"t: need at least three samples, got {t.size} (through two the natural quintic "
+                             "spline is not unique)")
         self.t, self.positions, self.yaw = t, pos, psi
         self.t_start, self.t_end = float(t[0]), float(t[-1])
         zero = np.zeros(4)

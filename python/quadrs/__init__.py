@@ -6,7 +6,7 @@ time on axis 0 with a batch of runs before it.
 
 from __future__ import annotations
 
-from . import _core, paper
+from . import _core, paper, trajectory
 from ._core import CancelToken, get_num_threads
 from ._validate import FileFormatError
 from .control import (
@@ -33,6 +33,7 @@ from .nonlinear import NonlinearQuad, NonlinearTrajectory, QuadrsWarning, linear
 from .params import PRESETS, QuadParams, presets
 from .statespace import StateSpace, Trajectory, ctrb, model_3dof, model_6dof, obsv
 from .stepper import Stepper
+from .trajectory import Circle, Hover, Lissajous, MinimumSnap, Series
 from .validity import ValidityResult, validity
 from .wind import Dryden, Gust, Wind
 
@@ -51,6 +52,12 @@ def set_num_threads(n: int) -> None:
 
 __all__ = [
     "Wind",
+    "MinimumSnap",
+    "Circle",
+    "Lissajous",
+    "Hover",
+    "Series",
+    "trajectory",
     "Dryden",
     "Gust",
     "ArgumentError",

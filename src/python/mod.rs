@@ -15,6 +15,7 @@ mod nonlinear;
 mod rules;
 mod step;
 mod stepper;
+mod trajectory;
 mod wind;
 
 use pyo3::prelude::*;
@@ -31,6 +32,7 @@ fn _core(m: &Bound<'_, PyModule>) -> PyResult<()> {
     rules::register(m)?;
     step::register(m)?;
     stepper::register(m)?;
+    trajectory::register(m)?;
     wind::register(m)?;
     Ok(())
 }

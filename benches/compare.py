@@ -23,6 +23,8 @@ import numpy as np
 import quadrs as qr
 import scipy.signal
 from quadrs import reference as ref
+from quadrs.reference import tracking as ref_tracking
+from quadrs.reference import trajectory as ref_trajectory
 
 
 def best(fn, repeat):
@@ -363,6 +365,34 @@ def ekf_row(p, K, kw, Qd, N=10_000, sub=20):
     row(f"MC EKF N={N:,} T={T}, 2 threads", t_q, t_b, "NumPy reference EKF loop", N * T)
 
 
+# ---- issue 15: trajectory tracking -----------------------------------------------------------
+
+
+def tracking(quick):
+    """A Monte Carlo study tracking the figure-eight (flatness feed-forward at the stage times,
+    per-run tracking metrics) vs the same study holding a setpoint (alternated); and the tracked
+    closed loop against the NumPy reference's tracked loop."""
+    T, dt = 2000, 2e-3
+    N = 10_000 if quick else 100_000
+    p = qr.QuadParams.preset("f450")
+    path = qr.trajectory.Lissajous(amplitude=(2.0, 1.0, 0.0), period=5.0, duration=T * dt)
+    kw = dict(dt=dt, steps=T, runs=N, seed=7, dispersion=qr.Dispersion(mass=0.1, inertia=0.1),
+              initial=qr.InitialState(std=[0.05] * 3 + [0.0] * 9),
+              disturbance=qr.Disturbance(force_std=0.05, torque_std=5e-4))
+    mc_set = qr.MonteCarlo(p, **kw)
+    mc_trk = qr.MonteCarlo(p, reference=path, **kw)
+    t_trk, t_set = paired(lambda: mc_trk.run(threads=2, keep=0), lambda: mc_set.run(threads=2, keep=0), 2)
+    row(f"MC tracking figure-8 N={N:,} T={T}, 2 threads", t_trk, t_set, "same study, setpoint", N * T)
+    n, sub = 1000, 200
+    K = mc_set.K
+    x0 = np.tile(path.feedforward(np.array([0.0]), p).state[0], (n, 1))
+    rpath = ref_trajectory.Lissajous(amplitude=(2.0, 1.0, 0.0), period=5.0, duration=T * dt)
+    base = lambda: ref_tracking.tracked_closed_loop(p, K, x0, rpath, dt, sub)
+    t_q, t_b = paired(lambda: qr.closed_loop(p, K, reference=path, x0=x0, dt=dt, steps=T, full=False),
+                      base, 2, T / sub)
+    row(f"closed loop tracking N={n:,} T={T}, 2 threads", t_q, t_b, "NumPy reference loop", n * T)
+
+
 # ---- issue 12: the paths users call (batches with inputs, small calls, one long run) --------
 
 
@@ -595,7 +625,7 @@ def main():
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     ap.add_argument("--quick", action="store_true", help="smaller sizes")
     ap.add_argument("--only", choices=["core", "nonlinear", "closedloop", "montecarlo", "batches", "small", "stepper",
-                                       "w1", "effects", "estimation", "gym"],
+                                       "w1", "effects", "estimation", "gym", "tracking"],
                     nargs="*",
                     help="run only these groups")
     ap.add_argument("--json", metavar="FILE", help="also write the rows as JSON")
@@ -608,7 +638,7 @@ def main():
     groups = {"core": core, "nonlinear": nonlinear, "closedloop": closedloop, "montecarlo": montecarlo,
               "stepper": stepper,
               "batches": batches, "small": small, "w1": w1, "effects": effects,
-              "estimation": estimation, "gym": gym}
+              "estimation": estimation, "gym": gym, "tracking": tracking}
     for name in args.only or groups:
         groups[name](args.quick)
     if args.json:

@@ -122,7 +122,7 @@ def test_config_toml_equals_flags(tmp_path, capsys):
     assert qr.QuadParams.from_dict(c["params"]) == qr.QuadParams.preset("crazyflie")
     assert c["dispersion"] == dict(mass=0.05, inertia=0.2, arm=0.02, yaw_coeff=0.03, max_rotor_force=0.04,
                                    kind="normal", motor_tau=0.0, drag=0.0, wind_speed=0.0, wind_direction=0.0,
-                                   turbulence=0.0)
+                                   turbulence=0.0, sensor_noise=0.0, sensor_bias=0.0)
     assert c["initial"]["std"] == [0.3] * 3 + [0.1] * 3 + [0.05] * 3 + [0.2] * 3
     assert c["disturbance"] == dict(force_std=0.001, torque_std=1e-6)
     assert c["envelope"] == dict(max_tilt=1.2, max_position=50.0)

@@ -84,7 +84,7 @@ def _build_finished(app: Any, exc: Optional[BaseException]) -> None:
 
 
 ORDER = ("models_step", "discretization", "linear_validity", "lqr_step", "montecarlo_dispersion",
-         "montecarlo_dask", "gust_rejection", "lqg_estimation")
+         "montecarlo_dask", "gust_rejection", "lqg_estimation", "figure8_tracking", "gym_hover")
 
 
 class GalleryOrder:

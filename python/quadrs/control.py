@@ -120,6 +120,7 @@ class ClosedLoopResult:
     saturated_steps : int or (N,): steps with any rotor clipped.
     xhat : (T+1, 12) or (N, T+1, 12) (final only: (12,) or (N, 12)), with an estimator: the
         estimate the controller acted on at each step; else None.
+    x_ref : (T+1, 12), when tracking a trajectory: the reference state at each step; else None.
     """
 
     t: np.ndarray
@@ -131,6 +132,16 @@ class ClosedLoopResult:
     status_step: Any
     saturated_steps: Any
     xhat: Optional[np.ndarray] = None
+    x_ref: Optional[np.ndarray] = None
+
+    @property
+    def position_error(self) -> Optional[np.ndarray]:
+        """When tracking: |p − p_ref| at each step, (T+1,) or (N, T+1) (None otherwise, or
+        with final states only)."""
+        if self.x_ref is None or self.x.shape[-2:-1] != (self.x_ref.shape[0],):
+            return None
+        d = self.x[..., :3] - self.x_ref[:, :3]
+        return np.sqrt((d[..., 0] ** 2 + d[..., 1] ** 2) + d[..., 2] ** 2)
 
     @property
     def stable(self) -> Any:
@@ -288,8 +299,11 @@ def closed_loop(
     x0 : (12,) or (N, 12), optional
         Initial state(s); default hover at the origin. (N, 12) makes a batch.
     reference : optional
-        Hover setpoint (x, y, z, yaw) (4,), full state (12,), a series (T, 4) / (T, 12), or
-        per-run setpoints (N, 1, 4) / (N, 1, 12). Default: the origin.
+        Hover setpoint (x, y, z, yaw) (4,), full state (12,), a series (T, 4) / (T, 12),
+        per-run setpoints (N, 1, 4) / (N, 1, 12), or a trajectory of :mod:`quadrs.trajectory`
+        (tracked with the flatness feed-forward at the RK4 stage times plus the feedback on the
+        error to the reference state, :mod:`quadrs.tracking`; ``x0`` then defaults to the
+        reference's start). Default: the origin.
     dt : float
         Plant step (s). ``steps``: number of plant steps T.
     control_every : int
@@ -332,6 +346,20 @@ def closed_loop(
     env = Envelope() if envelope is None else envelope
     if not isinstance(env, Envelope):
         raise TypeError(f"envelope: must be an Envelope, got {type(envelope).__name__}")
+    from .tracking import is_trajectory, tables
+
+    track = None
+    if is_trajectory(reference):
+        if feedforward is not None:
+            raise ValueError("feedforward: a trajectory reference brings its own feed-forward (flatness); "
+                             "give one or the other")
+        if steps < 1:
+            raise ValueError("steps: tracking a trajectory needs at least 1 step")
+        track = tables(reference, p, dt, steps)
+        reference = track.setpoint
+        feedforward = track.feedforward
+        if x0 is None:
+            x0 = track.states[0]
     x0a = np.zeros(12) if x0 is None else as_float_array("x0", x0, (1, 2))
     if x0a.shape[-1] not in (12, 16):
         raise ValueError(f"x0: last axis must have 12 states (16 with lagged motors), got shape {x0a.shape}")
@@ -359,7 +387,7 @@ def closed_loop(
     ff = None
     if feedforward is not None:
         ff = as_float_array("feedforward", feedforward, (1, 2))
-        if ff.shape[-1] != 4 or (ff.ndim == 2 and ff.shape[0] != steps):
+        if ff.shape[-1] != 4 or (ff.ndim == 2 and ff.shape[0] != steps and track is None):
             raise ValueError(f"feedforward: must be (4,) or (T={steps}, 4), got {ff.shape}")
         ff = np.ascontiguousarray(ff.reshape(1, 4) if ff.ndim == 1 else ff)
     if full:
@@ -384,6 +412,7 @@ def closed_loop(
         status_step=pick(out["status_step"]) if batch else int(out["status_step"][0]),
         saturated_steps=pick(out["sat_steps"]) if batch else int(out["sat_steps"][0]),
         xhat=pick(out["xhat"]) if "xhat" in out else None,
+        x_ref=None if track is None else track.states,
     )
     return ClosedLoopResult(t=np.arange(steps + 1) * dt, **res)
 

@@ -47,6 +47,12 @@ def core_study(cfg: Mapping[str, Any], samples: Optional[Mapping[str, np.ndarray
     """
     d, ini, dist, env = cfg["dispersion"], cfg["initial"], cfg["disturbance"], cfg["envelope"]
     params = cfg["params"] if isinstance(cfg["params"], QuadParams) else QuadParams.from_dict(cfg["params"])
+    mean = np.asarray(ini["mean"], dtype=float)
+    track: Dict[str, Any] = {}
+    if cfg.get("trajectory"):
+        tb = track_tables(cfg, params)
+        mean = tb.states[0] + mean  # the start is an offset from the reference's
+        track = dict(feedforward=tb.feedforward, track=tb.positions, tolerance=float(cfg["tolerance"]))
     return _core.Study(
         params=params,
         gain=np.ascontiguousarray(cfg["K"], dtype=np.float64),
@@ -58,7 +64,7 @@ def core_study(cfg: Mapping[str, Any], samples: Optional[Mapping[str, np.ndarray
         seed=cfg["seed"],
         dispersion=[float(d.get(f, 0.0)) for f in _core.DISPERSION_FIELDS],
         kind=d["kind"],
-        initial_mean=list(ini["mean"]),
+        initial_mean=list(mean),
         initial_std=list(ini["std"]),
         force_std=dist["force_std"],
         torque_std=dist["torque_std"],
@@ -69,7 +75,16 @@ def core_study(cfg: Mapping[str, Any], samples: Optional[Mapping[str, np.ndarray
         samples_start=first_run,
         wind=Wind.from_dict(cfg["wind"]) if cfg.get("wind") else None,
         estimator=from_config(cfg["estimator"]).core(params) if cfg.get("estimator") else None,
+        **track,
     )
+
+
+def track_tables(cfg: Mapping[str, Any], params: QuadParams) -> Any:
+    """The tracking tables of a tracked study's configuration."""
+    from .tracking import tables
+    from .trajectory import from_dict
+
+    return tables(from_dict(cfg["trajectory"]), params, cfg["dt"], cfg["steps"])
 
 
 def state_width(cfg: Mapping[str, Any]) -> int:
@@ -153,10 +168,18 @@ class Accumulator:
             self.max_tilt = np.empty(N)
         self.kept = np.empty((self.keep, T + 1, n))
         self.estimating = bool(study.config().get("estimator"))
+        self.tracking = bool(study.config().get("trajectory"))
+        if self.tracking and keep_final:
+            self.track = np.empty((N, len(_core.TRACK_COLUMNS)))
         if self.estimating:
             self.kept_est = np.empty((self.keep, T + 1, 12))
             if keep_final:
                 self.est_rms = np.empty((N, 12))
+        d = study.config()["dispersion"]
+        self.sensor_dispersed = self.estimating and keep_final and (d.get("sensor_noise", 0) > 0
+                                                                    or d.get("sensor_bias", 0) > 0)
+        if self.sensor_dispersed:
+            self.sensor_factors = np.empty((N, 2 * len(study.config()["estimator"]["sensors"]["noise"])))
 
     def add(self, part: _core.Chunk) -> None:
         """Add the next chunk (it must start where the previous one ended)."""
@@ -173,6 +196,10 @@ class Accumulator:
             self.max_tilt[sl] = part.max_tilt
             if self.estimating:
                 self.est_rms[sl] = part.est_rms
+            if self.sensor_dispersed:
+                self.sensor_factors[sl] = part.sensor_factors
+            if self.tracking:
+                self.track[sl] = part.track
         kept = part.kept
         if kept.shape[0]:
             self.kept[start:start + kept.shape[0]] = kept
@@ -215,7 +242,7 @@ class Accumulator:
         samples = dict(study.samples)
         if self.keep_final:
             samples = params_samples(self.params, self.x0, study.config())
-        estimation = None
+        estimation: Optional[Dict[str, Any]] = None
         if self.estimating:
             e = s["err"]
             ec = e["count"].astype(np.int64)[:, None]
@@ -229,9 +256,22 @@ class Accumulator:
             )
             if self.keep_final:
                 estimation["rms"] = self.est_rms
+            if self.sensor_dispersed:
+                k = self.sensor_factors.shape[1] // 2  # the m outputs
+                estimation.update(noise_factor=self.sensor_factors[:, :k], bias_factor=self.sensor_factors[:, k:])
             metrics["final_nees"] = float(estimation["nees"][-1])
             metrics["final_estimation_rms"] = float(np.sqrt(np.nansum(estimation["std"][-1] ** 2
                                                                       + estimation["mean"][-1] ** 2)))
+        tracking = None
+        if self.tracking:
+            from .tracking import study_tracking
+
+            cfg = study.config()
+            positions = track_tables(cfg, QuadParams.from_dict(cfg["params"])).positions
+            tracking, tm = study_tracking(mean, std, np.where(cnt[:, None] > 0, s["min"], np.nan),
+                                          np.where(cnt[:, None] > 0, s["max"], np.nan), positions,
+                                          self.track if self.keep_final else None)
+            metrics.update(tm)
         return MonteCarloResult(
             config=study.config(),
             t=np.arange(T + 1) * study.dt,
@@ -249,4 +289,5 @@ class Accumulator:
             max_tilt=self.max_tilt if self.keep_final else None,
             metrics=metrics,
             estimation=estimation,
+            tracking=tracking,
         )

@@ -47,7 +47,15 @@ class MonteCarloResult:
     estimation : dict or None — with an estimator: ``mean``, ``std``, ``min``, ``max`` (T+1, 12)
         of the estimation error x − x̂ over the runs still flying, ``nees`` (T+1,) their average
         NEES (x − x̂)ᵀ P⁻¹ (x − x̂), ``rms`` (N, 12) each run's RMS error over the steps it flew
-        (with the per-run arrays), ``trajectories`` (keep, T+1, 12) the kept runs' estimates.
+        (with the per-run arrays), ``trajectories`` (keep, T+1, 12) the kept runs' estimates,
+        and with the sensors dispersed ``noise_factor``, ``bias_factor`` (N, m) each run's
+        factors of its outputs' noise std and bias.
+    tracking : dict or None — when tracking a trajectory: ``positions`` (T+1, 3) the reference
+        path, ``error_mean``, ``error_std``, ``error_min``, ``error_max`` (T+1, 3) the per-step
+        envelope of p − p_ref over the runs still flying, and with the per-run arrays ``rms``,
+        ``max`` (N,) each run's RMS and largest |p − p_ref| over the steps it flew (m) and
+        ``time_within`` (N,) its time within the study's tolerance (s); their 50/95/99th
+        percentiles are in the metrics (``tracking_rms_p95``, …).
     """
 
     config: Dict[str, Any]
@@ -66,6 +74,7 @@ class MonteCarloResult:
     max_tilt: Optional[np.ndarray]
     metrics: Dict[str, Any]
     estimation: Optional[Dict[str, np.ndarray]] = None
+    tracking: Optional[Dict[str, np.ndarray]] = None
 
     def summary(self) -> str:
         """A readable table of the study and its metrics (:meth:`summary_frame`: its state
@@ -105,6 +114,10 @@ class MonteCarloResult:
             for j, nm in enumerate(names):
                 lines.append(f"  {nm:<10}{table['error_final_mean'][j]:>13.4g}{table['error_final_std'][j]:>13.4g}"
                              f"{table['error_mean_rms'][j]:>13.4g}")
+        if self.tracking is not None:
+            from .tracking import summary_lines
+
+            lines += summary_lines(self.tracking, m, c["tolerance"], m["steps"] * c["dt"])
         return "\n".join(lines)
 
     def _state_table(self) -> Dict[str, Any]:
@@ -211,6 +224,8 @@ class MonteCarloResult:
             arrays[f"samples__{k}"] = v
         for k, v in (self.estimation or {}).items():
             arrays[f"est__{k}"] = v
+        for k, v in (self.tracking or {}).items():
+            arrays[f"trk__{k}"] = v
         meta = dict(config=self.config, metrics=self.metrics, quadrs_version=__version__, format=FORMAT)
         arrays["meta"] = np.array(json.dumps(meta))
         _atomic_write(target, lambda f: np.savez_compressed(f, **arrays), overwrite)
@@ -244,8 +259,8 @@ class MonteCarloResult:
             raise ImportError("plot needs matplotlib: pip install 'quadrs[plot]'") from exc
         names = [("x", 0, "m"), ("y", 1, "m"), ("z (down)", 2, "m"), ("roll φ", 6, "rad"), ("pitch θ", 7, "rad"),
                  ("yaw ψ", 8, "rad")]
-        est = self.estimation
-        rows = 2 if est is None else 3
+        est, trk = self.estimation, self.tracking
+        rows = 2 + (est is not None) + (trk is not None)
         fig, axes = plt.subplots(rows, 3, figsize=(13, 3.25 * rows), sharex=True)
         if est is not None:
             for ax, (label, j, unit) in zip(axes[2, :2], [("estimation error x − x̂", 0, "m"),
@@ -274,6 +289,10 @@ class MonteCarloResult:
             ax.set_title(label)
             ax.set_ylabel(unit)
             ax.grid(alpha=0.3)
+        if trk is not None:
+            from .tracking import plot_rows
+
+            plot_rows(list(axes[0]) + list(axes[-1]), self.t, trk, self.config["tolerance"])
         for ax in axes[-1]:
             ax.set_xlabel("t [s]")
         axes[0, 0].legend(loc="best", fontsize=8)
@@ -555,6 +574,11 @@ def _read_arrays(z: zipfile.ZipFile, infos: Dict[str, zipfile.ZipInfo], meta: Di
     want["est__nees"] = ((T + 1,), floats)
     want["est__rms"] = ((N, 12), floats)
     want["est__trajectories"] = ((None, T + 1, 12), floats)
+    want["est__noise_factor"] = want["est__bias_factor"] = ((N, None), floats)
+    for k in ("positions", "error_mean", "error_std", "error_min", "error_max"):
+        want[f"trk__{k}"] = ((T + 1, 3), floats)
+    for k in ("rms", "max", "time_within"):
+        want[f"trk__{k}"] = ((N,), floats)
     unexpected = sorted(set(infos) - set(want) - {"meta"})
     if unexpected:
         raise bad(f"unexpected arrays {unexpected}")
@@ -596,4 +620,5 @@ def _read_arrays(z: zipfile.ZipFile, infos: Dict[str, zipfile.ZipInfo], meta: Di
         status=get("status"), status_step=get("status_step"), saturated_steps=get("saturated_steps"),
         max_tilt=get("max_tilt"), metrics=meta["metrics"],
         estimation={k[len("est__"):]: v for k, v in out.items() if k.startswith("est__")} or None,
+        tracking={k[len("trk__"):]: v for k, v in out.items() if k.startswith("trk__")} or None,
     )

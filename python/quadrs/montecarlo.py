@@ -54,8 +54,11 @@ class Dispersion:
     coefficient (kx, ky, kz, drag_quadratic, angular drag) independently; ``motor_tau`` the motor
     time constant. With a study ``wind``: ``wind_speed`` scales the mean wind (relative),
     ``wind_direction`` turns it about the vertical (degrees: a half-width for uniform, a std for
-    normal), ``turbulence`` scales its Dryden intensities σ (relative). A zero width draws
-    nothing (so studies without them keep their runs).
+    normal), ``turbulence`` scales its Dryden intensities σ (relative). With an estimator:
+    ``sensor_noise`` scales each output's white-noise std and ``sensor_bias`` each output's bias
+    (its fixed part and the std of its random part), a factor per output and run (the filter
+    keeps its design: a dispersion it does not know of). A zero width draws nothing (so studies
+    without them keep their runs).
     """
 
     mass: float = 0.0
@@ -69,6 +72,8 @@ class Dispersion:
     wind_speed: float = 0.0
     wind_direction: float = 0.0
     turbulence: float = 0.0
+    sensor_noise: float = 0.0
+    sensor_bias: float = 0.0
 
     def __post_init__(self) -> None:
         choice("kind", self.kind, tuple(_KIND_LIMITS))
@@ -177,8 +182,13 @@ class MonteCarlo:
         The plant each run flies (its own dispersed parameters either way).
     controller : LQR or array_like (4, 12)
         An :class:`LQR` design, or a gain K.
-    reference : (4,), (12,), (T, 4) or (T, 12)
-        Hover setpoint (x, y, z, yaw), full state, or a series.
+    reference : (4,), (12,), (T, 4), (T, 12), or a trajectory
+        Hover setpoint (x, y, z, yaw), full state, a series, or a trajectory of
+        :mod:`quadrs.trajectory` to track (flatness feed-forward at the RK4 stage times plus the
+        feedback on the error to the reference state, :mod:`quadrs.tracking`). When tracking,
+        ``initial.mean`` is an offset from the reference's start state, and the result carries
+        ``tracking`` (per-run RMS and maximum position error and time within ``tolerance``,
+        their percentiles in the metrics, the per-step error envelope).
     dt, steps : plant step (s) and number of steps T.
     runs : int
         Number of runs N (defaults to the length of ``samples`` when given).
@@ -206,6 +216,8 @@ class MonteCarlo:
         RMS errors, the kept runs' estimates). Local runs only (not on a Dask cluster).
     sensors : Sensors, optional
         Other sensors of the filter's outputs to fly (bias, delay or noise it was not designed for).
+    tolerance : float
+        When tracking: a step is within tolerance when |p − p_ref| ≤ this (m, default 0.1).
 
     Notes
     -----
@@ -238,6 +250,7 @@ class MonteCarlo:
         wind: Any = None,
         sensors: Any = None,
         estimator: Any = None,
+        tolerance: float = 0.1,
     ) -> None:
         if not isinstance(params, QuadParams):
             raise TypeError(f"params: must be a QuadParams, got {type(params).__name__}")
@@ -265,6 +278,12 @@ class MonteCarlo:
                 raise TypeError(f"{name}: must be a quadrs.{cls.__name__}, got {type(v).__name__}")
         if self.dispersion.max_rotor_force > 0 and params.max_rotor_force is None:
             raise ValueError("dispersion.max_rotor_force: the nominal vehicle has no max_rotor_force to disperse")
+        from .tracking import is_trajectory, tables
+
+        self.tolerance = positive_float("tolerance", tolerance)
+        self.trajectory = reference if is_trajectory(reference) else None
+        if self.trajectory is not None:
+            reference = tables(self.trajectory, params, self.dt, self.steps).setpoint
         self.reference = _reference(reference, self.steps)
         self.samples = self._check_samples(samples, runs)
         if runs is None:
@@ -337,17 +356,23 @@ class MonteCarlo:
             samples=sorted(self.samples),
             wind=None if self.wind is None else self.wind.to_dict(),
             estimator=None if self.estimator is None else self.estimator.to_dict(),
+            trajectory=None if self.trajectory is None else self.trajectory.to_dict(),
+            tolerance=self.tolerance,
         )
 
     @classmethod
     def from_config(cls, cfg: Mapping[str, Any], samples: Optional[Mapping[str, Any]] = None) -> "MonteCarlo":
         """Rebuild a study from :meth:`config` (and its samples arrays, if it had any)."""
-        ref = np.asarray(cfg["reference"], dtype=float)
+        ref: Any = np.asarray(cfg["reference"], dtype=float)
+        if cfg.get("trajectory"):
+            from .trajectory import from_dict
+
+            ref = from_dict(cfg["trajectory"])
         return cls(
             QuadParams.from_dict(cfg["params"]),
             plant=cfg["plant"],
             controller=np.asarray(cfg["K"], dtype=float),
-            reference=ref[0] if ref.shape[0] == 1 else ref,
+            reference=ref[0] if isinstance(ref, np.ndarray) and ref.shape[0] == 1 else ref,
             dt=cfg["dt"],
             steps=cfg["steps"],
             runs=cfg["runs"],
@@ -360,6 +385,7 @@ class MonteCarlo:
             control_every=cfg["control_every"],
             wind=cfg.get("wind"),
             estimator=cfg.get("estimator"),
+            tolerance=cfg.get("tolerance", 0.1),
         )
 
     @classmethod

@@ -18,14 +18,15 @@ references is ``quadrs.reference.trajectory``.
 
 from __future__ import annotations
 
-from typing import Any, NamedTuple, Optional, Tuple
+from typing import Any, Dict, NamedTuple, Optional, Tuple
 
 import numpy as np
 
 from . import _core
 from ._validate import as_float_array, flag
 
-__all__ = ["FlatOutput", "FlatState", "Reference", "MinimumSnap", "Circle", "Lissajous", "Hover", "Series"]
+__all__ = ["FlatOutput", "FlatState", "Reference", "MinimumSnap", "Circle", "Lissajous", "Hover", "Series",
+           "from_dict"]
 
 _ANY_NDIM = tuple(range(33))
 
@@ -105,14 +106,19 @@ class Reference:
     def __reduce__(self) -> Tuple[Any, Tuple[Any, ...]]:
         return (type(self), self._args())
 
-    def __repr__(self) -> str:
+    def _named_args(self) -> Dict[str, Any]:
         import inspect
 
         names = list(inspect.signature(type(self)).parameters)
-        parts = []
-        for n, v in zip(names, self._args()):
-            v = v.tolist() if isinstance(v, np.ndarray) else v
-            parts.append(f"{n}={v!r}")
+        return {n: (v.tolist() if isinstance(v, np.ndarray) else v) for n, v in zip(names, self._args())}
+
+    def to_dict(self) -> Dict[str, Any]:
+        """The reference as plain data (JSON-able): ``{"kind": class name, **constructor
+        arguments}``; :func:`from_dict` rebuilds it (the same bits)."""
+        return {"kind": type(self).__name__, **self._named_args()}
+
+    def __repr__(self) -> str:
+        parts = [f"{n}={v!r}" for n, v in self._named_args().items()]
         return f"{type(self).__name__}({', '.join(parts)})"
 
 
@@ -235,3 +241,16 @@ class Series(Reference):
         return (self.t, self.positions, self.yaw)
 
 
+def from_dict(d: Any) -> Reference:
+    """The reference of :meth:`Reference.to_dict`."""
+    if not isinstance(d, dict):
+        raise TypeError(f"trajectory: must be a dict from Reference.to_dict(), got {type(d).__name__}")
+    kinds = {c.__name__: c for c in (MinimumSnap, Circle, Lissajous, Hover, Series)}
+    args = dict(d)
+    kind = args.pop("kind", None)
+    if kind not in kinds:
+        raise ValueError(f"trajectory.kind: must be one of {sorted(kinds)}, got {kind!r}")
+    try:
+        return kinds[kind](**args)  # type: ignore[no-any-return]
+    except TypeError as exc:
+        raise ValueError(f"trajectory: bad arguments for {kind} ({exc})") from None

@@ -430,6 +430,16 @@ impl<'a, const W: usize> Estimating<'a, W> {
         }
     }
 
+    /// With its runs' sensor factors (`factors` of the block whose lane 0 is run `first` of
+    /// them, `lanes` real; empty: none): each lane's noise std and bias scaled
+    /// ([`SensorLanes::scale`]).
+    pub fn with_factors(mut self, factors: &[[f64; 24]], first: usize, lanes: usize) -> Self {
+        if !factors.is_empty() {
+            self.sensors.scale(factors, first, lanes);
+        }
+        self
+    }
+
     /// The extended filter's update of every lane (`nu`: the innovations, if a measurement came).
     #[inline(always)]
     fn ekf_correct(&mut self, nu: Option<&[Lanes<W>; 12]>) {

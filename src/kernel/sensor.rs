@@ -152,6 +152,10 @@ pub struct SensorLanes<'a, const W: usize> {
     wrap: [bool; 12],
     rngs: Vec<ChaCha8Rng>,
     bias: [Lanes<W>; 12],
+    /// The bias draws z (b = bias + bias_std · z), kept for [`SensorLanes::scale`].
+    bias_z: [Lanes<W>; 12],
+    /// White-noise std per output and lane.
+    noise: [Lanes<W>; 12],
     /// The last `delay + 1` samples, newest at `(taken − 1) % len`.
     line: Vec<[Lanes<W>; 12]>,
     taken: usize,
@@ -166,11 +170,15 @@ impl<'a, const W: usize> SensorLanes<'a, W> {
             .map(|i| Sensor::stream(seed, lane_run(first, lanes, i)))
             .collect();
         let mut bias = [Lanes::splat(0.0); 12];
+        let mut bias_z = [Lanes::splat(0.0); 12];
+        let mut noise = [Lanes::splat(0.0); 12];
         for (o, b) in bias.iter_mut().take(sensor.m()).enumerate() {
             for (i, r) in rngs.iter_mut().enumerate() {
                 let z: f64 = r.sample(StandardNormal);
+                bias_z[o].0[i] = z;
                 b.0[i] = sensor.bias[o] + sensor.bias_std[o] * z;
             }
+            noise[o] = Lanes::splat(sensor.noise[o]);
         }
         let mut wrap = [false; 12];
         for (o, &r) in sensor.rows.iter().enumerate() {
@@ -181,8 +189,25 @@ impl<'a, const W: usize> SensorLanes<'a, W> {
             wrap,
             rngs,
             bias,
+            bias_z,
+            noise,
             line: vec![[Lanes::splat(0.0); 12]; sensor.delay + 1],
             taken: 0,
+        }
+    }
+
+    /// Scale each lane's noise std and bias (its fixed part and the std of its random part) by
+    /// its run's factors (`factors[run]`: 12 noise then 12 bias factors, per output), for the
+    /// block whose lane 0 is run `first` of `factors` (`lanes` real).
+    pub fn scale(&mut self, factors: &[[f64; 24]], first: usize, lanes: usize) {
+        let s = self.sensor;
+        for o in 0..s.m() {
+            for i in 0..W {
+                let f = &factors[lane_run(first, lanes, i)];
+                self.noise[o].0[i] = s.noise[o] * f[o];
+                let fb = f[12 + o];
+                self.bias[o].0[i] = fb * s.bias[o] + (fb * s.bias_std[o]) * self.bias_z[o].0[i];
+            }
         }
     }
 
@@ -205,7 +230,7 @@ impl<'a, const W: usize> SensorLanes<'a, W> {
         for (o, &r) in s.rows.iter().enumerate() {
             for (i, rng) in self.rngs.iter_mut().enumerate() {
                 let z: f64 = rng.sample(StandardNormal);
-                let y = (x[r].0[i] + self.bias[o].0[i]) + s.noise[o] * z;
+                let y = (x[r].0[i] + self.bias[o].0[i]) + self.noise[o].0[i] * z;
                 slot[o].0[i] = if self.wrap[o] { wrap(y) } else { y };
             }
         }

@@ -72,6 +72,11 @@ pub struct Dispersion {
     pub wind_direction: f64,
     /// The turbulence intensities σ (one relative factor for the three).
     pub turbulence: f64,
+    /// Each sensor output's white-noise standard deviation (a factor per output and run).
+    pub sensor_noise: f64,
+    /// Each sensor output's bias, its fixed part and the std of its random part (a factor per
+    /// output and run).
+    pub sensor_bias: f64,
     /// Distribution shape.
     pub kind: Kind,
 }
@@ -84,6 +89,10 @@ pub struct RunAir {
     /// Factor of σ (1: the study's turbulence).
     pub scale: f64,
 }
+
+/// A run's sensor factors: `[noise of outputs 0..12, bias of outputs 0..12]` (1 where not
+/// dispersed).
+pub type SensorFactors = [f64; 24];
 
 impl Dispersion {
     /// No dispersion, uniform.
@@ -98,11 +107,13 @@ impl Dispersion {
         wind_speed: 0.0,
         wind_direction: 0.0,
         turbulence: 0.0,
+        sensor_noise: 0.0,
+        sensor_bias: 0.0,
         kind: Kind::Uniform,
     };
 
     /// The widths in the order of [`DISPERSION_FIELDS`].
-    pub fn widths(&self) -> [f64; 10] {
+    pub fn widths(&self) -> [f64; 12] {
         [
             self.mass,
             self.inertia,
@@ -114,17 +125,19 @@ impl Dispersion {
             self.wind_speed,
             self.wind_direction,
             self.turbulence,
+            self.sensor_noise,
+            self.sensor_bias,
         ]
     }
 
-    /// From widths in the order of [`DISPERSION_FIELDS`] (5 given: the others 0).
+    /// From widths in the order of [`DISPERSION_FIELDS`] (5 or 10 given: the others 0).
     pub fn from_widths(w: &[f64], kind: Kind) -> Result<Dispersion> {
-        if !(w.len() == 5 || w.len() == 10) {
+        if !(w.len() == 5 || w.len() == 10 || w.len() == DISPERSION_FIELDS.len()) {
             return Err(Error::value(
                 "dispersion",
                 format!(
                     "expected the {} widths {DISPERSION_FIELDS:?}, got {}",
-                    10,
+                    DISPERSION_FIELDS.len(),
                     w.len()
                 ),
             ));
@@ -141,6 +154,8 @@ impl Dispersion {
             wind_speed: g(7),
             wind_direction: g(8),
             turbulence: g(9),
+            sensor_noise: g(10),
+            sensor_bias: g(11),
             kind,
         })
     }
@@ -176,6 +191,8 @@ impl Dispersion {
             ("dispersion.drag", self.drag),
             ("dispersion.wind_speed", self.wind_speed),
             ("dispersion.turbulence", self.turbulence),
+            ("dispersion.sensor_noise", self.sensor_noise),
+            ("dispersion.sensor_bias", self.sensor_bias),
         ] {
             if !(v >= 0.0 && v < limit) {
                 return Err(Error::value(
@@ -219,7 +236,7 @@ impl Dispersion {
 }
 
 /// The dispersion widths, in order (one definition: `_core.DISPERSION_FIELDS`).
-pub const DISPERSION_FIELDS: [&str; 10] = [
+pub const DISPERSION_FIELDS: [&str; 12] = [
     "mass",
     "inertia",
     "arm",
@@ -230,6 +247,8 @@ pub const DISPERSION_FIELDS: [&str; 10] = [
     "wind_speed",
     "wind_direction",
     "turbulence",
+    "sensor_noise",
+    "sensor_bias",
 ];
 
 /// The explicit per-run values a study accepts (`samples=`), with their widths, in the order of
@@ -304,15 +323,16 @@ fn disperse(rng: &mut ChaCha8Rng, nominal: f64, width: f64, kind: Kind) -> f64 {
     }
 }
 
-/// Vehicle, initial state and air of run `run` (global index), `local` its index in
-/// `samples`. After the vehicle and the start, the effect and wind draws, each only when its
-/// width is > 0 (so a study without them draws what it drew before they existed).
+/// Vehicle, initial state, air and sensor factors of run `run` (global index), `local` its
+/// index in `samples`. After the vehicle and the start, the effect, wind and sensor draws, each
+/// only when its width is > 0 (so a study without them draws what it drew before they existed);
+/// the sensor factors one per output of the study's sensors, the noise ones first.
 pub fn draw_run(
     study: &Study,
     samples: &Samples,
     run: usize,
     local: usize,
-) -> Result<(QuadParams, [f64; 12], RunAir, ChaCha8Rng)> {
+) -> Result<(QuadParams, [f64; 12], RunAir, SensorFactors, ChaCha8Rng)> {
     let mut rng = stream(study.seed, run);
     let d = &study.dispersion;
     let n = &study.nominal;
@@ -369,6 +389,15 @@ pub fn draw_run(
     }
     if d.turbulence > 0.0 {
         air.scale = disperse(&mut rng, 1.0, d.turbulence, d.kind);
+    }
+    let mut sensor = [1.0; 24];
+    let m = study.estimator.map_or(0, |e| e.sensor.m());
+    for (half, w) in [(0, d.sensor_noise), (12, d.sensor_bias)] {
+        if w > 0.0 {
+            for f in sensor[half..half + m].iter_mut() {
+                *f = disperse(&mut rng, 1.0, w, d.kind);
+            }
+        }
     }
     if let Some(v) = samples.motor_tau {
         p.effects.motor_tau = v[local];
@@ -454,5 +483,5 @@ pub fn draw_run(
              study's states have one width)",
         ));
     }
-    Ok((p, x0, air, rng))
+    Ok((p, x0, air, sensor, rng))
 }

@@ -19,8 +19,8 @@ mod metrics;
 mod stats;
 
 pub use draws::{
-    draw_run, stream, Dispersion, Kind, RunAir, Samples, DISPERSION_FIELDS, PARAM_COLUMNS,
-    SAMPLE_COLUMNS,
+    draw_run, stream, Dispersion, Kind, RunAir, Samples, SensorFactors, DISPERSION_FIELDS,
+    PARAM_COLUMNS, SAMPLE_COLUMNS,
 };
 pub use estimation::{EstGather, EstStats};
 pub use fold::{Fold, Partial};
@@ -53,7 +53,7 @@ use rand_distr::StandardNormal;
 use rayon::prelude::*;
 
 /// A run's draws: vehicle, initial state, air, and its stream where it stands after them.
-type Drawn = (QuadParams, [f64; 12], RunAir, ChaCha8Rng);
+type Drawn = (QuadParams, [f64; 12], RunAir, SensorFactors, ChaCha8Rng);
 
 /// Runs per statistics block.
 pub const STAT_BLOCK: usize = 1000;
@@ -163,6 +163,17 @@ impl Study<'_> {
         if let Some(e) = self.estimator {
             e.validate(self.steps, self.ctrl.every)?;
         }
+        for (name, v) in [
+            ("dispersion.sensor_noise", d.sensor_noise),
+            ("dispersion.sensor_bias", d.sensor_bias),
+        ] {
+            if v > 0.0 && self.estimator.is_none() {
+                return Err(Error::value(
+                    name,
+                    "the study has no sensors to disperse (no estimator)",
+                ));
+            }
+        }
         if self.ctrl.k_motors.is_some() && !self.nominal.effects.has_motors() {
             return Err(Error::value(
                 "K",
@@ -259,6 +270,9 @@ pub struct Chunk {
     pub kept_est: Vec<f64>,
     /// With a tracked path: per run, [`TRACK_COLUMNS`], runs × 3 (else empty).
     pub track: Vec<f64>,
+    /// With the sensors dispersed: per run, the noise then the bias factor of each of the m
+    /// outputs, runs × 2m (else empty).
+    pub sensor_factors: Vec<f64>,
 }
 
 /// Per lane, the position error against a tracked path: sum of squares, maximum, steps within
@@ -416,6 +430,7 @@ fn fly_unit(
     len: usize,
     noisy: bool,
     air: Option<&[LaneAir]>,
+    sensors: &[SensorFactors],
     unit: Unit,
     stats: &mut Stats,
 ) -> Result<()> {
@@ -496,7 +511,8 @@ fn fly_unit(
                             nonlinear,
                             study.ctrl.every,
                             flight.dt,
-                        );
+                        )
+                        .with_factors(sensors, first, lanes);
                         fly_block(
                             study.model,
                             flight,
@@ -674,8 +690,22 @@ pub fn run_chunk(
     let mut params = alloc_f64("params", &[count, w])?;
     let mut rngs = Vec::with_capacity(count);
     let mut airs = Vec::with_capacity(count);
+    let m = study.estimator.map_or(0, |e| e.sensor.m());
+    let disp = &study.dispersion;
+    let sensor_dispersed = disp.sensor_noise > 0.0 || disp.sensor_bias > 0.0;
+    let mut sensors: Vec<SensorFactors> =
+        Vec::with_capacity(if sensor_dispersed { count } else { 0 });
+    let mut sensor_factors = alloc_f64(
+        "sensor_factors",
+        &[if sensor_dispersed { count } else { 0 }, 2 * m],
+    )?;
     for (l, d) in drawn.into_iter().enumerate() {
-        let (p, x, air, r) = d?;
+        let (p, x, air, sf, r) = d?;
+        if sensor_dispersed {
+            sensor_factors[l * 2 * m..l * 2 * m + m].copy_from_slice(&sf[..m]);
+            sensor_factors[l * 2 * m + m..(l + 1) * 2 * m].copy_from_slice(&sf[12..12 + m]);
+            sensors.push(sf);
+        }
         plants.push(Vehicle::new(&p)?);
         x0[l * 12..l * 12 + 12].copy_from_slice(&x);
         let e = &p.effects;
@@ -821,6 +851,7 @@ pub fn run_chunk(
             len,
             noisy,
             air.as_deref(),
+            &sensors,
             unit,
             stats,
         )
@@ -884,6 +915,7 @@ pub fn run_chunk(
         est_rms,
         kept_est,
         track,
+        sensor_factors,
     })
 }
 

@@ -203,6 +203,7 @@ pub fn _chunk_from_state(state: &Bound<'_, PyDict>) -> PyResult<PyChunk> {
             est_rms: Vec::new(),
             kept_est: Vec::new(),
             track,
+            sensor_factors: Vec::new(),
         },
     })
 }

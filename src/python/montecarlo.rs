@@ -519,6 +519,22 @@ impl PyChunk {
         f64s(py, &self.chunk.track, &[self.chunk.track.len() / 3, 3])
     }
 
+    /// With the sensors dispersed: per run, the noise then the bias factor of each of the m
+    /// outputs (n, 2m); else (0, 0).
+    #[getter]
+    fn sensor_factors<'py>(&self, py: Python<'py>) -> PyResult<Bound<'py, PyArrayDyn<f64>>> {
+        if self.compact {
+            return Err(no_runs());
+        }
+        let n = self.chunk.status.len();
+        let w = self.chunk.sensor_factors.len().checked_div(n).unwrap_or(0);
+        f64s(
+            py,
+            &self.chunk.sensor_factors,
+            &[if w == 0 { 0 } else { n }, w],
+        )
+    }
+
     /// With an estimator: the kept runs' estimates (k, T+1, 12); else (0, T+1, 12).
     #[getter]
     fn kept_estimates<'py>(&self, py: Python<'py>) -> PyResult<Bound<'py, PyArrayDyn<f64>>> {
@@ -552,6 +568,7 @@ impl PyChunk {
                 est_rms: Vec::new(),
                 kept_est: c.kept_est.clone(),
                 track: Vec::new(),
+                sensor_factors: Vec::new(),
             },
             compact: true,
         }

@@ -1,4 +1,4 @@
-"""The ``quadrs`` command line: ``quadrs model``, ``demo``, ``montecarlo``, ``validity`` (and
+"""The ``quadrs`` command line: ``quadrs model``, ``demo``, ``montecarlo``, ``track``, ``validity`` (and
 ``python -m quadrs``); ``quadrs --version`` prints ``quadrs X.Y.Z``.
 
 Exit status: 0 on success; 2 for a bad flag or configuration value, printed as one line that
@@ -9,7 +9,7 @@ existing file is refused without ``--force``), is checked before any work is don
 
 Layout: :mod:`.common` holds what the commands share (the usage error, the strict value checks,
 ``--config`` files, output paths, relabelling of API errors, the vehicle options); each command
-is one module (:mod:`.model`, :mod:`.demo`, :mod:`.montecarlo`, :mod:`.validity`) with its
+is one module (:mod:`.model`, :mod:`.demo`, :mod:`.montecarlo`, :mod:`.track`, :mod:`.validity`) with its
 handler ``cmd_<name>`` and ``add_parser(sub)``; this module assembles the parser and runs it.
 """
 
@@ -19,7 +19,7 @@ import argparse
 from typing import List, Optional
 
 from .. import __version__
-from . import demo, model, montecarlo, validity
+from . import demo, model, montecarlo, track, validity
 from .common import UsageError, _Parser
 from .demo import DEMO_MAX_STEPS, cmd_demo
 from .model import cmd_model
@@ -44,7 +44,7 @@ def build_parser() -> argparse.ArgumentParser:
     parser = _Parser(prog="quadrs", description="Quadcopter state-space models and simulation.")
     parser.add_argument("--version", action="version", version=f"quadrs {__version__}")
     sub = parser.add_subparsers(dest="command", required=True)
-    for command in (model, demo, montecarlo, validity):
+    for command in (model, demo, montecarlo, track, validity):
         command.add_parser(sub)
     return parser
 

@@ -40,12 +40,13 @@ MC_DEFAULTS: Dict[str, Any] = dict(
     effects=False, motor_tau=None, drag=None, drag_quadratic=None, wind=None, turbulence=None, altitude=10.0,
     gust=None, estimator=None, sensors=None, noise=None, sensor_bias_std=0.0, sensor_every=1, sensor_delay=0,
     process_noise=1e-6, motor_tau_dispersion=0.0, drag_dispersion=0.0, wind_speed_dispersion=0.0,
-    wind_direction_dispersion=0.0, turbulence_dispersion=0.0,
+    wind_direction_dispersion=0.0, turbulence_dispersion=0.0, sensor_noise_dispersion=0.0,
+    sensor_bias_dispersion=0.0,
 )
 
 _DISPERSIONS = ("mass_dispersion", "inertia_dispersion", "arm_dispersion", "yaw_dispersion", "max_force_dispersion",
                 "motor_tau_dispersion", "drag_dispersion", "wind_speed_dispersion", "wind_direction_dispersion",
-                "turbulence_dispersion")
+                "turbulence_dispersion", "sensor_noise_dispersion", "sensor_bias_dispersion")
 _STDS = ("position_std", "velocity_std", "attitude_std", "rate_std", "force_std", "torque_std")
 
 #: How each setting is checked (the value may come from a flag or a TOML file: types are strict).
@@ -233,12 +234,13 @@ def _floats(text: str) -> List[float]:
         raise argparse.ArgumentTypeError(f"expected comma-separated numbers, got {text!r}") from exc
 
 
-def _mc_settings(args: argparse.Namespace) -> Dict[str, Any]:
+def _mc_settings(args: argparse.Namespace, defaults: Dict[str, Any] = MC_DEFAULTS,
+                 checks: Dict[str, Callable[[str, Any], Any]] = _MC_CHECKS) -> Dict[str, Any]:
     """Defaults < --config FILE.toml < explicit flags, every value checked and named.
 
     Returns the settings and, under ``"_labels"``, where each came from (its flag, or
     ``FILE: key`` for a value of the configuration file)."""
-    out, labels = _settings(args, MC_DEFAULTS, _MC_CHECKS)
+    out, labels = _settings(args, defaults, checks)
     if out["scheduler"] is not None and out["workers"] is not None:
         raise UsageError(f"{labels['workers']}: give either a scheduler (a running cluster) or workers (a local one)")
     out["_labels"] = labels
@@ -246,15 +248,13 @@ def _mc_settings(args: argparse.Namespace) -> Dict[str, Any]:
 
 
 def cmd_montecarlo(args: argparse.Namespace) -> int:
-    from ..control import Envelope
-    from ..montecarlo import Dispersion, Disturbance, InitialState, MonteCarlo
-
     s = _mc_settings(args)
+    return run_study(s, build_study(s))
+
+
+def _vehicle(s: Dict[str, Any]) -> QuadParams:
+    """The nominal vehicle of the settings (--preset or --params, --layout, the effect flags)."""
     lab = s["_labels"]
-    out = _output(lab["out"], s["out"], s["force"], "npz")
-    plot = None if s["no_plot"] else _output(lab["plot"], s["plot"], s["force"], "image")
-    if out and plot and os.path.abspath(out) == os.path.abspath(plot):
-        raise UsageError(f"{lab['plot']}: the same file as {lab['out']}")
     try:
         p = _read_params(lab["params"], s["params"]) if s["params"] else QuadParams.preset(s["preset"])
         if s["layout"]:
@@ -263,11 +263,50 @@ def cmd_montecarlo(args: argparse.Namespace) -> int:
         if isinstance(exc, UsageError):
             raise
         raise _relabel(exc, {"name": lab["preset"], "layout": lab["layout"]}) from None
-    p = _vehicle_effects(p, s, lab)
+    return _vehicle_effects(p, s, lab)
+
+
+def build_study(s: Dict[str, Any], reference: Any = None, **extra: Any) -> Any:
+    """The study of the settings ``s`` (:func:`_mc_settings`); ``reference``: a trajectory to
+    track instead of the ``reference`` setting; ``extra``: more MonteCarlo arguments (tolerance)."""
+    from ..control import Envelope
+    from ..montecarlo import Dispersion, Disturbance, InitialState, MonteCarlo
+
+    lab = s["_labels"]
+    p = s["_vehicle"] if "_vehicle" in s else _vehicle(s)
     wind = _study_wind(s, lab)
     K, kf = _estimator(p, s, lab)
     std = [s["position_std"]] * 3 + [s["velocity_std"]] * 3 + [s["attitude_std"]] * 3 + [s["rate_std"]] * 3
-    names = {
+    names = _api_names(lab)
+    try:
+        return MonteCarlo(
+            p, plant=s["plant"], dt=s["dt"], steps=s["steps"], runs=s["runs"], seed=s["seed"],
+            reference=np.asarray(s["reference"], dtype=float) if reference is None else reference,
+            dispersion=Dispersion(mass=s["mass_dispersion"], inertia=s["inertia_dispersion"],
+                                  arm=s["arm_dispersion"], yaw_coeff=s["yaw_dispersion"],
+                                  max_rotor_force=s["max_force_dispersion"], kind=s["dispersion_kind"],
+                                  motor_tau=s["motor_tau_dispersion"], drag=s["drag_dispersion"],
+                                  wind_speed=s["wind_speed_dispersion"],
+                                  wind_direction=s["wind_direction_dispersion"],
+                                  turbulence=s["turbulence_dispersion"],
+                                  sensor_noise=s["sensor_noise_dispersion"],
+                                  sensor_bias=s["sensor_bias_dispersion"]),
+            initial=InitialState(std=std),
+            disturbance=Disturbance(force_std=s["force_std"], torque_std=s["torque_std"]),
+            envelope=Envelope(max_tilt=s["max_tilt"], max_position=s["max_position"]),
+            control_every=s["control_every"],
+            wind=wind,
+            controller=K,
+            estimator=kf,
+            **extra,
+        )
+    except (ValueError, TypeError) as exc:
+        raise _relabel(exc, names) from None
+
+
+def _api_names(lab: Dict[str, str]) -> Dict[str, str]:
+    """The API's argument names and the flags (or file keys) that set them."""
+    return {
         "dt": lab["dt"], "steps": lab["steps"], "runs": lab["runs"], "seed": lab["seed"], "plant": lab["plant"],
         "reference": lab["reference"], "control_every": lab["control_every"], "kind": lab["dispersion_kind"],
         "dispersion.mass": lab["mass_dispersion"], "dispersion.inertia": lab["inertia_dispersion"],
@@ -279,28 +318,20 @@ def cmd_montecarlo(args: argparse.Namespace) -> int:
         "dispersion.wind_speed": lab["wind_speed_dispersion"],
         "dispersion.wind_direction": lab["wind_direction_dispersion"],
         "dispersion.turbulence": lab["turbulence_dispersion"],
+        "dispersion.sensor_noise": lab["sensor_noise_dispersion"],
+        "dispersion.sensor_bias": lab["sensor_bias_dispersion"],
+        "tolerance": lab.get("tolerance", "--tolerance"),
     }
-    try:
-        mc = MonteCarlo(
-            p, plant=s["plant"], reference=np.asarray(s["reference"], dtype=float), dt=s["dt"], steps=s["steps"],
-            runs=s["runs"], seed=s["seed"],
-            dispersion=Dispersion(mass=s["mass_dispersion"], inertia=s["inertia_dispersion"],
-                                  arm=s["arm_dispersion"], yaw_coeff=s["yaw_dispersion"],
-                                  max_rotor_force=s["max_force_dispersion"], kind=s["dispersion_kind"],
-                                  motor_tau=s["motor_tau_dispersion"], drag=s["drag_dispersion"],
-                                  wind_speed=s["wind_speed_dispersion"],
-                                  wind_direction=s["wind_direction_dispersion"],
-                                  turbulence=s["turbulence_dispersion"]),
-            initial=InitialState(std=std),
-            disturbance=Disturbance(force_std=s["force_std"], torque_std=s["torque_std"]),
-            envelope=Envelope(max_tilt=s["max_tilt"], max_position=s["max_position"]),
-            control_every=s["control_every"],
-            wind=wind,
-            controller=K,
-            estimator=kf,
-        )
-    except (ValueError, TypeError) as exc:
-        raise _relabel(exc, names) from None
+
+
+def run_study(s: Dict[str, Any], mc: Any) -> int:
+    """Run ``mc`` as the settings say (locally or on Dask), print the summary (or JSON), write
+    the result and the plot."""
+    lab = s["_labels"]
+    out = _output(lab["out"], s["out"], s["force"], "npz")
+    plot = None if s["no_plot"] else _output(lab["plot"], s["plot"], s["force"], "image")
+    if out and plot and os.path.abspath(out) == os.path.abspath(plot):
+        raise UsageError(f"{lab['plot']}: the same file as {lab['out']}")
     client = cluster = None
     if s["scheduler"] is not None or s["workers"] is not None:
         from ..distributed import make_client
@@ -315,6 +346,7 @@ def cmd_montecarlo(args: argparse.Namespace) -> int:
         res = mc.run(progress=not s["no_progress"], threads=s["threads"], keep=s["keep"], chunk_runs=s["chunk_runs"],
                      client=client)
     except (ValueError, TypeError, MemoryError) as exc:  # e.g. sizes checked before the first step
+        names = _api_names(lab)
         names.update(keep=lab["keep"], threads=lab["threads"], chunk_runs=lab["chunk_runs"])
         raise _relabel(exc, names) from None
     finally:
@@ -340,19 +372,30 @@ def cmd_montecarlo(args: argparse.Namespace) -> int:
     return 0
 
 
-
 def add_parser(sub: argparse._SubParsersAction[argparse.ArgumentParser]) -> argparse.ArgumentParser:
     """Add ``quadrs montecarlo`` to the subcommands ``sub``."""
     mc = sub.add_parser("montecarlo", help="a Monte Carlo study of the LQR closed loop (progress, summary, npz, png)",
                         description="Every option can also come from --config FILE.toml (keys as the option "
                                     "names with underscores); flags given on the command line win.")
+    add_study_options(mc)
+    mc.add_argument("--reference", type=_floats, help="hover setpoint x,y,z,yaw (default 0,0,0,0)")
+    mc.set_defaults(func=cmd_montecarlo, _parser=mc)
+    return mc
+
+
+def add_study_options(mc: argparse.ArgumentParser, defaults: Dict[str, Any] = MC_DEFAULTS,
+                      steps: str = "1000") -> None:
+    """The options of a study (every one but the reference), shared by ``montecarlo`` and
+    ``track`` (whose ``defaults`` differ in the start's spread and the output files)."""
+    d = defaults
+    out = os.path.splitext(d["out"])[0]
     a = mc.add_argument
     a("--config", metavar="FILE.toml", help="take the options from a TOML file")
     a("--preset", choices=presets(), default=None, help="nominal vehicle (default f450)")
     a("--params", metavar="FILE.toml", default=None, help="nominal vehicle from a TOML file")
     a("--layout", choices=("plus", "x"), default=None)
     a("--runs", type=int, help="number of runs (default 10000)")
-    a("--steps", type=int, help="steps per run (default 1000)")
+    a("--steps", type=int, help=f"steps per run (default {steps})")
     a("--dt", type=float, help="plant step, s (default 0.002)")
     a("--seed", type=int, help="seed (default 7)")
     a("--plant", choices=("nonlinear", "linear"), help="plant model (default nonlinear)")
@@ -362,13 +405,12 @@ def add_parser(sub: argparse._SubParsersAction[argparse.ArgumentParser]) -> argp
     a("--yaw-dispersion", type=float, help="relative yaw-coefficient dispersion (default 0)")
     a("--max-force-dispersion", type=float, help="relative rotor-limit dispersion (default 0)")
     a("--dispersion-kind", choices=("uniform", "normal"), help="uniform half-width or normal std (default uniform)")
-    a("--position-std", type=float, help="initial position std per axis, m (default 0.5)")
+    a("--position-std", type=float, help=f"initial position std per axis, m (default {d['position_std']:g})")
     a("--velocity-std", type=float, help="initial velocity std, m/s (default 0)")
-    a("--attitude-std", type=float, help="initial roll/pitch/yaw std, rad (default 0.2)")
+    a("--attitude-std", type=float, help=f"initial roll/pitch/yaw std, rad (default {d['attitude_std']:g})")
     a("--rate-std", type=float, help="initial body-rate std, rad/s (default 0)")
     a("--force-std", type=float, help="white force disturbance std per axis, N (default 0)")
     a("--torque-std", type=float, help="white torque disturbance std per axis, N m (default 0)")
-    a("--reference", type=_floats, help="hover setpoint x,y,z,yaw (default 0,0,0,0)")
     a("--effects", action="store_true", default=None, help="the preset's sourced motor lag and drag (off by default)")
     a("--motor-tau", type=float, help="rotor time constant, s (default 0: instant)")
     a("--drag", type=_floats, help="rotor drag kx,ky,kz (or one value for the three), N s/m (default 0)")
@@ -392,6 +434,10 @@ def add_parser(sub: argparse._SubParsersAction[argparse.ArgumentParser]) -> argp
     a("--wind-speed-dispersion", type=float, help="relative mean-wind speed dispersion (default 0)")
     a("--wind-direction-dispersion", type=float, help="mean-wind direction dispersion, degrees (default 0)")
     a("--turbulence-dispersion", type=float, help="relative turbulence-intensity dispersion (default 0)")
+    a("--sensor-noise-dispersion", type=float,
+      help="relative dispersion of each sensor output's noise std, per run (default 0; needs --estimator)")
+    a("--sensor-bias-dispersion", type=float,
+      help="relative dispersion of each sensor output's bias, per run (default 0; needs --estimator)")
     a("--max-tilt", type=float, help=f"envelope: largest |roll|, |pitch| (default {_core.ENVELOPE_DEFAULT[0]:g} rad)")
     a("--max-position", type=float, help="envelope: largest |x|, |y|, |z| (default 1000 m)")
     a("--control-every", type=int, help="control period in plant steps (default 1)")
@@ -400,11 +446,9 @@ def add_parser(sub: argparse._SubParsersAction[argparse.ArgumentParser]) -> argp
     a("--chunk-runs", type=int, help="runs per chunk (default: automatic)")
     a("--scheduler", metavar="tcp://HOST:PORT", help="run on this Dask scheduler")
     a("--workers", type=int, help="start a local Dask cluster with this many worker processes (>= 1)")
-    a("--out", help="result file, .npz (default mc.npz; '' for none)")
-    a("--plot", help="plot file (default mc.png)")
+    a("--out", help=f"result file, .npz (default {out}.npz; '' for none)")
+    a("--plot", help=f"plot file (default {out}.png)")
     a("--no-plot", action="store_true", default=None, help="do not write a plot")
     a("--no-progress", action="store_true", default=None, help="no progress bar")
     a("--json", action="store_true", default=None, help="print the metrics as JSON instead of the table")
     a("--force", action="store_true", default=None, help="replace existing --out / --plot files")
-    mc.set_defaults(func=cmd_montecarlo, _parser=mc)
-    return mc

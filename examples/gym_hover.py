@@ -1,12 +1,17 @@
-"""Does an LQR fly the Gymnasium hover task? Sixteen Crazyflies start scattered around 1 m up
+"""
+An LQR through the Gymnasium hover task
+=======================================
+
+Does an LQR fly the Gymnasium hover task? Sixteen Crazyflies start scattered around 1 m up
 and are told to hold a point 1 m away; an LQR designed on the paper's 6DOF model acts through
 the environment's normalized wrench actions (no training). The distance to the target of each
-vehicle, and the return of each episode.
+vehicle, and the return of each episode. ::
 
-    python examples/gym_hover.py [--out gym_hover.png]
+    python examples/gym_hover.py [out.png]
 """
 
-import argparse
+# %%
+import sys
 
 import matplotlib
 
@@ -16,9 +21,7 @@ import numpy as np  # noqa: E402
 import quadrs as qr  # noqa: E402
 import quadrs.gym as qg  # noqa: E402
 
-ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-ap.add_argument("--out", default="gym_hover.png", help="the figure's path (default: gym_hover.png in the cwd)")
-args = ap.parse_args()
+out = sys.argv[1] if len(sys.argv) > 1 else "gym_hover.png"
 
 p = qr.QuadParams.preset("crazyflie")
 dt, n, steps = 0.01, 16, 400
@@ -36,6 +39,8 @@ for _ in range(steps):
     dist.append(np.linalg.norm(obs[:, :3], axis=1))
     if (term | trunc).all():
         break
+# %%
+# The distance of each vehicle to the target, and each episode's return.
 dist = np.array(dist)  # next-step autoreset: the last step's observation is still this episode's
 t = dt * np.arange(len(dist))
 
@@ -48,6 +53,6 @@ axes[1].bar(np.arange(n), ret, color="tab:green")
 axes[1].set_xlabel("vehicle")
 axes[1].set_ylabel(f"return ({steps} steps)")
 fig.tight_layout()
-fig.savefig(args.out, dpi=110)
-print(f"{args.out}: final distance {dist[-1].max():.2e} m at most, return {ret.mean():.1f} on average; "
+fig.savefig(out, dpi=110)
+print(f"{out}: final distance {dist[-1].max():.2e} m at most, return {ret.mean():.1f} on average; "
       f"{int(term.sum())} crashed")

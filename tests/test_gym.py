@@ -308,6 +308,6 @@ def test_the_example_flies_the_lqr_through_the_env(tmp_path) -> None:
 
     script = pathlib.Path(__file__).parent.parent / "examples" / "gym_hover.py"
     out = tmp_path / "fig.png"
-    res = subprocess.run([sys.executable, str(script), "--out", str(out)], check=True, capture_output=True, text=True,
+    res = subprocess.run([sys.executable, str(script), str(out)], check=True, capture_output=True, text=True,
                          cwd=tmp_path)
     assert out.stat().st_size > 10_000 and "0 crashed" in res.stdout

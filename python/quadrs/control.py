@@ -136,7 +136,7 @@ class ClosedLoopResult:
 
     @property
     def position_error(self) -> Optional[np.ndarray]:
-        """When tracking: |p − p_ref| at each step, (T+1,) or (N, T+1) (None otherwise, or
+        """When tracking: ``|p − p_ref|`` at each step, (T+1,) or (N, T+1) (None otherwise, or
         with final states only)."""
         if self.x_ref is None or self.x.shape[-2:-1] != (self.x_ref.shape[0],):
             return None

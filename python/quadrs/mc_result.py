@@ -53,7 +53,7 @@ class MonteCarloResult:
     tracking : dict or None — when tracking a trajectory: ``positions`` (T+1, 3) the reference
         path, ``error_mean``, ``error_std``, ``error_min``, ``error_max`` (T+1, 3) the per-step
         envelope of p − p_ref over the runs still flying, and with the per-run arrays ``rms``,
-        ``max`` (N,) each run's RMS and largest |p − p_ref| over the steps it flew (m) and
+        ``max`` (N,) each run's RMS and largest ``|p − p_ref|`` over the steps it flew (m) and
         ``time_within`` (N,) its time within the study's tolerance (s); their 50/95/99th
         percentiles are in the metrics (``tracking_rms_p95``, …).
     """

@@ -217,7 +217,7 @@ class MonteCarlo:
     sensors : Sensors, optional
         Other sensors of the filter's outputs to fly (bias, delay or noise it was not designed for).
     tolerance : float
-        When tracking: a step is within tolerance when |p − p_ref| ≤ this (m, default 0.1).
+        When tracking: a step is within tolerance when ``|p − p_ref|`` ≤ this (m, default 0.1).
 
     Notes
     -----

@@ -33,7 +33,7 @@ local = mc.run(keep=4)
 # %%
 # The cluster: 2 workers of 1 thread each, in this process, talking TCP on loopback; the ``with``
 # block closes the client and the cluster.
-with make_client(workers=2, processes=False, protocol="tcp://") as (client, cluster):
+with make_client(workers=2, processes=False) as (client, cluster):
     dist = mc.run(client=client, keep=4, chunk_runs=1_000 if SMALL else 10_000)
     print(len(client.scheduler_info()["workers"]), "workers")
 

@@ -228,3 +228,12 @@ def test_cli_workers(tmp_path):
     assert res.metrics["runs"] == 3000 and res.final.shape == (3000, 12)
     again = qr.MonteCarlo.from_result(res).run(keep=res.trajectories.shape[0])
     assert_identical(res, again)
+
+
+def test_make_client_with_workers_in_this_process():
+    """processes=False: the workers share this process and talk TCP on loopback (Dask's
+    in-process transport cannot listen on the loopback host make_client sets)."""
+    mc = study(runs=100, steps=50)
+    with make_client(workers=1, processes=False) as (client, _):
+        remote = mc.run(client=client, keep=0, chunk_runs=100)
+    np.testing.assert_array_equal(remote.mean, mc.run(keep=0).mean)

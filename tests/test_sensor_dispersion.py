@@ -70,3 +70,10 @@ def test_sensor_dispersion_needs_an_estimator_and_a_valid_width():
         qr.MonteCarlo(P, steps=10, runs=8, dispersion=qr.Dispersion(sensor_noise=0.1))
     with pytest.raises(ValueError, match=r"^dispersion.sensor_bias: "):
         qr.Dispersion(sensor_bias=1.5)
+
+
+def test_sensor_factors_in_the_xarray_dataset():
+    pytest.importorskip("xarray")
+    K, kf = _design()
+    res = _study(kf, K, 8, qr.Dispersion(sensor_noise=0.2)).run(keep=0)
+    np.testing.assert_array_equal(res.to_xarray().sensor_noise_factor.values, res.estimation["noise_factor"])

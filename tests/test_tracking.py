@@ -133,3 +133,13 @@ def test_tracked_study_on_dask_is_the_local_one():
         remote = mc.run(client=client, keep=2, chunk_runs=100)
     for k in local.tracking:
         np.testing.assert_array_equal(local.tracking[k], remote.tracking[k])
+
+
+
+def test_tracking_in_the_xarray_dataset():
+    pytest.importorskip("xarray")
+    res = _study(runs=16).run(keep=2)
+    ds = res.to_xarray()
+    np.testing.assert_array_equal(ds.tracking_rms.values, res.tracking["rms"])
+    np.testing.assert_array_equal(ds.tracking_error_std.sel(axis="z").values, res.tracking["error_std"][:, 2])
+    assert ds.reference_position.attrs["units"] == "m" and ds.tracking_time_within.attrs["units"] == "s"

@@ -236,6 +236,21 @@ def monte_carlo(res: "MonteCarloResult") -> Any:
         if "trajectories" in est:
             b.add("xhat", ("kept_run", "time", "state"), _pad(est["trajectories"], n),
                   "estimate x_hat of the kept runs", units)
+        for key, what in (("noise_factor", "noise std"), ("bias_factor", "bias")):
+            if key in est:
+                b.add(f"sensor_{key}", ("run", "output"), est[key], f"factor of each sensor output's {what}", "1")
+    trk = res.tracking
+    if trk is not None:
+        b.axis("axis", _AXES, "body or world axis", units=False)
+        b.add("reference_position", ("time", "axis"), trk["positions"], "reference position p_ref", "m")
+        for key, what in (("mean", "mean"), ("std", "standard deviation"), ("min", "minimum"), ("max", "maximum")):
+            b.add(f"tracking_error_{key}", ("time", "axis"), trk[f"error_{key}"],
+                  f"{what} of the position error p - p_ref over the runs still flying", "m")
+        for key, what, unit in (("rms", "RMS of |p - p_ref| over the run", "m"),
+                                ("max", "largest |p - p_ref| of the run", "m"),
+                                ("time_within", "time the run spent within the tolerance", "s")):
+            if key in trk:
+                b.add(f"tracking_{key}", ("run",), trk[key], what, unit)
     b.attrs["config"] = json.dumps(res.config)
     b.attrs.update({f"metric_{k}": v for k, v in res.metrics.items() if isinstance(v, (int, float))})
     b.attrs["dt"] = float(res.config["dt"])

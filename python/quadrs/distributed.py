@@ -371,6 +371,10 @@ def make_client(scheduler: Optional[str] = None, workers: Optional[int] = None,
     kw = dict(n_workers=workers, threads_per_worker=threads_per_worker, processes=True, host="127.0.0.1",
               dashboard_address=None, scheduler_kwargs=sched)
     kw.update(cluster_kwargs)
+    if kw.get("processes") is False and "protocol" not in cluster_kwargs:
+        # Workers in this process: Dask would pick its in-process transport, which cannot
+        # listen on the host given above; loopback TCP can.
+        kw["protocol"] = "tcp://"
     cluster = distributed.LocalCluster(**kw)
     try:
         client = distributed.Client(cluster)

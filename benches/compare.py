@@ -325,21 +325,24 @@ def estimation(quick):
     mc_lqg = qr.MonteCarlo(p, controller=mc_full.K, estimator=kf, **kw)
     t_lqg, t_full = paired(lambda: mc_lqg.run(threads=2, keep=0), lambda: mc_full.run(threads=2, keep=0), 2)
     row(f"MC LQG (KF) N={N:,} T={T}, 2 threads", t_lqg, t_full, "same study, full state", N * T)
-    n_ref, sub = 10_000, 50
-    mc_small = qr.MonteCarlo(p, controller=mc_full.K, estimator=kf, **{**kw, "runs": n_ref})
-    res = mc_small.run(keep=0)
-    x0 = res.samples["x0"]
-    pt = dict(mass=res.samples["mass"], inertia=res.samples["inertia"], arm=res.samples["arm"],
-              yaw_coeff=res.samples["yaw_coeff"], layout=p.layout)
-    s = kf.sensors
-    sens = dict(rows=s.rows, noise=s.noise, bias=s.bias, bias_std=s.bias_std, every=s.every, delay=s.delay)
-    filt = dict(form=kf.form, Phi=kf.Phi, Gamma=kf.Gamma, L=kf.L)
-    q = ref.normals_needed(len(s.rows), sub, s.every)
-    z = np.stack([qr._core.sensor_normals(7, i, q) for i in range(n_ref)])
-    base = lambda: ref.lqg_closed_loop(p, mc_full.K, x0, np.zeros(12), dt, sub, "nonlinear", sens, filt, z,
-                                       p_true=pt, xhat0=np.zeros(12))
-    t_q, t_b = paired(lambda: mc_small.run(threads=2, keep=0), base, 2, T / sub)
-    row(f"MC LQG (KF) N={n_ref:,} T={T}, 2 threads", t_q, t_b, "NumPy reference loop", n_ref * T)
+    # The workload is N = 10^5; N = 10^4 too (where the vectorized NumPy loop is cheaper
+    # per run-step, its arrays fitting in cache). The reference is timed on `sub` steps, scaled.
+    for n_ref, sub in sorted({(10_000, 50), (N, 50 if N <= 10_000 else 10)}):
+        mc_small = mc_lqg if n_ref == N else qr.MonteCarlo(p, controller=mc_full.K, estimator=kf,
+                                                           **{**kw, "runs": n_ref})
+        res = mc_small.run(keep=0)
+        x0 = res.samples["x0"]
+        pt = dict(mass=res.samples["mass"], inertia=res.samples["inertia"], arm=res.samples["arm"],
+                  yaw_coeff=res.samples["yaw_coeff"], layout=p.layout)
+        s = kf.sensors
+        sens = dict(rows=s.rows, noise=s.noise, bias=s.bias, bias_std=s.bias_std, every=s.every, delay=s.delay)
+        filt = dict(form=kf.form, Phi=kf.Phi, Gamma=kf.Gamma, L=kf.L)
+        q = ref.normals_needed(len(s.rows), sub, s.every)
+        z = np.stack([qr._core.sensor_normals(7, i, q) for i in range(n_ref)])
+        base = lambda: ref.lqg_closed_loop(p, mc_full.K, x0, np.zeros(12), dt, sub, "nonlinear", sens, filt, z,
+                                           p_true=pt, xhat0=np.zeros(12))
+        t_q, t_b = paired(lambda: mc_small.run(threads=2, keep=0), base, 2, T / sub)
+        row(f"MC LQG (KF) N={n_ref:,} T={T}, 2 threads", t_q, t_b, "NumPy reference loop", n_ref * T)
     ekf_row(p, mc_full.K, kw, Qd)
 
 

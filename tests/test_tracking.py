@@ -78,9 +78,10 @@ def test_monte_carlo_runs_are_the_closed_loop_runs_and_metrics_are_theirs():
     fleet = dict(mass=s["mass"], inertia=s["inertia"], arm=s["arm"], yaw_coeff=s["yaw_coeff"])
     cl = qr.closed_loop(P, mc.K, reference=figure8(), x0=s["x0"], dt=2e-3, steps=600, p_true=fleet)
     np.testing.assert_array_equal(res.trajectories[:, :, :12], cl.x)
-    # the initial mean is an offset from the reference's start
+    # the initial mean is an offset from the reference's start (which moves at 2.5 m/s)
     start = figure8().feedforward(np.array([0.0]), P).state[0]
-    assert np.abs(s["x0"].mean(axis=0)[:3] - start[:3]).max() < 0.05
+    assert np.abs(start[3:5]).min() > 2.0
+    np.testing.assert_array_equal(s["x0"][:, 3:], np.broadcast_to(start[3:], (24, 9)))
     e = cl.position_error  # (N, T+1)
     trk = res.tracking
     np.testing.assert_allclose(trk["rms"], np.sqrt(np.mean(e**2, axis=1)), rtol=1e-12)
@@ -94,9 +95,9 @@ def test_monte_carlo_runs_are_the_closed_loop_runs_and_metrics_are_theirs():
 
 
 def test_tracked_study_is_the_same_for_any_threads_and_chunks_and_survives_files(tmp_path):
-    mc = _study(runs=300)
+    mc = _study(runs=2100, steps=300)
     a = mc.run(keep=3, threads=1)
-    b = mc.run(keep=3, threads=2, chunk_runs=1)
+    b = mc.run(keep=3, threads=2, chunk_runs=1000)  # three chunks
     for k in a.tracking:
         np.testing.assert_array_equal(a.tracking[k], b.tracking[k])
     np.testing.assert_array_equal(a.mean, b.mean)
@@ -143,3 +144,67 @@ def test_tracking_in_the_xarray_dataset():
     np.testing.assert_array_equal(ds.tracking_rms.values, res.tracking["rms"])
     np.testing.assert_array_equal(ds.tracking_error_std.sel(axis="z").values, res.tracking["error_std"][:, 2])
     assert ds.reference_position.attrs["units"] == "m" and ds.tracking_time_within.attrs["units"] == "s"
+
+
+def test_final_metrics_are_against_the_paths_end():
+    """Zero spread: every run is on the path, its final error at t_T is ~0 (not |v_ref| dt)."""
+    res = qr.MonteCarlo(P, reference=figure8(), dt=2e-3, steps=2500, runs=8).run(keep=0)
+    assert res.metrics["final_position_error_max"] < 1e-9
+    assert res.metrics["final_position_rms"] < 1e-9
+    assert np.nanmax(res.tracking["max"]) < 1e-9
+
+
+def test_tracking_through_the_kalman_filter_keeps_the_staged_feedforward():
+    """With an estimator (near-noiseless sensors) the feed-forward is still staged: K = 0 flies
+    the nominal vehicle on the path whatever the control period."""
+    dt = 1e-3
+    for every in (1, 5):
+        Phi, Gamma, Qd = qr.period_model(P, dt, every, 1e-3, 1e-5)
+        kf = qr.kalman((Phi, Gamma), Qd + 1e-8 * np.eye(12), G=np.eye(12), sensors=qr.Sensors(noise=1e-9, every=every))
+        res = qr.closed_loop(P, np.zeros((4, 12)), reference=figure8(), dt=dt, steps=5000, control_every=every,
+                             estimator=kf)
+        assert res.position_error.max() < 1e-4, every
+        assert not np.all(res.u[1:5] == res.u[0])  # the command varies within a control period
+
+
+def test_tracking_with_lagged_rotors_and_drag():
+    """Lagged rotors follow the step-start command: the LQR keeps the vehicle near the path."""
+    p = qr.QuadParams.preset("f450", effects=True, motor_tau=0.02)
+    K = qr.LQR().gain(P, 2e-3)
+    res = qr.closed_loop(p, K, reference=figure8(), dt=2e-3, steps=2500)
+    assert res.x.shape == (2501, 16) and res.status == "ok"
+    assert res.position_error.max() < 0.05
+    with pytest.raises(ValueError, match=r"^K: a \(4, 16\) gain"):
+        qr.closed_loop(p, np.zeros((4, 16)), reference=figure8(), dt=2e-3, steps=10)
+
+
+def test_runs_that_never_flew_have_nan_metrics():
+    res = _study(runs=5, initial=qr.InitialState(mean=[0.0] * 6 + [1.5] + [0.0] * 5)).run(keep=0)
+    assert np.all(np.isnan(res.tracking["max"])) and np.all(np.isnan(res.tracking["rms"]))
+    assert np.isnan(res.metrics["tracking_max_p99"])
+    assert "n/a" in res.summary()
+
+
+def test_position_error_is_none_for_final_states():
+    K = qr.LQR().gain(P, 2e-3)
+    x0 = np.tile(figure8().feedforward(np.array([0.0]), P).state[0], (5, 1))
+    res = qr.closed_loop(P, K, reference=figure8(), x0=x0, steps=4, full=False)
+    assert res.position_error is None and res.x_ref.flags.writeable
+
+
+def test_tables_check_their_arguments():
+    from quadrs.tracking import tables
+
+    with pytest.raises(TypeError, match=r"^reference: must be a trajectory"):
+        tables("figure8", P, 1e-3, 10)
+    with pytest.raises(ValueError, match=r"^dt: "):
+        tables(figure8(), P, -1e-3, 10)
+    with pytest.raises((TypeError, ValueError), match=r"^steps: "):
+        tables(figure8(), P, 1e-3, 2.5)
+    with pytest.raises(ValueError, match=r"^tolerance: applies"):
+        qr.MonteCarlo(P, steps=10, runs=8, tolerance=0.2)
+    with pytest.raises(ValueError, match=r"^feedforward: must be \(21, 4\)"):
+        qr._core.Study(params=P, gain=np.zeros((4, 12)), plant="nonlinear", reference=np.zeros((1, 12)), dt=1e-3,
+                       steps=10, runs=8, seed=0, dispersion=[0.0] * 5, kind="uniform", initial_mean=[0.0] * 12,
+                       initial_std=[0.0] * 12, force_std=0.0, torque_std=0.0, max_tilt=1.4, max_position=1e3,
+                       control_every=1, feedforward=np.zeros((4, 21)))

@@ -138,7 +138,7 @@ class ClosedLoopResult:
     def position_error(self) -> Optional[np.ndarray]:
         """When tracking: ``|p − p_ref|`` at each step, (T+1,) or (N, T+1) (None otherwise, or
         with final states only)."""
-        if self.x_ref is None or self.x.shape[-2:-1] != (self.x_ref.shape[0],):
+        if self.x_ref is None or self.u is None:  # not tracking, or final states only
             return None
         d = self.x[..., :3] - self.x_ref[:, :3]
         return np.sqrt((d[..., 0] ** 2 + d[..., 1] ** 2) + d[..., 2] ** 2)
@@ -355,6 +355,9 @@ def closed_loop(
                              "give one or the other")
         if steps < 1:
             raise ValueError("steps: tracking a trajectory needs at least 1 step")
+        if K.shape[1] == 16:
+            raise ValueError("K: a (4, 16) gain feeds back the rotor forces around hover; tracking a trajectory "
+                             "takes a (4, 12) gain (its rotor forces are far from hover along the path)")
         track = tables(reference, p, dt, steps)
         reference = track.setpoint
         feedforward = track.feedforward
@@ -412,7 +415,7 @@ def closed_loop(
         status_step=pick(out["status_step"]) if batch else int(out["status_step"][0]),
         saturated_steps=pick(out["sat_steps"]) if batch else int(out["sat_steps"][0]),
         xhat=pick(out["xhat"]) if "xhat" in out else None,
-        x_ref=None if track is None else track.states,
+        x_ref=None if track is None else track.states.copy(),
     )
     return ClosedLoopResult(t=np.arange(steps + 1) * dt, **res)
 

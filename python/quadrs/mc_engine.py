@@ -219,6 +219,12 @@ class Accumulator:
         mean = np.where(cnt[:, None] > 0, s["mean"], np.nan)
         N, T = study.runs, study.steps
         ref = study.reference[-1]
+        tb = None
+        if self.tracking:  # the path's position at t_T (the setpoint series ends at t_{T-1})
+            cfg = study.config()
+            tb = track_tables(cfg, QuadParams.from_dict(cfg["params"]))
+            ref = np.zeros(12)
+            ref[:3] = tb.states[-1, :3]
         last = cnt[-1]
         rms = float(np.sqrt(np.sum((mean[-1, 0:3] - ref[0:3]) ** 2 + std[-1, 0:3] ** 2))) if last else float("nan")
         stopped = m["diverged"] + m["singular"] + m["nonfinite"]
@@ -263,13 +269,11 @@ class Accumulator:
             metrics["final_estimation_rms"] = float(np.sqrt(np.nansum(estimation["std"][-1] ** 2
                                                                       + estimation["mean"][-1] ** 2)))
         tracking = None
-        if self.tracking:
+        if tb is not None:
             from .tracking import study_tracking
 
-            cfg = study.config()
-            positions = track_tables(cfg, QuadParams.from_dict(cfg["params"])).positions
             tracking, tm = study_tracking(mean, std, np.where(cnt[:, None] > 0, s["min"], np.nan),
-                                          np.where(cnt[:, None] > 0, s["max"], np.nan), positions,
+                                          np.where(cnt[:, None] > 0, s["max"], np.nan), tb.positions,
                                           self.track if self.keep_final else None)
             metrics.update(tm)
         return MonteCarloResult(

@@ -216,8 +216,12 @@ class MonteCarlo:
         RMS errors, the kept runs' estimates). Local runs only (not on a Dask cluster).
     sensors : Sensors, optional
         Other sensors of the filter's outputs to fly (bias, delay or noise it was not designed for).
-    tolerance : float
-        When tracking: a step is within tolerance when ``|p − p_ref|`` ≤ this (m, default 0.1).
+    tolerance : float, optional
+        When tracking: a step is within tolerance when ``|p − p_ref|`` ≤ this (m, default 0.1);
+        refused without a trajectory. With a trajectory, the results' ``samples["x0"]`` are the
+        absolute starts (the reference's start plus the offset drawn), lagged rotors start at
+        hover, and the final-state metrics (settled, final position errors) are against the
+        reference at the last step (a path that does not end at rest settles no run).
 
     Notes
     -----
@@ -250,7 +254,7 @@ class MonteCarlo:
         wind: Any = None,
         sensors: Any = None,
         estimator: Any = None,
-        tolerance: float = 0.1,
+        tolerance: Optional[float] = None,
     ) -> None:
         if not isinstance(params, QuadParams):
             raise TypeError(f"params: must be a QuadParams, got {type(params).__name__}")
@@ -280,9 +284,14 @@ class MonteCarlo:
             raise ValueError("dispersion.max_rotor_force: the nominal vehicle has no max_rotor_force to disperse")
         from .tracking import is_trajectory, tables
 
-        self.tolerance = positive_float("tolerance", tolerance)
         self.trajectory = reference if is_trajectory(reference) else None
+        if tolerance is not None and self.trajectory is None:
+            raise ValueError("tolerance: applies to a study tracking a trajectory (reference=) only")
+        self.tolerance = positive_float("tolerance", 0.1 if tolerance is None else tolerance)
         if self.trajectory is not None:
+            if np.shape(controller) == (4, 16):
+                raise ValueError("controller: a (4, 16) gain feeds back the rotor forces around hover; tracking a "
+                                 "trajectory takes a (4, 12) gain")
             reference = tables(self.trajectory, params, self.dt, self.steps).setpoint
         self.reference = _reference(reference, self.steps)
         self.samples = self._check_samples(samples, runs)
@@ -385,7 +394,7 @@ class MonteCarlo:
             control_every=cfg["control_every"],
             wind=cfg.get("wind"),
             estimator=cfg.get("estimator"),
-            tolerance=cfg.get("tolerance", 0.1),
+            tolerance=cfg.get("tolerance") if cfg.get("trajectory") else None,
         )
 
     @classmethod

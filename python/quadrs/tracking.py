@@ -24,7 +24,7 @@ from typing import Any, Dict, List, Mapping, Optional, Tuple
 
 import numpy as np
 
-from . import _core
+from . import _core, _validate
 
 __all__ = ["is_trajectory", "TrackTables", "tables", "study_tracking", "PERCENTILES"]
 
@@ -60,6 +60,14 @@ def tables(traj: Any, p: Any, dt: float, steps: int, name: str = "reference") ->
     """The tables of ``traj`` flown by the nominal vehicle ``p`` for ``steps`` steps of ``dt``.
 
     ValueError (naming ``name``) when the trajectory ends before the run does."""
+    from .params import QuadParams
+
+    if not is_trajectory(traj):
+        raise TypeError(f"{name}: must be a trajectory of quadrs.trajectory, got {type(traj).__name__}")
+    if not isinstance(p, QuadParams):
+        raise TypeError(f"p: must be a QuadParams, got {type(p).__name__}")
+    dt = _validate.positive_float("dt", dt)
+    steps = _validate.count("steps", steps, 1)
     end = steps * dt
     if traj.t_end < end * (1 - 1e-12):
         raise ValueError(f"{name}: the trajectory ends at t = {traj.t_end:g} s, before the run "
@@ -93,9 +101,11 @@ def study_tracking(mean: np.ndarray, std: np.ndarray, lo: np.ndarray, hi: np.nda
     metrics: Dict[str, float] = {}
     if per_run is not None:
         for j, name in enumerate(_core.TRACK_COLUMNS):
-            out[name] = np.ascontiguousarray(per_run[:, j])
+            col = np.ascontiguousarray(per_run[:, j])
+            out[name] = col
+            flew = col[~np.isnan(col)]  # NaN: a run that never flew (stopped at its start)
             for q in PERCENTILES:
-                metrics[f"tracking_{name}_p{q}"] = float(np.nanpercentile(per_run[:, j], q))
+                metrics[f"tracking_{name}_p{q}"] = float(np.percentile(flew, q)) if flew.size else float("nan")
     return out, metrics
 
 
@@ -111,8 +121,10 @@ def summary_lines(tracking: Mapping[str, np.ndarray], metrics: Mapping[str, Any]
                             ("time_within", "time within tolerance [s]")):
             lines.append(f"  {label:<26}" + "".join(f"{metrics[f'tracking_{name}_p{q}']:>12.4g}"
                                                     for q in PERCENTILES))
-    e = np.sqrt(np.nansum(tracking["error_mean"] ** 2 + tracking["error_std"] ** 2, axis=1))
-    lines.append(f"  {'worst per-step RMS over runs':<26}{float(np.nanmax(e)):>12.4g} m")
+    e = np.sqrt(np.sum(tracking["error_mean"] ** 2 + tracking["error_std"] ** 2, axis=1))
+    e = e[~np.isnan(e)]  # NaN where no run flies
+    worst = f"{float(e.max()):.4g} m" if e.size else "n/a (no run flew)"
+    lines.append(f"  {'worst per-step RMS over runs':<26}{worst:>14}")
     return lines
 
 

@@ -676,6 +676,30 @@ impl<const W: usize> Drive<W> for Estimating<'_, W> {
         out
     }
 
+    /// A staged feed-forward (tracking): the feedback on x̂ held from the control instant, the
+    /// feed-forward at the stage times of every step; the filter's prediction takes the forces
+    /// commanded at the control instant.
+    #[inline(always)]
+    fn staged(
+        &mut self,
+        k: usize,
+        x: &State<W>,
+        produced: Option<&[Lanes<W>; 4]>,
+        v: &VehicleLanes<W>,
+    ) -> Option<([[Lanes<W>; 4]; 3], [bool; W])> {
+        if !self.inner.is_staged() {
+            return None;
+        }
+        if !k.is_multiple_of(self.every) {
+            return self.inner.staged(k, &self.xhat, produced, v);
+        }
+        let nu = self.correct(k, x);
+        let out = self.inner.staged(k, &self.xhat, produced, v);
+        let f = self.inner.last(v).f;
+        self.predict(&nu, &f);
+        out
+    }
+
     fn last(&self, v: &VehicleLanes<W>) -> Command<W> {
         self.inner.last(v)
     }

@@ -133,6 +133,12 @@ impl<'a, const W: usize> Feedback<'a, W> {
 }
 
 impl<const W: usize> Feedback<'_, W> {
+    /// True when its feed-forward is evaluated at the RK4 stage times.
+    #[inline(always)]
+    pub fn is_staged(&self) -> bool {
+        self.feedforward.is_staged()
+    }
+
     /// Recompute the feedback K (x − x_ref) at a control instant (every `every` steps; held
     /// between), and the command from it and the feed-forward `ff`.
     #[inline(always)]
@@ -221,14 +227,20 @@ impl<const W: usize> Feedback<'_, W> {
         let at = |j: usize| [v[j * 4], v[j * 4 + 1], v[j * 4 + 2], v[j * 4 + 3]];
         let mut f = [[Lanes::splat(0.0); 4]; 3];
         let mut any = [false; W];
-        // Stages at t_k + dt and t_k + dt/2 first, then t_k: `cmd` ends as the command at t_k.
+        let mut clipped = [[false; W]; 4];
+        // Stages at t_k + dt and t_k + dt/2 first, then t_k: `cmd` ends as the command at t_k,
+        // its clipping mask that of any stage (as the saturated-step count).
         for s in [2, 1, 0] {
             let sat = self.mix(&at(2 * k + s), pl);
             f[s] = self.cmd.f;
             for i in 0..W {
                 any[i] |= sat[i];
+                for (r, c) in clipped.iter_mut().enumerate() {
+                    c[i] |= self.cmd.sat[r][i];
+                }
             }
         }
+        self.cmd.sat = clipped;
         self.any_sat = any;
         (f, any)
     }

@@ -303,11 +303,12 @@ impl TrackGather<'_> {
         }
     }
 
-    /// [`TRACK_COLUMNS`] of lane i (NaN RMS for a run that never flew).
+    /// [`TRACK_COLUMNS`] of lane i (NaN RMS and maximum for a run that never flew).
     fn metrics(&self, i: usize, dt: f64) -> [f64; 3] {
+        let flew = self.n[i] > 0;
         [
             (self.sq[i] / self.n[i] as f64).sqrt(),
-            self.max[i],
+            if flew { self.max[i] } else { f64::NAN },
             self.within[i] as f64 * dt,
         ]
     }
@@ -891,9 +892,15 @@ pub fn run_chunk(
             Ok(blocks)
         }
     })??;
-    let last = match study.setpoint {
-        Setpoint::Fixed(r) => r,
-        Setpoint::Series(r) | Setpoint::PerRun(r) => &r[r.len() - 12..],
+    // The final reference: the setpoint's last, or a tracked path's position at t_T.
+    let mut tracked_end = [0.0; 12];
+    let last = match (study.track, study.setpoint) {
+        (Some(t), _) => {
+            tracked_end[..3].copy_from_slice(&t.positions[t.positions.len() - 3..]);
+            &tracked_end[..]
+        }
+        (None, Setpoint::Fixed(r)) => r,
+        (None, Setpoint::Series(r) | Setpoint::PerRun(r)) => &r[r.len() - 12..],
     };
     let metrics = Metrics::of_runs(&final_x, nx, &status, &sat_steps, &max_tilt, last);
     Ok(Chunk {

@@ -49,6 +49,22 @@ pub struct PyStudy {
     track: Option<(Vec<f64>, f64)>,
 }
 
+/// The values of a (rows, cols) array, checked (the error names `arg`).
+fn shaped_rows(
+    arg: &str,
+    a: &PyReadonlyArray2<'_, f64>,
+    rows: usize,
+    cols: usize,
+) -> Result<Vec<f64>, Error> {
+    if a.shape() != [rows, cols] {
+        return Err(Error::value(
+            arg,
+            format!("must be ({rows}, {cols}), got {:?}", a.shape()),
+        ));
+    }
+    Ok(a.as_array().iter().copied().collect())
+}
+
 impl PyStudy {
     fn study(&self, keep: usize) -> Study<'_> {
         Study {
@@ -282,8 +298,12 @@ impl PyStudy {
             sample_rows,
             wind: wind.map(|w| w.to_wind()).transpose()?,
             estimator: estimator.map(|e| e.est.clone()),
-            feedforward: feedforward.map(|f| f.as_array().iter().copied().collect()),
-            track: track.map(|t| (t.as_array().iter().copied().collect(), tolerance)),
+            feedforward: feedforward
+                .map(|f| shaped_rows("feedforward", &f, 2 * steps + 1, 4))
+                .transpose()?,
+            track: track
+                .map(|t| shaped_rows("track", &t, steps + 1, 3).map(|v| (v, tolerance)))
+                .transpose()?,
         };
         me.study(0).validate()?;
         Ok(me)

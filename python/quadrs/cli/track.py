@@ -16,7 +16,7 @@ from typing import Any, Dict, List
 
 import numpy as np
 
-from .common import UsageError, _nonneg, _positive, _relabel, _text
+from .common import UsageError, _positive, _relabel, _text
 from .montecarlo import (
     _MC_CHECKS,
     MC_DEFAULTS,
@@ -55,10 +55,7 @@ def _sizes(label: str, v: Any) -> List[float]:
     vals = [v] if isinstance(v, (int, float)) and not isinstance(v, bool) else v
     if not isinstance(vals, (list, tuple)) or len(vals) not in (1, 2):
         raise UsageError(f"{label}: must be one or two numbers (m), got {v!r}")
-    out = [_nonneg(label, float(x)) for x in vals]
-    if any(x == 0 for x in out):
-        raise UsageError(f"{label}: must be > 0, got {v!r}")
-    return out
+    return [_positive(label, x) for x in vals]
 
 
 def _waypoints(label: str, path: str) -> np.ndarray:

@@ -172,6 +172,7 @@ def test_minimum_snap_agrees_on_random_waypoints(points, speed, t):
     (lambda: tr.MinimumSnap(WAYPOINTS, speed=(1.0, 2.0)), "^speed: must have shape"),
     (lambda: tr.MinimumSnap(WAYPOINTS, yaw_speed=np.inf), "^yaw_speed: "),
     (lambda: tr.MinimumSnap([[1.0, 2.0, 3.0]] * 2), "^waypoints: waypoints 0 and 1 coincide"),
+    (lambda: tr.MinimumSnap([[0.0, 0.0, 0.0], [0.0, 0.0, 1.4e-128]]), "^waypoints: waypoints 0 and 1 coincide"),
     (lambda: tr.Circle(-1.0, 2.0), "^radius: "),
     (lambda: tr.Circle(1.0, 2.0, center=(0.0, 0.0)), "^center: must have shape"),
     (lambda: tr.Circle(1.0, 2.0, duration=-1.0), "^duration: "),

@@ -36,11 +36,12 @@ pub fn allocate_times(waypoints: &[[f64; 4]], speed: f64, yaw_speed: f64) -> Res
         let length = ((b[0] - a[0]).powi(2) + (b[1] - a[1]).powi(2) + (b[2] - a[2]).powi(2)).sqrt();
         let turn = (b[3] - a[3]).abs();
         let d = (length / speed).max(turn / yaw_speed);
-        if !(d > 0.0) {
+        if !(d >= MIN_SEGMENT) {
             return Err(Error::value(
                 "waypoints",
                 format!(
-                    "waypoints {i} and {} coincide (zero-length segment); remove one or give times",
+                    "waypoints {i} and {} coincide (a segment of {d:e} s, under {MIN_SEGMENT:e} s); \
+                     remove one or give times",
                     i + 1
                 ),
             ));
@@ -102,6 +103,10 @@ impl MinimumSnap {
         *self.spline.times().last().unwrap_or(&0.0)
     }
 }
+
+/// The shortest segment the time allocation makes (s): waypoints closer than this (at the given
+/// speeds) coincide.
+pub const MIN_SEGMENT: f64 = 1e-9;
 
 /// Knot times: `m` of them (`what` says what they belong to), finite, strictly increasing.
 pub fn check_times(arg: &str, t: &[f64], m: usize, what: &str) -> Result<()> {

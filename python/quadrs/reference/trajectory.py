@@ -256,10 +256,10 @@ class MinimumSnap(_Reference):
             length = np.linalg.norm(np.diff(w[:, :3], axis=0), axis=1)
             turn = np.abs(np.diff(w[:, 3]))
             T = np.maximum(length / speed, turn / yaw_speed)
-            if np.any(T <= 0.0):
-                i = int(np.argmax(T <= 0.0))
-                raise ValueError(f"waypoints: waypoints {i} and {i + 1} coincide (zero-length segment); "
-                                 "remove one or give times")
+            if np.any(T < 1e-9):  # the shortest segment the allocation makes, s
+                i = int(np.argmax(T < 1e-9))
+                raise ValueError(f"waypoints: waypoints {i} and {i + 1} coincide (a segment of {T[i]:e} s, "
+                                 "under 1e-9 s); remove one or give times")
             times = np.concatenate([[0.0], np.cumsum(T)])
         else:
             times = _array("times", times)

@@ -263,23 +263,7 @@ pub fn fly<
             if O::INPUTS {
                 obs.input(k, &drive.last(v));
             }
-            let mut w = [
-                mix_lanes(v, &f[0]),
-                mix_lanes(v, &f[1]),
-                mix_lanes(v, &f[2]),
-            ];
-            let mut acc = [Lanes::splat(0.0); 3];
-            if X::ACTIVE {
-                for i in 0..W {
-                    let (force, torque) = disturb.draw(k, i);
-                    for j in 0..3 {
-                        acc[j].0[i] = force[j] * v.inv_mass.0[i];
-                        for ws in w.iter_mut() {
-                            ws[1 + j].0[i] += torque[j];
-                        }
-                    }
-                }
-            }
+            let (w, acc) = stage_wrenches(v, &f, disturb, k);
             let wind = if X::WIND {
                 disturb.wind(k)
             } else {
@@ -308,23 +292,7 @@ pub fn fly<
             if O::INPUTS {
                 obs.input(k, &drive.last(v));
             }
-            let mut w = [
-                mix_lanes(v, &f[0]),
-                mix_lanes(v, &f[1]),
-                mix_lanes(v, &f[2]),
-            ];
-            let mut acc = [Lanes::splat(0.0); 3];
-            if X::ACTIVE {
-                for i in 0..W {
-                    let (force, torque) = disturb.draw(k, i);
-                    for j in 0..3 {
-                        acc[j].0[i] = force[j] * v.inv_mass.0[i];
-                        for ws in w.iter_mut() {
-                            ws[1 + j].0[i] += torque[j];
-                        }
-                    }
-                }
-            }
+            let (w, acc) = stage_wrenches(v, &f, disturb, k);
             let calm = [Lanes::splat(0.0); 3];
             let extra = if X::ACTIVE { Some(&acc) } else { None };
             let (xn, code) =
@@ -374,6 +342,36 @@ pub fn fly<
         cancelled,
         f: *motors.produced(),
     }
+}
+
+/// The wrenches of the rotor forces `f` at the three stage times of step `k`, each with the
+/// lane's disturbance torque added, and the disturbance's world acceleration (zero when the
+/// disturbance is not active).
+#[inline(always)]
+fn stage_wrenches<const W: usize, X: Disturb<W>>(
+    v: &VehicleLanes<W>,
+    f: &[[Lanes<W>; 4]; 3],
+    disturb: &mut X,
+    k: usize,
+) -> ([[Lanes<W>; 4]; 3], [Lanes<W>; 3]) {
+    let mut w = [
+        mix_lanes(v, &f[0]),
+        mix_lanes(v, &f[1]),
+        mix_lanes(v, &f[2]),
+    ];
+    let mut acc = [Lanes::splat(0.0); 3];
+    if X::ACTIVE {
+        for i in 0..W {
+            let (force, torque) = disturb.draw(k, i);
+            for j in 0..3 {
+                acc[j].0[i] = force[j] * v.inv_mass.0[i];
+                for ws in w.iter_mut() {
+                    ws[1 + j].0[i] += torque[j];
+                }
+            }
+        }
+    }
+    (w, acc)
 }
 
 /// Hand an estimating drive's estimate of step `k` to the observer.

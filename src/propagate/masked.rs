@@ -6,13 +6,6 @@
 
 use super::program::Step;
 
-/// Expand `$body` once for each literal, with `$v` a constant of that value.
-macro_rules! each {
-    ($v:ident in [$($i:literal)*] $body:block) => {
-        $( { const $v: usize = $i; $body } )*
-    };
-}
-
 #[inline(always)]
 fn madd<const W: usize>(acc: &mut [f64; W], a: f64, s: &[f64]) {
     let s: &[f64; W] = s[..W].try_into().unwrap();

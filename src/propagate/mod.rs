@@ -40,6 +40,8 @@ pub struct Discrete {
     /// The batch kernel's programs (pruned, and full when pruning left something out), built
     /// on first use.
     programs: OnceLock<(Program, Option<Program>)>,
+    /// The one-run kernel's column program, built on first use.
+    columns: OnceLock<Columns>,
 }
 
 impl Discrete {
@@ -73,6 +75,7 @@ impl Discrete {
             phi_cm: phi.as_slice().to_vec(),
             gam_cm: gamma.as_slice().to_vec(),
             programs: OnceLock::new(),
+            columns: OnceLock::new(),
         })
     }
 
@@ -86,6 +89,11 @@ impl Discrete {
             (sparse, full)
         });
         (sparse, full.as_ref())
+    }
+
+    fn columns(&self) -> &Columns {
+        self.columns
+            .get_or_init(|| Columns::new(self.n, self.m, &self.phi_rm, &self.gam_rm))
     }
 
     /// Number of states.
@@ -143,6 +151,12 @@ impl Problem<'_> {
     /// [`Problem::validate`]; per-run inputs are checked for finiteness only with `per_run_u`
     /// (the batch kernel checks them as it reads them, instead of a separate pass).
     fn check(&self, per_run_u: bool) -> Result<()> {
+        self.check_shapes()?;
+        self.check_inputs(per_run_u)
+    }
+
+    /// The sizes of everything and the finiteness of the initial states.
+    fn check_shapes(&self) -> Result<()> {
         let (n, m) = (self.sys.n, self.sys.m);
         if self.runs == 0 {
             return Err(Error::value("x0", "the batch is empty (0 runs)"));
@@ -172,6 +186,11 @@ impl Problem<'_> {
         match self.x0 {
             InitialStates::One(x) | InitialStates::PerRun(x) => all_finite("x0", x)?,
         }
+        Ok(())
+    }
+
+    /// The finiteness part of [`Problem::check`] for the inputs (sizes checked already).
+    fn check_inputs(&self, per_run_u: bool) -> Result<()> {
         match self.u {
             InputSeries::None => {}
             InputSeries::Constant(u) | InputSeries::Shared(u) => all_finite("u", u)?,
@@ -210,37 +229,56 @@ impl Problem<'_> {
 
 /// All states: a flat runs × (steps + 1) × n array (row-major).
 pub fn simulate(prob: &Problem, threads: Option<usize>) -> Result<Vec<f64>> {
-    prob.check(prob.runs == 1)?;
+    prob.check_shapes()?;
     let n = prob.sys.n;
     let per_run = checked_len("x", &[prob.steps + 1, n])?;
     let mut out = alloc_f64("x", &[prob.runs, prob.steps + 1, n])?;
-    if prob.runs == 1 && out.len() >= 1 << 20 {
-        // One long run is a chain of dependent steps on one core; meanwhile another core has
-        // the kernel fault in (and zero) the output pages ahead of it. With one thread the
-        // second task runs after the first and finds every page present.
-        let (addr, bytes) = (out.as_mut_ptr() as usize, out.len() * 8);
-        threads::install(threads, || {
-            rayon::join(
-                || single(prob, &mut out, true),
-                || crate::alloc::populate(addr, bytes),
-            )
-        })?;
-        prob.interrupted()?;
-        return Ok(out);
+    if prob.runs == 1 && prob.steps >= LONG_RUN {
+        long_run(prob, threads, &mut out, true)?;
+    } else {
+        prob.check_inputs(prob.runs == 1)?;
+        run_all(prob, threads, &mut out, per_run, true)?;
     }
-    run_all(prob, threads, &mut out, per_run, true)?;
     prob.interrupted()?;
     Ok(out)
 }
 
 /// Final states only: a flat runs × n array; memory O(N n).
 pub fn propagate(prob: &Problem, threads: Option<usize>) -> Result<Vec<f64>> {
-    prob.check(prob.runs == 1)?;
+    prob.check_shapes()?;
     let n = prob.sys.n;
     let mut out = alloc_f64("x", &[prob.runs, n])?;
-    run_all(prob, threads, &mut out, n, false)?;
+    if prob.runs == 1 && prob.steps >= LONG_RUN {
+        long_run(prob, threads, &mut out, false)?;
+    } else {
+        prob.check_inputs(prob.runs == 1)?;
+        run_all(prob, threads, &mut out, n, false)?;
+    }
     prob.interrupted()?;
     Ok(out)
+}
+
+/// Steps from which one run is a "long run" (a second core pays for itself).
+const LONG_RUN: usize = 1 << 16;
+
+/// One long run is a chain of dependent steps on one core; meanwhile another core checks the
+/// inputs and (for all states) faults in the output pages ahead of the kernel. With one thread
+/// the second task runs after the first. Non-finite inputs are reported as by the other paths
+/// (the states computed from them are dropped).
+fn long_run(prob: &Problem, threads: Option<usize>, out: &mut [f64], all: bool) -> Result<()> {
+    let (addr, bytes) = (out.as_mut_ptr() as usize, out.len() * 8);
+    let (_, inputs) = threads::install(threads, || {
+        rayon::join(
+            || single(prob, out, all),
+            || {
+                if all {
+                    crate::alloc::populate(addr, bytes);
+                }
+                prob.check_inputs(true)
+            },
+        )
+    })?;
+    inputs
 }
 
 /// [`propagate`] (`all` false) or [`simulate`] (`all` true) with the dense block kernel for
@@ -316,11 +354,33 @@ fn run_all(
 /// best 15% at N = 128 (6.4e5: 108 vs 127 µs).
 const PARALLEL_WORK: f64 = 1e6;
 
+/// One run: the column program for the common sizes, the dense kernel for the others and
+/// when the run met a non-finite state (and the column program left something out).
+fn single(prob: &Problem, out: &mut [f64], all: bool) {
+    let c = prob.sys.columns();
+    match columns::run(c, prob, out, all) {
+        Some(true) => {}
+        Some(false) if !c.pruned => {}
+        _ => dense::single(prob, out, all),
+    }
+}
+
+/// Expand `$body` once for each literal, with `$v` a constant of that value (the unrolled
+/// kernels of [`masked`] and [`columns`]).
+macro_rules! each {
+    ($v:ident in [$($i:literal)*] $body:block) => {
+        $( { const $v: usize = $i; $body } )*
+    };
+}
+
+mod columns;
 mod dense;
 mod masked;
 mod program;
+mod stage;
 #[cfg(test)]
 mod tests;
 
-use dense::{block, single};
+use columns::Columns;
+use dense::block;
 use program::Program;

@@ -128,6 +128,38 @@ fn long_single_run_with_page_prefault_is_exact() {
 }
 
 #[test]
+fn long_single_run_checks_its_inputs_beside_the_kernel() {
+    // A long run checks u on a second task: a non-finite entry anywhere is still named, for
+    // all states and for the final state, with one thread and with two.
+    let (n, m, steps) = (6, 4, LONG_RUN + 3);
+    let sys = system(n, m);
+    let x0 = random(n, 3);
+    for at in [0, steps * m / 2, steps * m - 1] {
+        let mut u = random(steps * m, 4);
+        u[at] = f64::NAN;
+        for threads in [1, 2] {
+            let prob = Problem {
+                sys: &sys,
+                x0: InitialStates::One(&x0),
+                u: InputSeries::Shared(&u),
+                runs: 1,
+                steps,
+                cancel: None,
+            };
+            for all in [false, true] {
+                let got = if all {
+                    simulate(&prob, Some(threads))
+                } else {
+                    propagate(&prob, Some(threads))
+                };
+                let err = got.expect_err("a NaN input must be refused").to_string();
+                assert!(err.starts_with("u:"), "{err}");
+            }
+        }
+    }
+}
+
+#[test]
 fn validation_names_arguments() {
     let sys = system(3, 2);
     let x0 = [0.0; 3];
@@ -333,5 +365,74 @@ fn non_finite_per_run_input_is_named() {
             simulate(&prob, Some(threads)).unwrap_err().to_string(),
             want
         );
+    }
+}
+
+#[test]
+fn one_run_kernel_equals_the_dense_kernel_bitwise() {
+    // The column program of one run against the dense block kernel: sparse systems (whole zero
+    // columns, −0.0 entries; stable and overflowing to inf/NaN), zero starts (−0.0 products),
+    // every input kind, and the paper's models.
+    use crate::discretize::{discretize, Method};
+    use crate::model::{model_6dof, Inputs};
+    let p = crate::QuadParams::preset("f450").unwrap();
+    let d = discretize(&model_6dof(&p, Inputs::Wrench), 1e-3, Method::Zoh).unwrap();
+    let mut systems = vec![(Discrete::new(&d.a, &d.b).unwrap(), false)];
+    for (n, m) in [
+        (12, 4),
+        (12, 1),
+        (12, 0),
+        (6, 4),
+        (6, 0),
+        (5, 3),
+        (13, 2),
+        (1, 1),
+        (17, 5),
+    ] {
+        for (seed, scale) in [(21, 0.5), (22, 1000.0)] {
+            systems.push((sparse_system(n, m, seed, scale), scale > 1.0 && n > 2));
+        }
+    }
+    for (sys, overflows) in &systems {
+        let (n, m) = (sys.n(), sys.m());
+        let steps = 150;
+        let u = random(steps * m.max(1), 7);
+        for zero_start in [true, false] {
+            let x0 = if zero_start {
+                vec![0.0; n]
+            } else {
+                random(n, 8)
+            };
+            for drive in [
+                InputSeries::None,
+                InputSeries::Constant(&u[..m]),
+                InputSeries::Shared(&u[..steps * m]),
+                InputSeries::PerRun(&u[..steps * m]),
+            ] {
+                let prob = Problem {
+                    sys,
+                    x0: InitialStates::One(&x0),
+                    u: drive,
+                    runs: 1,
+                    steps,
+                    cancel: None,
+                };
+                for all in [false, true] {
+                    let dense = run_dense(&prob, Some(1), all).unwrap();
+                    if *overflows && !zero_start && m > 0 {
+                        assert!(dense.iter().any(|v| !v.is_finite()), "no overflow");
+                    }
+                    let got = if all {
+                        simulate(&prob, Some(1))
+                    } else {
+                        propagate(&prob, Some(1))
+                    };
+                    assert!(
+                        bits(&got.unwrap()) == bits(&dense),
+                        "n={n} m={m} {drive:?} all={all} zero_start={zero_start}"
+                    );
+                }
+            }
+        }
     }
 }

@@ -30,18 +30,23 @@ pub struct PyLinearStep {
     sys: Discrete,
 }
 
-/// The data of a float64 array of `ndim` dimensions that is C-contiguous, with its shape.
-fn data(arr: &Bound<'_, PyAny>, ndim: usize) -> Option<(Vec<usize>, Vec<f64>)> {
+/// The data of a float64 array of `ndim` dimensions that is C-contiguous and holds at most
+/// `most` values, with its shape (nothing is copied for a larger one).
+fn data(arr: &Bound<'_, PyAny>, ndim: usize, most: usize) -> Option<(Vec<usize>, Vec<f64>)> {
     match ndim {
         1 => {
-            let a = arr.cast::<PyArray1<f64>>().ok()?.try_readonly().ok()?;
+            let a = arr.cast::<PyArray1<f64>>().ok()?;
+            if a.len() > most {
+                return None;
+            }
+            let a = a.try_readonly().ok()?;
             let s = a.as_slice().ok()?;
             Some((vec![s.len()], s.to_vec()))
         }
         _ => {
             let a = arr.cast::<PyArray2<f64>>().ok()?;
             // as_slice takes Fortran order too: only C order is the (T, m) layout.
-            if !a.is_c_contiguous() {
+            if !a.is_c_contiguous() || a.len() > most {
                 return None;
             }
             let a = a.try_readonly().ok()?;
@@ -55,7 +60,7 @@ impl PyLinearStep {
     /// Check `u` (T, m) and `x0` ((n,) or None) and run; None if they are not that.
     fn one(&self, u: &Bound<'_, PyAny>, x0: &Bound<'_, PyAny>, all: bool) -> Option<RunData> {
         let (n, m) = (self.sys.n(), self.sys.m());
-        let (ushape, us) = data(u, 2)?;
+        let (ushape, us) = data(u, 2, SMALL)?;
         let steps = ushape[0];
         if ushape[1] != m || m == 0 || (steps + 1).checked_mul(n)? > SMALL {
             return None;
@@ -63,7 +68,7 @@ impl PyLinearStep {
         let xs = if x0.is_none() {
             vec![0.0; n]
         } else {
-            let (xshape, xs) = data(x0, 1)?;
+            let (xshape, xs) = data(x0, 1, n)?;
             if xshape[0] != n {
                 return None;
             }

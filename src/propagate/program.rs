@@ -210,25 +210,9 @@ fn step<const W: usize>(prog: &Program, n: usize, x: &[f64], u: Step, y: &mut [f
     }
 }
 
-/// Whether every value is finite (x · 0 is 0 for finite x and NaN otherwise; eight
-/// independent sums, so that the check vectorizes).
-#[inline(always)]
-fn finite(v: &[f64]) -> bool {
-    let mut a = [0.0f64; 8];
-    let mut c = v.chunks_exact(8);
-    for w in &mut c {
-        for l in 0..8 {
-            a[l] += w[l] * 0.0;
-        }
-    }
-    for (l, r) in c.remainder().iter().enumerate() {
-        a[l] += r * 0.0;
-    }
-    a.iter().sum::<f64>() == 0.0
-}
-
-/// Steps of per-run inputs transposed at a time.
-const SPAN: usize = 64;
+/// Steps of per-run inputs transposed at a time: the lanes' buffer (SPAN m W values, 8 KiB for
+/// m = 4 and 16 lanes) and the spans read and asked for stay in L1 with the states.
+const SPAN: usize = 16;
 
 /// A zeroed f64 buffer whose start is aligned to 64 bytes (whole cache lines per vector).
 struct Aligned {
@@ -299,21 +283,11 @@ fn chunk<const W: usize, const N: usize, const M: usize>(
                 let kk = k % SPAN;
                 if kk == 0 {
                     let span = SPAN.min(steps - k);
-                    let mut src: [&[f64]; W] = [&[]; W];
-                    for l in 0..count {
-                        let at = ((first + l) * steps + k) * m;
-                        src[l] = &u[at..at + span * m];
-                        if !finite(src[l]) {
-                            return None;
-                        }
-                    }
-                    for q in 0..span * m {
-                        let row = &mut ub[q * W..q * W + W];
-                        for l in 0..count {
-                            row[l] = src[l][q];
-                        }
+                    if !super::stage::stage::<W, M>(u, m, steps, first, count, k, span, ub) {
+                        return None;
                     }
                 }
+                super::stage::ask_ahead(u, m, steps, first, count, k, kk, SPAN);
                 Step::Lanes(&ub[kk * m * W..(kk + 1) * m * W])
             }
         };

@@ -1,0 +1,131 @@
+//! Per-run inputs of a chunk turned to lanes, a span of steps at a time: `ub[q W + l]` is
+//! value q (step q / m, input q mod m) of the span of run `first + l`. Data movement only (the
+//! same bits whichever way it is done); with AVX2 and m = 4, four runs' rows at a time by an
+//! in-register 4 × 4 transpose instead of a scattered store per value.
+
+/// Stage the span of `span` steps from step `k` of runs `first .. first + count` (count ≤ W)
+/// into `ub`, after checking that it is finite (false, and nothing staged, if not).
+#[inline(always)]
+#[allow(clippy::too_many_arguments)]
+pub(super) fn stage<const W: usize, const M: usize>(
+    u: &[f64],
+    m: usize,
+    steps: usize,
+    first: usize,
+    count: usize,
+    k: usize,
+    span: usize,
+    ub: &mut [f64],
+) -> bool {
+    let len = span * m;
+    let at = |l: usize| ((first + l) * steps + k) * m;
+    let src = |l: usize| &u[at(l)..at(l) + len];
+    for l in 0..count {
+        if !finite(src(l)) {
+            return false;
+        }
+    }
+    let mut l0 = 0;
+    #[cfg(target_arch = "x86_64")]
+    if W >= 16 && M == 4 {
+        while l0 + 4 <= count {
+            let rows = [src(l0), src(l0 + 1), src(l0 + 2), src(l0 + 3)];
+            // SAFETY: W ≥ 16 only in the kernels compiled for AVX2 or AVX-512 (see
+            // `program::width`), so the CPU has AVX2.
+            unsafe { four_runs::<W>(rows, span, &mut ub[..len * W], l0) };
+            l0 += 4;
+        }
+    }
+    for l in l0..count {
+        for (q, &v) in src(l).iter().enumerate() {
+            ub[q * W + l] = v;
+        }
+    }
+    true
+}
+
+/// Lanes l0 … l0 + 3 of `ub` from four runs' spans of m = 4 inputs per step.
+#[cfg(target_arch = "x86_64")]
+#[target_feature(enable = "avx2")]
+#[inline]
+unsafe fn four_runs<const W: usize>(rows: [&[f64]; 4], span: usize, ub: &mut [f64], l0: usize) {
+    use core::arch::x86_64::*;
+    for q in 0..span {
+        let r: [__m256d; 4] = std::array::from_fn(|i| {
+            let s = &rows[i][q * 4..q * 4 + 4];
+            // SAFETY: four in-bounds values.
+            unsafe { _mm256_loadu_pd(s.as_ptr()) }
+        });
+        let t0 = _mm256_unpacklo_pd(r[0], r[1]);
+        let t1 = _mm256_unpackhi_pd(r[0], r[1]);
+        let t2 = _mm256_unpacklo_pd(r[2], r[3]);
+        let t3 = _mm256_unpackhi_pd(r[2], r[3]);
+        let o = [
+            _mm256_permute2f128_pd::<0x20>(t0, t2),
+            _mm256_permute2f128_pd::<0x20>(t1, t3),
+            _mm256_permute2f128_pd::<0x31>(t0, t2),
+            _mm256_permute2f128_pd::<0x31>(t1, t3),
+        ];
+        for (j, v) in o.into_iter().enumerate() {
+            let at = (q * 4 + j) * W + l0;
+            let d = &mut ub[at..at + 4];
+            // SAFETY: four in-bounds values.
+            unsafe { _mm256_storeu_pd(d.as_mut_ptr(), v) };
+        }
+    }
+}
+
+/// Whether every value is finite (x · 0 is 0 for finite x and NaN otherwise; eight
+/// independent sums, so that the check vectorizes).
+#[inline(always)]
+pub(super) fn finite(v: &[f64]) -> bool {
+    let mut a = [0.0f64; 8];
+    let mut c = v.chunks_exact(8);
+    for w in &mut c {
+        for l in 0..8 {
+            a[l] += w[l] * 0.0;
+        }
+    }
+    for (l, r) in c.remainder().iter().enumerate() {
+        a[l] += r * 0.0;
+    }
+    a.iter().sum::<f64>() == 0.0
+}
+
+/// Ask for line `kk` of the span after next of every run of the chunk, at step `kk` of a span
+/// (`span` steps): spread over the steps, the requests never queue up, and each span is in cache
+/// when its turn comes (without them the kernel waited on memory for the first reads of each
+/// span). A hint only: no effect on any value.
+#[inline(always)]
+#[allow(clippy::too_many_arguments)]
+pub(super) fn ask_ahead(
+    u: &[f64],
+    m: usize,
+    steps: usize,
+    first: usize,
+    count: usize,
+    k: usize,
+    kk: usize,
+    span: usize,
+) {
+    #[cfg(target_arch = "x86_64")]
+    {
+        let start = k - kk + 2 * span;
+        if kk * 8 >= span * m || start >= steps {
+            return;
+        }
+        for l in 0..count {
+            let at = ((first + l) * steps + start) * m + kk * 8;
+            if let Some(v) = u.get(at) {
+                // SAFETY: a prefetch of an address inside a live slice; SSE is part of x86_64.
+                unsafe {
+                    core::arch::x86_64::_mm_prefetch::<{ core::arch::x86_64::_MM_HINT_T0 }>(
+                        v as *const f64 as *const i8,
+                    )
+                };
+            }
+        }
+    }
+    #[cfg(not(target_arch = "x86_64"))]
+    let _ = (u, m, steps, first, count, k, kk, span);
+}

@@ -928,3 +928,4 @@ pub fn run_chunk(
 
 #[cfg(test)]
 mod tests;
+mod transpose;

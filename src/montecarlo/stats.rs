@@ -70,33 +70,31 @@ impl Stats {
         let nb = na as f64;
         // Lane-major copy, so that the twelve states go together in vectors; the active lanes
         // are added one after the other, in lane order.
-        let mut t = [[0.0f64; 16]; LANES];
-        for j in 0..12 {
-            for i in 0..LANES {
-                t[i][j] = x[j].0[i];
-            }
-        }
+        let t = super::transpose::rows(x);
         let on = |i: usize| i < lanes && active[i];
-        let mut sum = [0.0f64; 16];
-        let mut lo = [f64::INFINITY; 16];
-        let mut hi = [f64::NEG_INFINITY; 16];
+        // Twelve states (the rows' padding is not read). Minimum and maximum keep the earlier
+        // value on a tie, by comparison (a NaN never enters: it compares false).
+        let mut sum = [0.0f64; 12];
+        let mut lo = [f64::INFINITY; 12];
+        let mut hi = [f64::NEG_INFINITY; 12];
         for (i, row) in t.iter().enumerate() {
             if on(i) {
-                for j in 0..16 {
-                    sum[j] += row[j];
-                    lo[j] = lo[j].min(row[j]);
-                    hi[j] = hi[j].max(row[j]);
+                for j in 0..12 {
+                    let v = row[j];
+                    sum[j] += v;
+                    lo[j] = if v < lo[j] { v } else { lo[j] };
+                    hi[j] = if v > hi[j] { v } else { hi[j] };
                 }
             }
         }
-        let mut mean = [0.0f64; 16];
-        for j in 0..16 {
+        let mut mean = [0.0f64; 12];
+        for j in 0..12 {
             mean[j] = sum[j] / nb;
         }
-        let mut m2 = [0.0f64; 16];
+        let mut m2 = [0.0f64; 12];
         for (i, row) in t.iter().enumerate() {
             if on(i) {
-                for j in 0..16 {
+                for j in 0..12 {
                     let d = row[j] - mean[j];
                     m2[j] += d * d;
                 }
@@ -173,10 +171,10 @@ fn merge_row(
     m2: &mut [f64; 12],
     min: &mut [f64; 12],
     max: &mut [f64; 12],
-    g_mean: &[f64; 16],
-    g_m2: &[f64; 16],
-    g_lo: &[f64; 16],
-    g_hi: &[f64; 16],
+    g_mean: &[f64; 12],
+    g_m2: &[f64; 12],
+    g_lo: &[f64; 12],
+    g_hi: &[f64; 12],
 ) {
     for j in 0..12 {
         let (m, q) = w.apply(mean[j], m2[j], g_mean[j], g_m2[j]);

@@ -3,7 +3,8 @@
 ``tests/data/fixture.npz`` holds the outputs of a broad set of calls (linear, RK4, nonlinear,
 LQR, closed loop, Monte Carlo with dispersion, disturbances and envelope exits), written by
 ``tests/data/make_fixture.py`` from a wheel of commit 596e598. This test recomputes them with the
-installed build and compares bit for bit (NaN equal to NaN, -0.0 different from 0.0).
+installed build and compares bit for bit (NaN equal to NaN, -0.0 different from 0.0), except the
+few entries that NumPy's LAPACK computes (see ``LAPACK``).
 """
 
 from __future__ import annotations
@@ -31,13 +32,25 @@ with np.load(DATA / "fixture.npz", allow_pickle=False) as _f:
     EXPECTED = {k: _f[k] for k in _f.files}
 
 
+# Entries computed by NumPy's LAPACK (``closed_loop_poles`` is ``np.linalg.eigvals`` of A − B K),
+# not by quadrs: their last bits follow the CPU kernel OpenBLAS picks (on an AMD EPYC they differ
+# from the Intel Xeon's that made the fixture by 1e-14, relatively). They are compared to 1e-12.
+LAPACK = {"poles"}
+
+
+def _same(key: str, got: np.ndarray, want: np.ndarray) -> bool:
+    if key.split("/")[-1] in LAPACK:
+        return got.shape == want.shape and bool(np.allclose(got, want, rtol=1e-12, atol=0.0))
+    return same_bits(got, want)
+
+
 @pytest.mark.parametrize("section", sorted(GEN.SECTIONS))
 def test_bit_identical_to_fixture(section: str) -> None:
     got: dict = {}
     GEN.SECTIONS[section](got)
     want = {k: v for k, v in EXPECTED.items() if k.split("/")[0] == section}
     assert sorted(got) == sorted(want), "the fixture and its generator disagree on the entries"
-    bad = [k for k in sorted(want) if not same_bits(np.asarray(got[k]), want[k])]
+    bad = [k for k in sorted(want) if not _same(k, np.asarray(got[k]), want[k])]
     assert not bad, f"{len(bad)} of {len(want)} results changed bits, e.g. {bad[:5]}"
 
 

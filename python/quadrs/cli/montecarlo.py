@@ -208,7 +208,8 @@ def _study_wind(s: Dict[str, Any], lab: Dict[str, str]) -> Any:
                 gusts.append(Gust(g[0], direction=tuple(g[1:4]), start=g[4], length=g[5]))
             except (ValueError, TypeError) as exc:
                 raise UsageError(f"{lab['gust']}: {exc}") from None
-        return Wind(mean=tuple(s["wind"] or (0.0, 0.0, 0.0)), turbulence=turb, gusts=tuple(gusts))
+        mean: Any = tuple(s["wind"] or (0.0, 0.0, 0.0))  # any length: Wind words the error
+        return Wind(mean=mean, turbulence=turb, gusts=tuple(gusts))
     except ValueError as exc:
         if isinstance(exc, UsageError):
             raise

@@ -624,11 +624,26 @@ def w1(quick):
     row(f"W1 discrete 6DOF, T={T:,}, all states (paired)", tq, tb, "scipy.signal.dlsim", T)
 
 
+def mckernel(quick):
+    """Issue 12 item 4: the Monte Carlo engine (sampling, the closed loop, per-step mean, M2, min
+    and max of every state) against the bare closed loop flying the same initial states with the
+    same gain (final states only), one thread each, alternated, best of 4."""
+    p = qr.QuadParams.preset("f450")
+    N, T = (4_000 if quick else 20_000), 1000
+    mc = qr.MonteCarlo(p, dt=2e-3, steps=T, runs=N, seed=7, dispersion=qr.Dispersion(mass=0.1, inertia=0.1),
+                       initial=qr.InitialState(std=[0.5] * 3 + [0.0] * 3 + [0.2] * 3 + [0.0] * 3))
+    x0 = mc.run(keep=0).samples["x0"]
+    tq, tb = paired(lambda: mc.run(threads=1, keep=0),
+                    lambda: qr.closed_loop(p, mc.K, x0=x0, dt=mc.dt, steps=T, full=False, threads=1), 4)
+    row(f"MC engine N={N:,} T={T}, 1 thread (paired)", tq, tb, "bare closed_loop", N * T)
+    print(f"   the engine costs {tq / tb:.2f}x the bare closed loop per run")
+
+
 def main():
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     ap.add_argument("--quick", action="store_true", help="smaller sizes")
     ap.add_argument("--only", choices=["core", "nonlinear", "closedloop", "montecarlo", "batches", "small", "stepper",
-                                       "w1", "effects", "estimation", "gym", "tracking"],
+                                       "w1", "mckernel", "effects", "estimation", "gym", "tracking"],
                     nargs="*",
                     help="run only these groups")
     ap.add_argument("--json", metavar="FILE", help="also write the rows as JSON")
@@ -640,7 +655,7 @@ def main():
     print(f"{'workload':<46} {'quadrs':>13} {'baseline':>14}  {'(baseline)':<22} {'speed-up':>9}  {'quadrs rate':>18}")
     groups = {"core": core, "nonlinear": nonlinear, "closedloop": closedloop, "montecarlo": montecarlo,
               "stepper": stepper,
-              "batches": batches, "small": small, "w1": w1, "effects": effects,
+              "batches": batches, "small": small, "w1": w1, "mckernel": mckernel, "effects": effects,
               "estimation": estimation, "gym": gym, "tracking": tracking}
     for name in args.only or groups:
         groups[name](args.quick)

@@ -19,7 +19,11 @@ pub fn simd_level() -> Simd {
         #[cfg(target_arch = "x86_64")]
         {
             let want = std::env::var("QUADRS_SIMD").unwrap_or_default();
-            if want != "base" && want != "avx2" && std::arch::is_x86_feature_detected!("avx512f") {
+            if want != "base"
+                && want != "avx2"
+                && std::arch::is_x86_feature_detected!("avx512f")
+                && std::arch::is_x86_feature_detected!("avx2")
+            {
                 return Simd::Avx512;
             }
             if want != "base" && std::arch::is_x86_feature_detected!("avx2") {

@@ -33,8 +33,23 @@ pub(super) struct Columns {
 }
 
 impl Columns {
-    /// The program of Φ (row-major n×n) and Γ (row-major n×m).
+    /// Whether the kernel is unrolled for n states and m inputs.
+    pub(super) fn sized(n: usize, m: usize) -> bool {
+        matches!((n, m), (12, 4) | (12, 1) | (12, 0) | (6, 4) | (6, 0))
+    }
+
+    /// The program of Φ (row-major n×n) and Γ (row-major n×m); empty for a size the kernel is
+    /// not unrolled for (it is never run then).
     pub(super) fn new(n: usize, m: usize, phi_rm: &[f64], gam_rm: &[f64]) -> Self {
+        if !Self::sized(n, m) {
+            return Columns {
+                n,
+                m,
+                coef: Vec::new(),
+                keep: Vec::new(),
+                pruned: false,
+            };
+        }
         let zero_col: Vec<bool> = (0..n)
             .map(|j| (0..n).all(|i| phi_rm[i * n + j] == 0.0))
             .collect();
@@ -180,6 +195,25 @@ pub(super) fn run(columns: &Columns, prob: &Problem, out: &mut [f64], all: bool)
             return unsafe { avx2::run(columns, prob, out, all) };
         }
     }
+    crate::simd::dispatch_up_to(
+        Run {
+            columns,
+            prob,
+            out,
+            all,
+        },
+        crate::simd::Simd::Base,
+    )
+}
+
+/// [`run`] without AVX2 (the portable program), for the tests on a CPU that has it.
+#[cfg(test)]
+pub(super) fn run_portable(
+    columns: &Columns,
+    prob: &Problem,
+    out: &mut [f64],
+    all: bool,
+) -> Option<bool> {
     crate::simd::dispatch_up_to(
         Run {
             columns,

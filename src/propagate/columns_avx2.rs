@@ -4,6 +4,11 @@
 //! A long run is a chain of dependent steps, so this takes the memory round trip off the
 //! chain. The multiplications and additions are the portable program's, in its order: the
 //! same bits.
+//!
+//! The helpers below are safe functions that use AVX2 intrinsics: they are sound only inlined
+//! into [`run_sized`] (compiled with AVX2), their one caller; keep them private to this file.
+//! They stay `inline(always)` rather than `#[target_feature]` so that the whole step is
+//! compiled as one piece of straight-line code.
 
 use core::arch::x86_64::*;
 

@@ -431,6 +431,15 @@ fn one_run_kernel_equals_the_dense_kernel_bitwise() {
                         bits(&got.unwrap()) == bits(&dense),
                         "n={n} m={m} {drive:?} all={all} zero_start={zero_start}"
                     );
+                    // The portable column program too (the CPU may have taken AVX2 above).
+                    let c = sys.columns();
+                    let mut out = vec![0.0; dense.len()];
+                    match columns::run_portable(c, &prob, &mut out, all) {
+                        Some(true) => assert!(bits(&out) == bits(&dense), "portable n={n} m={m}"),
+                        Some(false) if !c.pruned => assert!(bits(&out) == bits(&dense)),
+                        Some(false) => {} // recomputed by the dense kernel
+                        None => assert!(!Columns::sized(n, m), "n={n} m={m} not run"),
+                    }
                 }
             }
         }

@@ -90,3 +90,25 @@ pub fn dispatch_up_to<K: Kernel>(k: K, widest: Simd) -> K::Output {
     let _ = widest;
     k.run::<2>()
 }
+
+/// A 4 × 4 transpose of doubles in AVX2 registers: `out[j]` holds entry j of each of `r[0]` …
+/// `r[3]` (data movement only).
+///
+/// # Safety
+/// The CPU must support AVX2 (a call from code compiled with AVX2 needs no `unsafe`).
+#[cfg(target_arch = "x86_64")]
+#[target_feature(enable = "avx2")]
+#[inline]
+pub fn transpose4(r: [core::arch::x86_64::__m256d; 4]) -> [core::arch::x86_64::__m256d; 4] {
+    use core::arch::x86_64::*;
+    let t0 = _mm256_unpacklo_pd(r[0], r[1]);
+    let t1 = _mm256_unpackhi_pd(r[0], r[1]);
+    let t2 = _mm256_unpacklo_pd(r[2], r[3]);
+    let t3 = _mm256_unpackhi_pd(r[2], r[3]);
+    [
+        _mm256_permute2f128_pd::<0x20>(t0, t2),
+        _mm256_permute2f128_pd::<0x20>(t1, t3),
+        _mm256_permute2f128_pd::<0x31>(t0, t2),
+        _mm256_permute2f128_pd::<0x31>(t1, t3),
+    ]
+}

@@ -91,16 +91,7 @@ unsafe fn rows_avx2(x: &State<LANES>) -> Rows {
         for s in 0..3 {
             let r: [__m256d; 4] =
                 std::array::from_fn(|q| _mm256_loadu_pd(x[4 * s + q].0[4 * b..].as_ptr()));
-            let t0 = _mm256_unpacklo_pd(r[0], r[1]);
-            let t1 = _mm256_unpackhi_pd(r[0], r[1]);
-            let t2 = _mm256_unpacklo_pd(r[2], r[3]);
-            let t3 = _mm256_unpackhi_pd(r[2], r[3]);
-            let o = [
-                _mm256_permute2f128_pd::<0x20>(t0, t2),
-                _mm256_permute2f128_pd::<0x20>(t1, t3),
-                _mm256_permute2f128_pd::<0x31>(t0, t2),
-                _mm256_permute2f128_pd::<0x31>(t1, t3),
-            ];
+            let o = crate::simd::transpose4(r);
             for (i, v) in o.into_iter().enumerate() {
                 _mm256_storeu_pd(out[4 * b + i][4 * s..].as_mut_ptr(), v);
             }

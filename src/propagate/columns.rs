@@ -195,19 +195,11 @@ pub(super) fn run(columns: &Columns, prob: &Problem, out: &mut [f64], all: bool)
             return unsafe { avx2::run(columns, prob, out, all) };
         }
     }
-    crate::simd::dispatch_up_to(
-        Run {
-            columns,
-            prob,
-            out,
-            all,
-        },
-        crate::simd::Simd::Base,
-    )
+    run_portable(columns, prob, out, all)
 }
 
-/// [`run`] without AVX2 (the portable program), for the tests on a CPU that has it.
-#[cfg(test)]
+/// [`run`] without AVX2: the portable program (also what the tests compare on a CPU that has
+/// AVX2).
 pub(super) fn run_portable(
     columns: &Columns,
     prob: &Problem,

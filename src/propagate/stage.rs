@@ -56,16 +56,7 @@ unsafe fn four_runs<const W: usize>(rows: [&[f64]; 4], span: usize, ub: &mut [f6
             // SAFETY: four in-bounds values.
             unsafe { _mm256_loadu_pd(s.as_ptr()) }
         });
-        let t0 = _mm256_unpacklo_pd(r[0], r[1]);
-        let t1 = _mm256_unpackhi_pd(r[0], r[1]);
-        let t2 = _mm256_unpacklo_pd(r[2], r[3]);
-        let t3 = _mm256_unpackhi_pd(r[2], r[3]);
-        let o = [
-            _mm256_permute2f128_pd::<0x20>(t0, t2),
-            _mm256_permute2f128_pd::<0x20>(t1, t3),
-            _mm256_permute2f128_pd::<0x31>(t0, t2),
-            _mm256_permute2f128_pd::<0x31>(t1, t3),
-        ];
+        let o = crate::simd::transpose4(r);
         for (j, v) in o.into_iter().enumerate() {
             let at = (q * 4 + j) * W + l0;
             let d = &mut ub[at..at + 4];

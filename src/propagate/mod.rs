@@ -233,13 +233,7 @@ pub fn simulate(prob: &Problem, threads: Option<usize>) -> Result<Vec<f64>> {
     let n = prob.sys.n;
     let per_run = checked_len("x", &[prob.steps + 1, n])?;
     let mut out = alloc_f64("x", &[prob.runs, prob.steps + 1, n])?;
-    if prob.runs == 1 && prob.steps >= LONG_RUN {
-        long_run(prob, threads, &mut out, true)?;
-    } else {
-        prob.check_inputs(prob.runs == 1)?;
-        run_all(prob, threads, &mut out, per_run, true)?;
-    }
-    prob.interrupted()?;
+    checked_run(prob, threads, &mut out, per_run, true)?;
     Ok(out)
 }
 
@@ -248,14 +242,26 @@ pub fn propagate(prob: &Problem, threads: Option<usize>) -> Result<Vec<f64>> {
     prob.check_shapes()?;
     let n = prob.sys.n;
     let mut out = alloc_f64("x", &[prob.runs, n])?;
+    checked_run(prob, threads, &mut out, n, false)?;
+    Ok(out)
+}
+
+/// The inputs' check and the run (shapes checked already): a long run checks its inputs beside
+/// the kernel, anything else before it; then the cancellation token.
+fn checked_run(
+    prob: &Problem,
+    threads: Option<usize>,
+    out: &mut [f64],
+    per_run: usize,
+    all: bool,
+) -> Result<()> {
     if prob.runs == 1 && prob.steps >= LONG_RUN {
-        long_run(prob, threads, &mut out, false)?;
+        long_run(prob, threads, out, all)?;
     } else {
         prob.check_inputs(prob.runs == 1)?;
-        run_all(prob, threads, &mut out, n, false)?;
+        run_all(prob, threads, out, per_run, all)?;
     }
-    prob.interrupted()?;
-    Ok(out)
+    prob.interrupted()
 }
 
 /// Steps from which one run is a "long run" (a second core pays for itself).

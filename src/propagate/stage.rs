@@ -69,7 +69,7 @@ unsafe fn four_runs<const W: usize>(rows: [&[f64]; 4], span: usize, ub: &mut [f6
 /// Whether every value is finite (x · 0 is 0 for finite x and NaN otherwise; eight
 /// independent sums, so that the check vectorizes).
 #[inline(always)]
-pub(super) fn finite(v: &[f64]) -> bool {
+fn finite(v: &[f64]) -> bool {
     let mut a = [0.0f64; 8];
     let mut c = v.chunks_exact(8);
     for w in &mut c {

@@ -27,13 +27,29 @@ pub enum StepStatus {
     NonFinite,
 }
 
+/// `$body` written out for `$j` = 0 … 11 (the components of a state). A `for j in 0..12` loop
+/// over the components, when LLVM leaves it rolled, is vectorized *across* components, with a
+/// gather of eight strided values per operand (seen on Zen 5: it made the nonlinear step half
+/// as fast); written out, each component's lane operation is one vector instruction.
+macro_rules! each_component {
+    ($j:ident => $body:block) => {{
+        each_component!(@ $j $body; 0 1 2 3 4 5 6 7 8 9 10 11);
+    }};
+    (@ $j:ident $body:block; $($n:literal)*) => {
+        $({
+            let $j: usize = $n;
+            $body
+        })*
+    };
+}
+
 /// `x + h k`, lane by lane (an RK4 stage state).
 #[inline(always)]
 pub fn axpy<const W: usize>(x: &State<W>, h: Lanes<W>, k: &State<W>) -> State<W> {
-    let mut y = *x;
-    for j in 0..12 {
+    let mut y = [Lanes::splat(0.0); 12];
+    each_component!(j => {
         y[j] = x[j] + h * k[j];
-    }
+    });
     y
 }
 
@@ -76,27 +92,29 @@ pub fn rk4_staged<const W: usize, P: Plant<W>>(
     let stages = std::hint::black_box(3usize).min(3);
     for s in 0..stages {
         if s > 0 {
-            for j in 0..12 {
+            each_component!(j => {
                 acc[j] = acc[j] + two * k[j];
-            }
+            });
         }
-        let ws = w[[1, 1, 2][s]];
+        // (A select, not an index into w: with one wrench for all stages, as `rk4` passes,
+        // it folds away and the stages read one wrench.)
+        let ws = if s == 2 { w[2] } else { w[1] };
         let (kn, c) = plant.derivative(pl, &axpy(x, Lanes::splat(h[s]), &k), ws, extra, wind);
         k = kn;
         cos[s + 1] = c;
     }
     let dt6 = Lanes::splat(dt / 6.0);
-    let mut xn = *x;
-    let mut fin = [0.0; W];
-    for j in 0..12 {
+    let mut xn = [Lanes::splat(0.0); 12];
+    // Per lane: is every component of the new state finite (|v| < ∞ is false for NaN too).
+    let mut finite = [true; W];
+    each_component!(j => {
         xn[j] = x[j] + dt6 * (acc[j] + k[j]);
         for i in 0..W {
-            let v = xn[j].0[i];
-            fin[i] += v * 0.0; // 0 when finite, NaN otherwise
+            finite[i] &= xn[j].0[i].abs() < f64::INFINITY;
         }
-    }
+    });
     cos[4] = plant.regularity(&xn);
-    let mut status = step_status(&cos, &fin);
+    let mut status = step_status(&cos, &finite);
     let leaps = plant.leaps(x, &xn);
     for i in 0..W {
         if leaps[i] && status[i] == StepStatus::Ok {
@@ -134,10 +152,10 @@ pub fn apply_step<const W: usize>(
 }
 
 /// Status of an RK4 step per lane from the cos θ of its four stages and of the new state, and
-/// `fin` (0 where the new state is finite, NaN elsewhere). Singular: some |cos θ| below
-/// [`SINGULAR_COS`] (or NaN), or a sign change of cos θ within the step (θ crossed ±π/2).
+/// `finite` (true where every component of the new state is finite). Singular: some |cos θ|
+/// below [`SINGULAR_COS`] (or NaN), or a sign change of cos θ within the step (θ crossed ±π/2).
 #[inline(always)]
-pub fn step_status<const W: usize>(cos: &[Lanes<W>; 5], fin: &[f64; W]) -> [StepStatus; W] {
+pub fn step_status<const W: usize>(cos: &[Lanes<W>; 5], finite: &[bool; W]) -> [StepStatus; W] {
     let c1 = cos[0];
     let mut regular = [true; W];
     for c in cos {
@@ -149,7 +167,7 @@ pub fn step_status<const W: usize>(cos: &[Lanes<W>; 5], fin: &[f64; W]) -> [Step
     for i in 0..W {
         status[i] = if !regular[i] {
             StepStatus::Singular
-        } else if fin[i] != 0.0 {
+        } else if !finite[i] {
             StepStatus::NonFinite
         } else {
             StepStatus::Ok

@@ -74,3 +74,31 @@ def test_derivative_one_state_path():
         with pytest.raises(ValueError, match=r"^x: must be finite"):
             nl.derivative(bad, F)
         assert nl.derivative(np.ones(24)[::2], F).tobytes() == nl.derivative(list(np.ones(12)), F).tobytes()
+
+
+def test_params_keep_their_checked_core_copy_for_themselves_only():
+    import copy
+    import dataclasses
+    import pickle
+    import types
+
+    from quadrs import _core
+
+    p = qr.QuadParams.preset("f450")
+    want = _core.model_6dof(p, "wrench")
+    # A copy of the fields (the handle included) onto another object with one field changed is
+    # read field by field: the handle answers only for the object it was made for.
+    other = types.SimpleNamespace(**{**vars(p), "mass": 2 * p.mass})
+    assert other._core is p._core
+    got = _core.model_6dof(other, "wrench")
+    assert got[1][5, 0] == -1.0 / (2 * p.mass) != want[1][5, 0]
+    fields = types.SimpleNamespace(**dataclasses.asdict(p))
+    assert all(a.tobytes() == b.tobytes() for a, b in zip(_core.model_6dof(fields, "wrench"), want))
+    # Pickles and copies carry the fields, and get their own handle, checked again.
+    for q in (pickle.loads(pickle.dumps(p)), copy.copy(p), copy.deepcopy(p), p.replace(g=9.81)):
+        assert q == p and q._core is not p._core
+        assert all(a.tobytes() == b.tobytes() for a, b in zip(_core.model_6dof(q, "wrench"), want))
+    assert p.replace(mass=2 * p.mass)._core is not p._core
+    assert qr.model_6dof(p.replace(mass=2 * p.mass)).B[5, 0] == -1.0 / (2 * p.mass)
+    with pytest.raises(TypeError):
+        pickle.dumps(p._core)  # the handle itself is never shipped

@@ -106,7 +106,14 @@ class QuadParams:
         if not isinstance(self.layout, str):
             raise TypeError(f"layout: must be 'plus' or 'x', got {self.layout!r}")
         set_("layout", {"+": "plus", "X": "x"}.get(self.layout, self.layout))
-        _core.check_params(self)
+        # The core checks the fields once and hands back their validated copy: every later call
+        # with these parameters reads that instead of the eleven fields (it answers for this
+        # object only; a copy of vars(p) onto another object is read field by field).
+        set_("_core", _core.check_params(self))
+
+    def __reduce__(self) -> Tuple[Any, Tuple[Any, ...]]:
+        # Pickle the fields, not the core's handle: unpickling builds and checks them again.
+        return (type(self), tuple(getattr(self, f.name) for f in dataclasses.fields(self)))
 
     # -- construction ---------------------------------------------------------------------
 

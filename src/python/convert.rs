@@ -9,7 +9,9 @@ use numpy::{
     IntoPyArray, PyArray2, PyArrayDyn, PyReadonlyArray2, PyReadonlyArrayDyn, PyUntypedArrayMethods,
 };
 use pyo3::exceptions::{PyKeyboardInterrupt, PyMemoryError, PyValueError};
+use pyo3::intern;
 use pyo3::prelude::*;
+use pyo3::types::PyWeakrefReference;
 
 impl From<Error> for PyErr {
     fn from(e: Error) -> PyErr {
@@ -21,9 +23,9 @@ impl From<Error> for PyErr {
     }
 }
 
-/// A `QuadParams`-like Python object, read by attribute.
+/// The fields of a `QuadParams`-like Python object, read by attribute.
 #[derive(FromPyObject)]
-pub struct PyParams {
+pub struct ParamFields {
     #[pyo3(attribute("mass"))]
     mass: f64,
     #[pyo3(attribute("arm"))]
@@ -48,9 +50,8 @@ pub struct PyParams {
     angular_drag: [f64; 3],
 }
 
-impl PyParams {
-    /// Convert and validate.
-    pub fn to_params(&self) -> Result<QuadParams, Error> {
+impl ParamFields {
+    fn to_params(&self) -> Result<QuadParams, Error> {
         let mut p = QuadParams::new(
             self.mass,
             self.arm,
@@ -69,6 +70,56 @@ impl PyParams {
         p.validate()?;
         Ok(p)
     }
+}
+
+/// The validated parameters of one Python object, made by `check_params` and kept by
+/// `QuadParams` (attribute `_core`) so that later calls skip reading and checking its fields.
+/// It answers only for the object it was made for (a weak reference to it): a copy of that
+/// object's `__dict__` onto another object is read field by field again.
+#[pyclass(name = "Params", module = "quadrs._core", frozen)]
+pub struct ParamsHandle {
+    params: QuadParams,
+    owner: Py<PyWeakrefReference>,
+}
+
+/// A `QuadParams`-like Python object: its handle when it carries its own, else its fields.
+pub enum PyParams {
+    Checked(QuadParams),
+    Fields(Box<ParamFields>),
+}
+
+impl<'a, 'py> FromPyObject<'a, 'py> for PyParams {
+    type Error = PyErr;
+
+    fn extract(ob: Borrowed<'a, 'py, PyAny>) -> PyResult<Self> {
+        let py = ob.py();
+        if let Ok(h) = ob.getattr(intern!(py, "_core")) {
+            if let Ok(h) = h.cast::<ParamsHandle>() {
+                let h = h.get();
+                if h.owner.bind(py).upgrade().is_some_and(|o| o.is(&*ob)) {
+                    return Ok(PyParams::Checked(h.params));
+                }
+            }
+        }
+        Ok(PyParams::Fields(Box::new(ob.extract()?)))
+    }
+}
+
+impl PyParams {
+    /// Convert and validate.
+    pub fn to_params(&self) -> Result<QuadParams, Error> {
+        match self {
+            PyParams::Checked(p) => Ok(*p),
+            PyParams::Fields(f) => f.to_params(),
+        }
+    }
+}
+
+/// Validate `ob`'s parameters and return its handle (what `QuadParams` keeps as `_core`).
+pub fn params_handle(ob: &Bound<'_, PyAny>) -> PyResult<ParamsHandle> {
+    let params = ob.extract::<PyParams>()?.to_params()?;
+    let owner = PyWeakrefReference::new(ob)?.unbind();
+    Ok(ParamsHandle { params, owner })
 }
 
 /// Two matrices returned to Python.

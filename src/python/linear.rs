@@ -1,6 +1,8 @@
 //! Bindings of the linear models, discretization and propagation.
 
-use super::convert::{matrix, shape, shaped, slice, to_numpy, Pair, PyParams};
+use super::convert::{
+    matrix, params_handle, shape, shaped, slice, to_numpy, Pair, ParamsHandle, PyParams,
+};
 use super::interrupt::detach_interruptible;
 use crate::discretize::{discretize, Method};
 use crate::error::Error;
@@ -28,11 +30,11 @@ fn mats<'py>(py: Python<'py>, s: &StateSpace) -> Mats<'py> {
     )
 }
 
-/// Validate a parameter object; raises ValueError naming the bad field.
+/// Validate a parameter object; raises ValueError naming the bad field. Returns the handle
+/// that `QuadParams` keeps, so that later calls skip reading and checking the fields.
 #[pyfunction]
-fn check_params(p: PyParams) -> PyResult<()> {
-    p.to_params()?;
-    Ok(())
+fn check_params(p: &Bound<'_, PyAny>) -> PyResult<ParamsHandle> {
+    params_handle(p)
 }
 
 /// Mixer M (4×4): [T, τx, τy, τz] = M [F1..F4].
@@ -194,6 +196,7 @@ fn get_num_threads() -> usize {
 }
 
 pub fn register(m: &Bound<'_, PyModule>) -> PyResult<()> {
+    m.add_class::<ParamsHandle>()?;
     m.add_function(wrap_pyfunction!(check_params, m)?)?;
     m.add_function(wrap_pyfunction!(mixer, m)?)?;
     m.add_function(wrap_pyfunction!(mixer_inverse, m)?)?;

@@ -6,7 +6,7 @@
 //! instead of every step. Propagation then runs through the discrete kernels of
 //! [`crate::propagate`].
 
-use crate::error::Result;
+use crate::error::{Error, Result};
 use crate::validate::positive;
 use nalgebra::DMatrix;
 
@@ -26,6 +26,11 @@ pub fn rk4_step_matrices(
     let phi = &eye + &ah + &a2 * 0.5 + &a3 * (1.0 / 6.0) + &a4 * (1.0 / 24.0);
     let series = &eye + &ah * 0.5 + &a2 * (1.0 / 6.0) + &a3 * (1.0 / 24.0);
     let gamma = series * b * dt;
+    if !(phi.iter().all(|v| v.is_finite()) && gamma.iter().all(|v| v.is_finite())) {
+        return Err(Error::Numerical(
+            "the step matrices overflow (dt too large?)".into(),
+        ));
+    }
     Ok((phi, gamma))
 }
 

@@ -406,15 +406,13 @@ class StateSpace:
 
 
 def _step_error(dt: float, fn: Any, *args: Any) -> Any:
-    """``fn(*args)`` (a step-matrix computation of the core); its failure for matrices that were
-    checked finite can only come from the step, so the error names ``dt``."""
+    """``fn(*args)`` (a step-matrix computation of the core, which refuses step matrices that
+    overflow); its failure for matrices that were checked finite can only come from the step,
+    so the error names ``dt``."""
     try:
-        out = fn(*args)
+        return fn(*args)
     except ValueError as exc:
         raise ValueError(f"dt: {dt:g} s is too large for this system ({exc})") from None
-    if not all(np.all(np.isfinite(m)) for m in out):
-        raise ValueError(f"dt: {dt:g} s is too large for this system (the step matrices overflow)")
-    return out
 
 
 def ctrb(A: Any, B: Any) -> np.ndarray:

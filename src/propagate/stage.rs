@@ -4,7 +4,8 @@
 //! in-register 4 × 4 transpose instead of a scattered store per value.
 
 /// Stage the span of `span` steps from step `k` of runs `first .. first + count` (count ≤ W)
-/// into `ub`, after checking that it is finite (false, and nothing staged, if not).
+/// into `ub`, checking that it is finite: false if some value is not (the staged values are
+/// then incomplete, and the caller stops).
 #[inline(always)]
 #[allow(clippy::too_many_arguments)]
 pub(super) fn stage<const W: usize, const M: usize>(
@@ -20,11 +21,7 @@ pub(super) fn stage<const W: usize, const M: usize>(
     let len = span * m;
     let at = |l: usize| ((first + l) * steps + k) * m;
     let src = |l: usize| &u[at(l)..at(l) + len];
-    for l in 0..count {
-        if !finite(src(l)) {
-            return false;
-        }
-    }
+    let ub = &mut ub[..len * W];
     let mut l0 = 0;
     #[cfg(target_arch = "x86_64")]
     if W >= 16 && M == 4 {
@@ -32,38 +29,67 @@ pub(super) fn stage<const W: usize, const M: usize>(
             let rows = [src(l0), src(l0 + 1), src(l0 + 2), src(l0 + 3)];
             // SAFETY: W ≥ 16 only in the kernels compiled for AVX2 or AVX-512 (see
             // `program::width`), so the CPU has AVX2.
-            unsafe { four_runs::<W>(rows, span, &mut ub[..len * W], l0) };
+            if !unsafe { four_runs::<W>(rows, span, ub, l0) } {
+                return false;
+            }
             l0 += 4;
         }
     }
     for l in l0..count {
-        for (q, &v) in src(l).iter().enumerate() {
+        let row = src(l);
+        if !finite(row) {
+            return false;
+        }
+        for (q, &v) in row.iter().enumerate() {
             ub[q * W + l] = v;
         }
     }
     true
 }
 
-/// Lanes l0 … l0 + 3 of `ub` from four runs' spans of m = 4 inputs per step.
+/// Lanes l0 … l0 + 3 of `ub` from four runs' spans of m = 4 inputs per step (`span` steps),
+/// by in-register 4 × 4 transposes; whether all of the values are finite (each row's `v · 0`
+/// summed, 0 for finite values and NaN otherwise, four independent sums).
 #[cfg(target_arch = "x86_64")]
 #[target_feature(enable = "avx2")]
 #[inline]
-unsafe fn four_runs<const W: usize>(rows: [&[f64]; 4], span: usize, ub: &mut [f64], l0: usize) {
+unsafe fn four_runs<const W: usize>(
+    rows: [&[f64]; 4],
+    span: usize,
+    ub: &mut [f64],
+    l0: usize,
+) -> bool {
     use core::arch::x86_64::*;
+    assert!(rows.iter().all(|r| r.len() >= span * 4) && l0 + 4 <= W && ub.len() >= span * 4 * W);
+    let zero = _mm256_setzero_pd();
+    let mut sums = [zero; 4];
+    let src = rows.map(|r| r.as_ptr());
+    let dst = ub.as_mut_ptr();
     for q in 0..span {
-        let r: [__m256d; 4] = std::array::from_fn(|i| {
-            let s = &rows[i][q * 4..q * 4 + 4];
-            // SAFETY: four in-bounds values.
-            unsafe { _mm256_loadu_pd(s.as_ptr()) }
-        });
-        let o = crate::simd::transpose4(r);
-        for (j, v) in o.into_iter().enumerate() {
-            let at = (q * 4 + j) * W + l0;
-            let d = &mut ub[at..at + 4];
-            // SAFETY: four in-bounds values.
-            unsafe { _mm256_storeu_pd(d.as_mut_ptr(), v) };
+        // SAFETY: the assert above: values q·4 … q·4 + 3 of each row, and ub's values
+        // (q·4 + j)·W + l0 … + 3, are in bounds.
+        unsafe {
+            let r = [
+                _mm256_loadu_pd(src[0].add(q * 4)),
+                _mm256_loadu_pd(src[1].add(q * 4)),
+                _mm256_loadu_pd(src[2].add(q * 4)),
+                _mm256_loadu_pd(src[3].add(q * 4)),
+            ];
+            for i in 0..4 {
+                sums[i] = _mm256_add_pd(sums[i], _mm256_mul_pd(r[i], zero));
+            }
+            let o = crate::simd::transpose4(r);
+            for (j, v) in o.into_iter().enumerate() {
+                _mm256_storeu_pd(dst.add((q * 4 + j) * W + l0), v);
+            }
         }
     }
+    let all = _mm256_add_pd(
+        _mm256_add_pd(sums[0], sums[1]),
+        _mm256_add_pd(sums[2], sums[3]),
+    );
+    // 0 in every position (an all-true mask) only when every value was finite
+    _mm256_movemask_pd(_mm256_cmp_pd::<_CMP_EQ_OQ>(all, zero)) == 0xf
 }
 
 /// Whether every value is finite (x · 0 is 0 for finite x and NaN otherwise; eight

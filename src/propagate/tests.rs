@@ -366,6 +366,22 @@ fn non_finite_per_run_input_is_named() {
             want
         );
     }
+    // A run staged one value at a time (the last chunk's lanes past a multiple of four).
+    let runs = 39;
+    let x0 = random(runs * 12, 1);
+    let mut u = random(runs * steps * 4, 2);
+    u[(37 * steps + 50) * 4 + 3] = f64::NAN;
+    let prob = Problem {
+        x0: InitialStates::PerRun(&x0),
+        u: InputSeries::PerRun(&u),
+        runs,
+        ..prob
+    };
+    let want = format!(
+        "u: must be finite; element {} is NaN",
+        (37 * steps + 50) * 4 + 3
+    );
+    assert_eq!(propagate(&prob, Some(1)).unwrap_err().to_string(), want);
 }
 
 #[test]

@@ -374,11 +374,11 @@ impl Observer<LANES> for Gather<'_> {
         if let Some(t) = &mut self.track {
             t.state(k, x, active, self.lanes);
         }
-        for i in 0..self.lanes {
+        // (All lanes, branch-free: the padding lanes are never active.)
+        for i in 0..LANES {
             let tilt = x[6].0[i].abs().max(x[7].0[i].abs());
-            if active[i] && tilt > self.max_tilt[i] {
-                self.max_tilt[i] = tilt;
-            }
+            let m = self.max_tilt[i];
+            self.max_tilt[i] = if active[i] && tilt > m { tilt } else { m };
         }
         for i in 0..self.kept_lanes {
             let at = (i * (self.steps + 1) + k) * self.width;

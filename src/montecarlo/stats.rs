@@ -63,7 +63,11 @@ impl Stats {
     /// deviations (lanes in order), then one Chan update.
     #[inline(always)]
     pub fn push_group(&mut self, k: usize, x: &State<LANES>, active: &[bool; LANES], lanes: usize) {
-        let na = active[..lanes].iter().filter(|&&a| a).count();
+        // Only the first `lanes` lanes ever fly (the padding lanes of a block are never active),
+        // so the mask alone says which rows count; the loops below then have a fixed length and
+        // select instead of branching (the same values are added, in the same order).
+        debug_assert!(active[lanes..].iter().all(|&a| !a));
+        let na = active.iter().filter(|&&a| a).count();
         if na == 0 {
             return;
         }
@@ -71,20 +75,17 @@ impl Stats {
         // Lane-major copy, so that the twelve states go together in vectors; the active lanes
         // are added one after the other, in lane order.
         let t = super::transpose::rows(x);
-        let on = |i: usize| i < lanes && active[i];
         // Twelve states (the rows' padding is not read). Minimum and maximum keep the earlier
         // value on a tie, by comparison (a NaN never enters: it compares false).
         let mut sum = [0.0f64; 12];
         let mut lo = [f64::INFINITY; 12];
         let mut hi = [f64::NEG_INFINITY; 12];
-        for (i, row) in t.iter().enumerate() {
-            if on(i) {
-                for j in 0..12 {
-                    let v = row[j];
-                    sum[j] += v;
-                    lo[j] = if v < lo[j] { v } else { lo[j] };
-                    hi[j] = if v > hi[j] { v } else { hi[j] };
-                }
+        for (row, &on) in t.iter().zip(active) {
+            for j in 0..12 {
+                let v = row[j];
+                sum[j] = if on { sum[j] + v } else { sum[j] };
+                lo[j] = if on && v < lo[j] { v } else { lo[j] };
+                hi[j] = if on && v > hi[j] { v } else { hi[j] };
             }
         }
         let mut mean = [0.0f64; 12];
@@ -92,12 +93,10 @@ impl Stats {
             mean[j] = sum[j] / nb;
         }
         let mut m2 = [0.0f64; 12];
-        for (i, row) in t.iter().enumerate() {
-            if on(i) {
-                for j in 0..12 {
-                    let d = row[j] - mean[j];
-                    m2[j] += d * d;
-                }
+        for (row, &on) in t.iter().zip(active) {
+            for j in 0..12 {
+                let d = row[j] - mean[j];
+                m2[j] = if on { m2[j] + d * d } else { m2[j] };
             }
         }
         let o = k * 12;

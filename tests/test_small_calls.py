@@ -102,3 +102,36 @@ def test_params_keep_their_checked_core_copy_for_themselves_only():
     assert qr.model_6dof(p.replace(mass=2 * p.mass)).B[5, 0] == -1.0 / (2 * p.mass)
     with pytest.raises(TypeError):
         pickle.dumps(p._core)  # the handle itself is never shipped
+
+
+def test_subclasses_and_handle_less_objects_are_read_field_by_field():
+    import dataclasses
+    import pickle
+
+    from quadrs import _core
+
+    @dataclasses.dataclass(frozen=True)
+    class Heavier(qr.QuadParams):
+        def __post_init__(self) -> None:
+            super().__post_init__()
+            object.__setattr__(self, "mass", 2 * self.mass)  # a field set after the check
+
+    p = Heavier(**qr.QuadParams.preset("f450").to_dict())
+    assert "_core" not in vars(p)
+    assert qr.model_6dof(p).B[5, 0] == -1.0 / p.mass
+    q = pickle.loads(pickle.dumps(qr.QuadParams.preset("crazyflie")))
+    assert q == qr.QuadParams.preset("crazyflie")
+
+    class Slotted:  # takes no weak reference: checked, and read field by field afterwards
+        __slots__ = tuple(f.name for f in dataclasses.fields(qr.QuadParams))
+
+    s = Slotted()
+    for k, v in dataclasses.asdict(qr.QuadParams.preset("f450")).items():
+        setattr(s, k, v)
+    _core.check_params(s)
+    assert _core.model_6dof(s, "wrench")[1].tobytes() == qr.model_6dof(qr.QuadParams.preset("f450")).B.tobytes()
+
+
+def test_period_model_names_dt_when_its_step_matrices_overflow():
+    with pytest.raises(ValueError, match=r"^dt: "):
+        qr.period_model(qr.QuadParams.preset("f450"), 1e300)

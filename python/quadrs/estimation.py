@@ -25,7 +25,7 @@ from . import _core
 from ._validate import as_float_array, as_matrix, choice, count, flag, real
 from .params import QuadParams
 from .riccati import dlqe, dlqr
-from .statespace import StateSpace, model_6dof
+from .statespace import StateSpace, _step_error, model_6dof
 
 __all__ = ["Sensors", "KalmanFilter", "ExtendedKalmanFilter", "kalman", "lqg", "period_model", "OUTPUT_NAMES",
            "FORMS"]
@@ -329,7 +329,7 @@ def period_model(p: QuadParams, dt: float, control_every: int = 1,
     Bw = np.zeros((12, 6))
     Bw[3:6, 0:3] = np.eye(3) / p.mass
     Bw[9:12, 3:6] = np.diag(1.0 / np.asarray(p.inertia, dtype=float))
-    phi1, gam1 = _core.rk4_matrices(s.A, np.hstack([s.B, Bw]), float(dt))
+    phi1, gam1 = _step_error(float(dt), _core.rk4_matrices, s.A, np.hstack([s.B, Bw]), float(dt))
     gu, gw = gam1[:, :4], gam1[:, 4:]
     W = np.diag([fs**2] * 3 + [ts**2] * 3)
     Phi, Gamma, Qd = np.eye(12), np.zeros((12, 4)), np.zeros((12, 12))

@@ -40,6 +40,14 @@ def _three(name: str, value: Any) -> Tuple[float, float, float]:
     return (a, b, c)
 
 
+def _rebuild(cls: Any, fields: Dict[str, Any], extra: Dict[str, Any]) -> Any:
+    """A pickled QuadParams (or subclass) from its fields and any other instance attributes."""
+    p = cls(**fields)
+    for k, v in extra.items():
+        object.__setattr__(p, k, v)
+    return p
+
+
 def presets() -> Tuple[str, ...]:
     """Names of the built-in presets."""
     return tuple(PRESETS)
@@ -106,14 +114,21 @@ class QuadParams:
         if not isinstance(self.layout, str):
             raise TypeError(f"layout: must be 'plus' or 'x', got {self.layout!r}")
         set_("layout", {"+": "plus", "X": "x"}.get(self.layout, self.layout))
-        # The core checks the fields once and hands back their validated copy: every later call
-        # with these parameters reads that instead of the eleven fields (it answers for this
-        # object only; a copy of vars(p) onto another object is read field by field).
-        set_("_core", _core.check_params(self))
+        # The core checks the fields and hands back their validated copy; QuadParams itself
+        # keeps it, and every later call with these parameters reads that instead of the eleven
+        # fields (it answers for this object only: a copy of vars(p) onto another object is read
+        # field by field). A subclass, which may set fields after this check, is always read
+        # field by field. The fields are frozen: writing one with object.__setattr__ after
+        # construction is not supported.
+        handle = _core.check_params(self)
+        if type(self) is QuadParams:
+            set_("_core", handle)
 
     def __reduce__(self) -> Tuple[Any, Tuple[Any, ...]]:
-        # Pickle the fields, not the core's handle: unpickling builds and checks them again.
-        return (type(self), tuple(getattr(self, f.name) for f in dataclasses.fields(self)))
+        # Pickle the fields (by name), not the core's handle: unpickling builds and checks them
+        # again.
+        init = {f.name: getattr(self, f.name) for f in dataclasses.fields(self) if f.init}
+        return (_rebuild, (type(self), init, {k: v for k, v in vars(self).items() if k != "_core" and k not in init}))
 
     # -- construction ---------------------------------------------------------------------
 

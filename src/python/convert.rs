@@ -79,7 +79,8 @@ impl ParamFields {
 #[pyclass(name = "Params", module = "quadrs._core", frozen)]
 pub struct ParamsHandle {
     params: QuadParams,
-    owner: Py<PyWeakrefReference>,
+    /// None for an object that takes no weak reference (the handle then answers for no one).
+    owner: Option<Py<PyWeakrefReference>>,
 }
 
 /// A `QuadParams`-like Python object: its handle when it carries its own, else its fields.
@@ -96,7 +97,8 @@ impl<'a, 'py> FromPyObject<'a, 'py> for PyParams {
         if let Ok(h) = ob.getattr(intern!(py, "_core")) {
             if let Ok(h) = h.cast::<ParamsHandle>() {
                 let h = h.get();
-                if h.owner.bind(py).upgrade().is_some_and(|o| o.is(&*ob)) {
+                let owner = h.owner.as_ref().and_then(|w| w.bind(py).upgrade());
+                if owner.is_some_and(|o| o.is(&*ob)) {
                     return Ok(PyParams::Checked(h.params));
                 }
             }
@@ -115,10 +117,11 @@ impl PyParams {
     }
 }
 
-/// Validate `ob`'s parameters and return its handle (what `QuadParams` keeps as `_core`).
+/// Read and validate `ob`'s fields (always: never through a handle it may carry already) and
+/// return their handle (what `QuadParams` keeps as `_core`).
 pub fn params_handle(ob: &Bound<'_, PyAny>) -> PyResult<ParamsHandle> {
-    let params = ob.extract::<PyParams>()?.to_params()?;
-    let owner = PyWeakrefReference::new(ob)?.unbind();
+    let params = ob.extract::<ParamFields>()?.to_params()?;
+    let owner = PyWeakrefReference::new(ob).ok().map(Bound::unbind);
     Ok(ParamsHandle { params, owner })
 }
 

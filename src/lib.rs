@@ -16,6 +16,15 @@
 // as `!(a <= b)` on purpose.
 #![allow(clippy::needless_range_loop, clippy::neg_cmp_op_on_partial_ord)]
 
+/// Expand `$body` once for each literal, with `$v` a constant of that value: the unrolled
+/// kernels of `propagate`, and the RK4 step's loops over the twelve state components (which,
+/// left rolled, LLVM vectorized across the components with strided gathers).
+macro_rules! each {
+    ($v:ident in [$($i:literal)*] $body:block) => {
+        $( { const $v: usize = $i; $body } )*
+    };
+}
+
 pub mod alloc;
 pub mod arrays;
 pub mod closed_loop;

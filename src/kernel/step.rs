@@ -27,19 +27,13 @@ pub enum StepStatus {
     NonFinite,
 }
 
-/// `$body` written out for `$j` = 0 … 11 (the components of a state). A `for j in 0..12` loop
-/// over the components, when LLVM leaves it rolled, is vectorized *across* components, with a
-/// gather of eight strided values per operand (seen on Zen 5: it made the nonlinear step half
-/// as fast); written out, each component's lane operation is one vector instruction.
+/// The loops over the twelve components of a state below are written out with `each!`:
+/// rolled, LLVM vectorized them *across* components, with a gather of eight strided values per
+/// operand (on Zen 5 it made the nonlinear step half as fast); written out, each component's
+/// lane operation is one vector instruction.
 macro_rules! each_component {
-    ($j:ident => $body:block) => {{
-        each_component!(@ $j $body; 0 1 2 3 4 5 6 7 8 9 10 11);
-    }};
-    (@ $j:ident $body:block; $($n:literal)*) => {
-        $({
-            let $j: usize = $n;
-            $body
-        })*
+    ($j:ident => $body:block) => {
+        each!($j in [0 1 2 3 4 5 6 7 8 9 10 11] $body)
     };
 }
 
@@ -47,8 +41,8 @@ macro_rules! each_component {
 #[inline(always)]
 pub fn axpy<const W: usize>(x: &State<W>, h: Lanes<W>, k: &State<W>) -> State<W> {
     let mut y = [Lanes::splat(0.0); 12];
-    each_component!(j => {
-        y[j] = x[j] + h * k[j];
+    each_component!(J => {
+        y[J] = x[J] + h * k[J];
     });
     y
 }
@@ -92,12 +86,11 @@ pub fn rk4_staged<const W: usize, P: Plant<W>>(
     let stages = std::hint::black_box(3usize).min(3);
     for s in 0..stages {
         if s > 0 {
-            each_component!(j => {
-                acc[j] = acc[j] + two * k[j];
+            each_component!(J => {
+                acc[J] = acc[J] + two * k[J];
             });
         }
-        // (A select, not an index into w: with one wrench for all stages, as `rk4` passes,
-        // it folds away and the stages read one wrench.)
+        // stages 2 and 3 (s = 0, 1) at t + dt/2, stage 4 at t + dt
         let ws = if s == 2 { w[2] } else { w[1] };
         let (kn, c) = plant.derivative(pl, &axpy(x, Lanes::splat(h[s]), &k), ws, extra, wind);
         k = kn;
@@ -107,10 +100,10 @@ pub fn rk4_staged<const W: usize, P: Plant<W>>(
     let mut xn = [Lanes::splat(0.0); 12];
     // Per lane: is every component of the new state finite (|v| < ∞ is false for NaN too).
     let mut finite = [true; W];
-    each_component!(j => {
-        xn[j] = x[j] + dt6 * (acc[j] + k[j]);
+    each_component!(J => {
+        xn[J] = x[J] + dt6 * (acc[J] + k[J]);
         for i in 0..W {
-            finite[i] &= xn[j].0[i].abs() < f64::INFINITY;
+            finite[i] &= xn[J].0[i].abs() < f64::INFINITY;
         }
     });
     cos[4] = plant.regularity(&xn);

@@ -371,14 +371,6 @@ fn single(prob: &Problem, out: &mut [f64], all: bool) {
     }
 }
 
-/// Expand `$body` once for each literal, with `$v` a constant of that value (the unrolled
-/// kernels of [`masked`] and [`columns`]).
-macro_rules! each {
-    ($v:ident in [$($i:literal)*] $body:block) => {
-        $( { const $v: usize = $i; $body } )*
-    };
-}
-
 mod columns;
 mod dense;
 mod masked;

@@ -61,3 +61,22 @@ def test_the_fixture_is_sensitive() -> None:
     a.flat[100] = np.nextafter(a.flat[100], np.inf)
     assert not same_bits(a, EXPECTED[k])
     assert same_bits(EXPECTED[k].copy(), EXPECTED[k])
+
+
+@pytest.mark.parametrize("level", ["base", "avx2"])
+def test_bit_identical_at_every_simd_level(level: str) -> None:
+    # The kernels pick their vector width at run time (QUADRS_SIMD narrows it, read once per
+    # process), and every width gives the same bits: the fixture holds in a process forced to a
+    # narrower one. (On a CPU without AVX2 both runs use the portable code.)
+    import os
+    import subprocess
+    import sys
+
+    env = {**os.environ, "QUADRS_SIMD": level}
+    out = subprocess.run(
+        [sys.executable, "-m", "pytest", "-q", "-p", "no:cacheprovider", "-k", "bit_identical_to_fixture",
+         str(Path(__file__))],
+        env=env, capture_output=True, text=True, timeout=600, stdin=subprocess.DEVNULL,
+    )
+    assert out.returncode == 0, out.stdout[-2000:] + out.stderr[-2000:]
+    assert " passed" in out.stdout

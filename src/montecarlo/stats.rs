@@ -61,8 +61,54 @@ impl Stats {
 
     /// Add the active lanes of a group of runs at step k: the group's own mean and squared
     /// deviations (lanes in order), then one Chan update.
-    #[inline(always)]
+    ///
+    /// This is a call of its own (compiled for the CPU's vector width), not code inlined into
+    /// the flight kernel: inlined, it made the kernel's register allocation worse and the whole
+    /// Monte Carlo run about 4% slower.
+    #[inline]
     pub fn push_group(&mut self, k: usize, x: &State<LANES>, active: &[bool; LANES], lanes: usize) {
+        #[cfg(target_arch = "x86_64")]
+        match crate::simd::simd_level() {
+            // SAFETY: simd_level() checked that the CPU has AVX-512F.
+            crate::simd::Simd::Avx512 => return unsafe { self.push_avx512(k, x, active, lanes) },
+            // SAFETY: simd_level() checked that the CPU has AVX2.
+            crate::simd::Simd::Avx2 => return unsafe { self.push_avx2(k, x, active, lanes) },
+            crate::simd::Simd::Base => {}
+        }
+        self.push(k, x, active, lanes)
+    }
+
+    /// [`Stats::push_group`] compiled with AVX-512F.
+    #[cfg(target_arch = "x86_64")]
+    #[target_feature(enable = "avx512f")]
+    #[inline(never)]
+    unsafe fn push_avx512(
+        &mut self,
+        k: usize,
+        x: &State<LANES>,
+        active: &[bool; LANES],
+        lanes: usize,
+    ) {
+        self.push(k, x, active, lanes)
+    }
+
+    /// [`Stats::push_group`] compiled with AVX2.
+    #[cfg(target_arch = "x86_64")]
+    #[target_feature(enable = "avx2")]
+    #[inline(never)]
+    unsafe fn push_avx2(
+        &mut self,
+        k: usize,
+        x: &State<LANES>,
+        active: &[bool; LANES],
+        lanes: usize,
+    ) {
+        self.push(k, x, active, lanes)
+    }
+
+    /// The body of [`Stats::push_group`].
+    #[inline(always)]
+    fn push(&mut self, k: usize, x: &State<LANES>, active: &[bool; LANES], lanes: usize) {
         // Only the first `lanes` lanes ever fly (the padding lanes of a block are never active),
         // so the mask alone says which rows count; the loops below then have a fixed length and
         // select instead of branching (the same values are added, in the same order).
@@ -75,36 +121,15 @@ impl Stats {
         // Lane-major copy, so that the twelve states go together in vectors; the active lanes
         // are added one after the other, in lane order.
         let t = super::transpose::rows(x);
-        // Twelve states (the rows' padding is not read). Minimum and maximum keep the earlier
-        // value on a tie, by comparison (a NaN never enters: it compares false).
-        let mut sum = [0.0f64; 12];
-        let mut lo = [f64::INFINITY; 12];
-        let mut hi = [f64::NEG_INFINITY; 12];
-        for (row, &on) in t.iter().zip(active) {
-            for j in 0..12 {
-                let v = row[j];
-                sum[j] = if on { sum[j] + v } else { sum[j] };
-                lo[j] = if on && v < lo[j] { v } else { lo[j] };
-                hi[j] = if on && v > hi[j] { v } else { hi[j] };
-            }
-        }
-        let mut mean = [0.0f64; 12];
-        for j in 0..12 {
-            mean[j] = sum[j] / nb;
-        }
-        let mut m2 = [0.0f64; 12];
-        for (row, &on) in t.iter().zip(active) {
-            for j in 0..12 {
-                let d = row[j] - mean[j];
-                m2[j] = if on { m2[j] + d * d } else { m2[j] };
-            }
-        }
+        // A full group (the usual case) needs no selects; dividing by 8 is multiplying by 1/8.
+        let (mean, m2, lo, hi) = if na == LANES {
+            group_moments(&t, &[true; LANES], LANES as f64)
+        } else {
+            group_moments(&t, active, nb)
+        };
         let o = k * 12;
         let prior = self.count[k];
         let w = ChanWeights::new(prior, na as u64);
-        fn row(v: &mut [f64], o: usize) -> &mut [f64; 12] {
-            (&mut v[o..o + 12]).try_into().expect("a row of 12")
-        }
         merge_row(
             &w,
             row(&mut self.mean, o),
@@ -138,26 +163,87 @@ impl Stats {
                 e.merge(be)?;
             }
         }
+        // The weights depend on the two counts only, which rarely change from one step to the
+        // next: they are computed again only when they do (the same values).
+        let mut weights: Option<((u64, u64), ChanWeights)> = None;
         for k in 0..self.len {
             let (na, nb) = (self.count[k], b.count[k]);
             if nb == 0 {
                 continue;
             }
+            let w = match weights {
+                Some((c, w)) if c == (na, nb) => w,
+                _ => {
+                    let w = ChanWeights::new(na, nb);
+                    weights = Some(((na, nb), w));
+                    w
+                }
+            };
             let o = k * 12;
-            let w = ChanWeights::new(na, nb);
-            for j in 0..12 {
-                let (m, q) = w.apply(self.mean[o + j], self.m2[o + j], b.mean[o + j], b.m2[o + j]);
-                self.mean[o + j] = m;
-                self.m2[o + j] = q;
-            }
-            for j in 0..12 {
-                self.min[o + j] = self.min[o + j].min(b.min[o + j]);
-                self.max[o + j] = self.max[o + j].max(b.max[o + j]);
-            }
+            merge_row(
+                &w,
+                row(&mut self.mean, o),
+                row(&mut self.m2, o),
+                row(&mut self.min, o),
+                row(&mut self.max, o),
+                row_of(&b.mean, o),
+                row_of(&b.m2, o),
+                row_of(&b.min, o),
+                row_of(&b.max, o),
+            );
             self.count[k] = na + nb;
         }
         Ok(())
     }
+}
+
+/// Step row `o / 12` of a (T+1) × 12 array.
+#[inline(always)]
+fn row(v: &mut [f64], o: usize) -> &mut [f64; 12] {
+    (&mut v[o..o + 12]).try_into().expect("a row of 12")
+}
+
+/// The same row, to read.
+#[inline(always)]
+fn row_of(v: &[f64], o: usize) -> &[f64; 12] {
+    (&v[o..o + 12]).try_into().expect("a row of 12")
+}
+
+/// Mean, M2, minimum and maximum of the active rows of a group (rows in order). Minimum and
+/// maximum keep the earlier value on a tie, by comparison (a NaN never enters: it compares
+/// false). Inlined with a constant all-true mask, the selects vanish; the values and their order
+/// are the same.
+#[allow(clippy::type_complexity)]
+#[inline(always)]
+fn group_moments(
+    t: &super::transpose::Rows,
+    active: &[bool; LANES],
+    nb: f64,
+) -> ([f64; 12], [f64; 12], [f64; 12], [f64; 12]) {
+    // Twelve states (the rows' padding is not read).
+    let mut sum = [0.0f64; 12];
+    let mut lo = [f64::INFINITY; 12];
+    let mut hi = [f64::NEG_INFINITY; 12];
+    for (row, &on) in t.iter().zip(active) {
+        for j in 0..12 {
+            let v = row[j];
+            sum[j] = if on { sum[j] + v } else { sum[j] };
+            lo[j] = if on && v < lo[j] { v } else { lo[j] };
+            hi[j] = if on && v > hi[j] { v } else { hi[j] };
+        }
+    }
+    let mut mean = [0.0f64; 12];
+    for j in 0..12 {
+        mean[j] = sum[j] / nb;
+    }
+    let mut m2 = [0.0f64; 12];
+    for (row, &on) in t.iter().zip(active) {
+        for j in 0..12 {
+            let d = row[j] - mean[j];
+            m2[j] = if on { m2[j] + d * d } else { m2[j] };
+        }
+    }
+    (mean, m2, lo, hi)
 }
 
 /// One step's row of the running statistics updated with a group's (Chan et al.); the rows are

@@ -48,28 +48,29 @@ impl Effects {
 
     /// Every coefficient finite and ≥ 0; errors name the field (`drag[1]`, ...).
     pub fn validate(&self) -> Result<()> {
-        let check = |name: String, v: f64| -> Result<()> {
+        // The names are made only for an error (this runs once per dispersed vehicle).
+        let check = |name: &dyn Fn() -> String, v: f64| -> Result<()> {
             if !(v.is_finite() && v >= 0.0) {
                 Err(Error::value(
-                    name,
+                    name(),
                     format!("must be a finite number >= 0, got {v}"),
                 ))
             } else if v != 0.0 && !v.is_normal() {
                 Err(Error::value(
-                    name,
+                    name(),
                     format!("must be 0 or a normal number (not subnormal), got {v:e}"),
                 ))
             } else {
                 Ok(())
             }
         };
-        check("motor_tau".into(), self.motor_tau)?;
+        check(&|| "motor_tau".into(), self.motor_tau)?;
         for (i, &k) in self.drag.iter().enumerate() {
-            check(format!("drag[{i}]"), k)?;
+            check(&|| format!("drag[{i}]"), k)?;
         }
-        check("drag_quadratic".into(), self.drag_quadratic)?;
+        check(&|| "drag_quadratic".into(), self.drag_quadratic)?;
         for (i, &k) in self.angular_drag.iter().enumerate() {
-            check(format!("angular_drag[{i}]"), k)?;
+            check(&|| format!("angular_drag[{i}]"), k)?;
         }
         Ok(())
     }
@@ -77,27 +78,31 @@ impl Effects {
     /// The coefficients' effects on a vehicle of mass `mass` and inertias `inertia` are finite
     /// numbers (k / m, c / m, k_ω / I, 1 / τ): huge coefficients are refused, naming the field.
     pub fn check_scale(&self, mass: f64, inertia: &[f64; 3]) -> Result<()> {
-        let bad = |name: String, what: &str, v: f64| -> Result<()> {
+        let bad = |name: &dyn Fn() -> String, what: &str, v: f64| -> Result<()> {
             if v.is_finite() {
                 Ok(())
             } else {
                 Err(Error::value(
-                    name,
+                    name(),
                     format!("out of range: {what} = {v:e} is not finite"),
                 ))
             }
         };
         for k in 0..3 {
-            bad(format!("drag[{k}]"), "k / m", self.drag[k] / mass)?;
+            bad(&|| format!("drag[{k}]"), "k / m", self.drag[k] / mass)?;
             bad(
-                format!("angular_drag[{k}]"),
+                &|| format!("angular_drag[{k}]"),
                 "k / I",
                 self.angular_drag[k] / inertia[k],
             )?;
         }
-        bad("drag_quadratic".into(), "c / m", self.drag_quadratic / mass)?;
+        bad(
+            &|| "drag_quadratic".into(),
+            "c / m",
+            self.drag_quadratic / mass,
+        )?;
         if self.motor_tau > 0.0 {
-            bad("motor_tau".into(), "1 / τ", 1.0 / self.motor_tau)?;
+            bad(&|| "motor_tau".into(), "1 / τ", 1.0 / self.motor_tau)?;
         }
         Ok(())
     }

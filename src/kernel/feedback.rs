@@ -157,21 +157,27 @@ impl<const W: usize> Feedback<'_, W> {
                 Setpoint::PerRun(_) => self.per_run.unwrap_or([Lanes::splat(0.0); 12]),
             };
             let mut e = [Lanes::splat(0.0); 12];
-            for j in 0..12 {
-                e[j] = x[j] - r[j];
-            }
-            for (a, row) in ctrl.k.iter().enumerate() {
+            each!(J in [0 1 2 3 4 5 6 7 8 9 10 11] {
+                e[J] = x[J] - r[J];
+            });
+            // Written out (rows and columns): as loops, LLVM vectorized the last two rows of
+            // the product across lanes and rows at once, in reversed half-width pieces (three
+            // instructions per multiply-add instead of one); the sums are the same, in order.
+            let mut ke = [Lanes::splat(0.0); 4];
+            each!(A in [0 1 2 3] {
+                let row = &ctrl.k[A];
                 let mut s = Lanes::splat(0.0);
-                for j in 0..12 {
-                    s = s + Lanes::splat(row[j]) * e[j];
-                }
+                each!(J in [0 1 2 3 4 5 6 7 8 9 10 11] {
+                    s = s + Lanes::splat(row[J]) * e[J];
+                });
                 if let (Some(km), Some(f)) = (&ctrl.k_motors, produced) {
                     for j in 0..4 {
-                        s = s + Lanes::splat(km[a][j]) * (f[j] - Lanes::splat(ctrl.force0));
+                        s = s + Lanes::splat(km[A][j]) * (f[j] - Lanes::splat(ctrl.force0));
                     }
                 }
-                self.ke[a] = s;
-            }
+                ke[A] = s;
+            });
+            self.ke = ke;
             let ff: [f64; 4] = match self.feedforward {
                 Feedforward::Zero => [0.0; 4],
                 Feedforward::Fixed(v) => [v[0], v[1], v[2], v[3]],

@@ -17,8 +17,9 @@
 #![allow(clippy::needless_range_loop, clippy::neg_cmp_op_on_partial_ord)]
 
 /// Expand `$body` once for each literal, with `$v` a constant of that value: the unrolled
-/// kernels of `propagate`, and the RK4 step's loops over the twelve state components (which,
-/// left rolled, LLVM vectorized across the components with strided gathers).
+/// kernels of `propagate`, the RK4 step's loops over the twelve state components (which, left
+/// rolled, LLVM vectorized across the components with strided gathers) and the feedback's gain
+/// product (whose last rows it vectorized across lanes and rows in half-width pieces).
 macro_rules! each {
     ($v:ident in [$($i:literal)*] $body:block) => {
         $( { const $v: usize = $i; $body } )*

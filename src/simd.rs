@@ -60,8 +60,9 @@ fn run_avx2<K: Kernel>(k: K) -> K::Output {
     k.run::<4>()
 }
 
-/// Run `k` compiled for the vector level of [`simd_level`] (the one run-time dispatch of the
-/// crate). Every level gives the same bits.
+/// Run `k` compiled for the vector level of [`simd_level`] (the kernels' run-time dispatch; the
+/// Monte Carlo statistics pick their compiled copy by the same level). Every level gives the
+/// same bits.
 #[inline]
 pub fn dispatch<K: Kernel>(k: K) -> K::Output {
     dispatch_up_to(k, Simd::Avx512)

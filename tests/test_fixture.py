@@ -63,6 +63,7 @@ def test_the_fixture_is_sensitive() -> None:
     assert same_bits(EXPECTED[k].copy(), EXPECTED[k])
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("level", ["base", "avx2"])
 def test_bit_identical_at_every_simd_level(level: str) -> None:
     # The kernels pick their vector width at run time (QUADRS_SIMD narrows it, read once per
@@ -72,11 +73,11 @@ def test_bit_identical_at_every_simd_level(level: str) -> None:
     import subprocess
     import sys
 
-    env = {**os.environ, "QUADRS_SIMD": level}
+    env = {**os.environ, "QUADRS_SIMD": level, "PYTEST_ADDOPTS": ""}
     out = subprocess.run(
         [sys.executable, "-m", "pytest", "-q", "-p", "no:cacheprovider", "-k", "bit_identical_to_fixture",
          str(Path(__file__))],
         env=env, capture_output=True, text=True, timeout=600, stdin=subprocess.DEVNULL,
     )
     assert out.returncode == 0, out.stdout[-2000:] + out.stderr[-2000:]
-    assert " passed" in out.stdout
+    assert f"{len(GEN.SECTIONS)} passed" in out.stdout, out.stdout[-2000:]

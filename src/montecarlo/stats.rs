@@ -64,7 +64,7 @@ impl Stats {
     ///
     /// This is a call of its own (compiled for the CPU's vector width), not code inlined into
     /// the flight kernel: inlined, it made the kernel's register allocation worse and the whole
-    /// Monte Carlo run about 4% slower.
+    /// Monte Carlo run 4–5% slower.
     #[inline]
     pub fn push_group(&mut self, k: usize, x: &State<LANES>, active: &[bool; LANES], lanes: usize) {
         #[cfg(target_arch = "x86_64")]

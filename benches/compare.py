@@ -446,14 +446,57 @@ def batches(quick):
         ("dense Acl, B 12x1, u = zeros(1)", N, lambda: dense1.propagate(np.zeros(1), X0, steps=T),
          lambda: _np_batch(Acl, d.B[:, :1], X0, np.zeros(1), sub), "dense Acl, no input (B 12x0)"),
     ]
-    rates = {}
+    rates, calls = {}, {}
     for name, runs, fq, fb, ref_name in cases:
         tq, tb = paired(fq, fb, 3, scale=T / sub)
-        rates[name] = runs * T / tq
+        rates[name], calls[name] = runs * T / tq, fq
         row(f"{name}, N={runs:,} T={T}", tq, tb, "NumPy X@A.T+u[k]@B.T", runs * T)
         if ref_name:
-            print(f"   {rates[name]:.3g} run-steps/s = {rates[name] / rates[ref_name]:.2f}x the no-input path "
-                  f"({rates[ref_name]:.3g})")
+            # The ratio from the two quadrs calls alternated with each other: right after a NumPy
+            # matrix product, OpenBLAS's threads still spin on the other core for a while, which
+            # slows whichever call follows (short ones the most).
+            tq, t0 = paired(fq, calls[ref_name], 5)
+            print(f"   {runs * T / tq:.3g} run-steps/s = {t0 / tq:.2f}x the no-input path ({runs * T / t0:.3g}),"
+                  " the two alternated")
+    _per_run_bound(d, sparse0, U, X0[:Np], calls["f450 ZOH, per-run u (N, T, 4)"], calls["f450 ZOH, no input"])
+
+
+def _read(U):
+    """Read every value of U once (NumPy sums, one thread per core; they release the GIL)."""
+    import threading
+
+    parts = np.array_split(U.reshape(-1), os.cpu_count() or 1)
+    threads = [threading.Thread(target=np.add.reduce, args=(p,)) for p in parts]
+    for t in threads:
+        t.start()
+    for t in threads:
+        t.join()
+
+
+def _per_run_bound(d, sparse0, U, X0, f_per_run, f_none):
+    """Per-run inputs are N T m values read once each: at large N the machine's memory bandwidth
+    bounds the kernel. Prints the time of reading U alone against both paths (alternated: the
+    ceiling reading puts on the ratio to the no-input path) and the ratio when U fits in the L2
+    cache (one chunk of 32 runs, 1 MB)."""
+    Np, T = U.shape[:2]
+    t_read, t_u, t_0 = [], [], []
+    for _ in range(5):
+        for f, ts in ((lambda: _read(U), t_read), (f_per_run, t_u), (f_none, t_0)):
+            t = time.perf_counter()
+            f()
+            ts.append(time.perf_counter() - t)
+    read, tu, t0 = min(t_read), min(t_u), min(t_0)
+    print(f"   reading U alone ({U.nbytes / 1e6:.0f} MB, NumPy sums, {os.cpu_count()} threads): {read * 1e3:.1f} ms"
+          f" = {U.nbytes / read / 1e9:.1f} GB/s; quadrs per-run u {tu * 1e3:.1f} ms ({U.nbytes / tu / 1e9:.1f} GB/s),"
+          f" no input {t0 * 1e3:.1f} ms: a kernel doing nothing but read U would be {t0 / read:.2f}x the no-input path,"
+          f" quadrs is {t0 / tu:.2f}x")
+    n = 32
+    Us, Xs = np.ascontiguousarray(U[:n]), X0[:n]
+    calls = 20
+    tq, t0 = paired(lambda: [d.propagate(Us, Xs) for _ in range(calls)],
+                    lambda: [sparse0.propagate(None, Xs, steps=T) for _ in range(calls)], 7)
+    print(f"   with U in cache (N={n}, T={T}, {Us.nbytes / 1e6:.0f} MB): per-run u {calls * n * T / tq:.3g} run-steps/s"
+          f" = {t0 / tq:.2f}x the no-input path ({calls * n * T / t0:.3g})")
 
 
 def _np_derivative(x, F, M, m, g, inertia):

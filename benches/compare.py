@@ -446,10 +446,10 @@ def batches(quick):
         ("dense Acl, B 12x1, u = zeros(1)", N, lambda: dense1.propagate(np.zeros(1), X0, steps=T),
          lambda: _np_batch(Acl, d.B[:, :1], X0, np.zeros(1), sub), "dense Acl, no input (B 12x0)"),
     ]
-    rates, calls = {}, {}
+    calls = {}
     for name, runs, fq, fb, ref_name in cases:
         tq, tb = paired(fq, fb, 3, scale=T / sub)
-        rates[name], calls[name] = runs * T / tq, fq
+        calls[name] = fq
         row(f"{name}, N={runs:,} T={T}", tq, tb, "NumPy X@A.T+u[k]@B.T", runs * T)
         if ref_name:
             # The ratio from the two quadrs calls alternated with each other: right after a NumPy
@@ -474,10 +474,11 @@ def _read(U):
 
 
 def _per_run_bound(d, sparse0, U, X0, f_per_run, f_none):
-    """Per-run inputs are N T m values read once each: at large N the machine's memory bandwidth
-    bounds the kernel. Prints the time of reading U alone against both paths (alternated: the
-    ceiling reading puts on the ratio to the no-input path) and the ratio when U fits in the L2
-    cache (one chunk of 32 runs, 1 MB)."""
+    """Per-run inputs are N T m values read once each: at large N memory bandwidth dominates the
+    call. Prints, alternated with both paths, the time NumPy takes to sum U (a read of every
+    value at the rate NumPy reaches, not a strict floor) and the ratio to the no-input path that
+    reading alone at that rate would leave; then the ratio with U in cache (one chunk of 32 runs,
+    1 MB)."""
     Np, T = U.shape[:2]
     t_read, t_u, t_0 = [], [], []
     for _ in range(5):
@@ -486,9 +487,9 @@ def _per_run_bound(d, sparse0, U, X0, f_per_run, f_none):
             f()
             ts.append(time.perf_counter() - t)
     read, tu, t0 = min(t_read), min(t_u), min(t_0)
-    print(f"   reading U alone ({U.nbytes / 1e6:.0f} MB, NumPy sums, {os.cpu_count()} threads): {read * 1e3:.1f} ms"
+    print(f"   NumPy summing U ({U.nbytes / 1e6:.0f} MB, {os.cpu_count()} threads): {read * 1e3:.1f} ms"
           f" = {U.nbytes / read / 1e9:.1f} GB/s; quadrs per-run u {tu * 1e3:.1f} ms ({U.nbytes / tu / 1e9:.1f} GB/s),"
-          f" no input {t0 * 1e3:.1f} ms: a kernel doing nothing but read U would be {t0 / read:.2f}x the no-input path,"
+          f" no input {t0 * 1e3:.1f} ms: reading U alone at NumPy's rate would be {t0 / read:.2f}x the no-input path,"
           f" quadrs is {t0 / tu:.2f}x")
     n = 32
     Us, Xs = np.ascontiguousarray(U[:n]), X0[:n]

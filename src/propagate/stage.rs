@@ -1,7 +1,7 @@
 //! Per-run inputs of a chunk turned to lanes, a span of steps at a time: `ub[q W + l]` is
 //! value q (step q / m, input q mod m) of the span of run `first + l`. Data movement only (the
-//! same bits whichever way it is done); with AVX2 and m = 4, four runs' rows at a time by an
-//! in-register 4 × 4 transpose instead of a scattered store per value.
+//! same bits whichever way it is done); with m = 4, eight runs' rows at a time by an in-register
+//! 8 × 4 transpose with AVX-512 (four with AVX2) instead of a scattered store per value.
 
 /// Stage the span of `span` steps from step `k` of runs `first .. first + count` (count ≤ W)
 /// into `ub`, checking that it is finite: false if some value is not (the staged values are
@@ -290,8 +290,11 @@ mod tests {
         if std::arch::is_x86_feature_detected!("avx2") {
             check::<16>();
         }
+        // (W = 32 also stages the last runs four at a time, with AVX2.)
         #[cfg(target_arch = "x86_64")]
-        if std::arch::is_x86_feature_detected!("avx512f") {
+        if std::arch::is_x86_feature_detected!("avx512f")
+            && std::arch::is_x86_feature_detected!("avx2")
+        {
             check::<32>();
         }
     }

@@ -46,6 +46,26 @@ fn sincos_kernel(y0: f64, y1: f64) -> (f64, f64) {
     (sn, cs)
 }
 
+/// [`sincos_kernel`]`(y0, +0)` for the small-angle path (0 ≤ |y0| ≤ [`SMALL_ANGLE`],
+/// y0 ≠ −0), with the terms that the zero tail makes exact left out; the same bits:
+/// * sin: `y0 − ((z·(0.5·0 − v·rs) − 0) − v·S1)` is `y0 + (z·(v·rs) + v·S1)`: negating a
+///   product or a sum commutes with rounding, and where a zero's sign differs it is added to a
+///   non-zero y0 (for y0 = +0 both are +0);
+/// * cos: `z·rc − y0·0` is `z·rc`: y0·0 is ±0 and z·rc is never −0 (z ≥ 0, rc > 0 below π/4).
+#[inline(always)]
+fn sincos_small(y0: f64) -> (f64, f64) {
+    let z = y0 * y0;
+    let zz = z * z;
+    let rs = S2 + z * (S3 + z * S4) + z * zz * (S5 + z * S6);
+    let v = z * y0;
+    let sn = y0 + (z * (v * rs) + v * S1);
+    let rc = z * (C1 + z * (C2 + z * C3)) + zz * zz * (C4 + z * (C5 + z * C6));
+    let hz = 0.5 * z;
+    let wc = 1.0 - hz;
+    let cs = wc + (((1.0 - wc) - hz) + z * rc);
+    (sn, cs)
+}
+
 /// Branch-free polynomial sin and cos, valid for |x| ≤ [`SINCOS_MAX`].
 #[inline(always)]
 fn sincos_poly(x: f64) -> (f64, f64) {
@@ -83,9 +103,9 @@ pub fn sincos_lanes<const W: usize>(x: Lanes<W>) -> (Lanes<W>, Lanes<W>) {
     }
     if small {
         // For |x| ≤ SMALL_ANGLE the reduction gives n = 0, y0 = x + 0 and y1 = +0 exactly, so
-        // skipping it yields the same bits.
+        // skipping it (and the terms of y1) yields the same bits.
         for i in 0..W {
-            let (si, ci) = sincos_kernel(x.0[i] + 0.0, 0.0);
+            let (si, ci) = sincos_small(x.0[i] + 0.0);
             s[i] = si;
             c[i] = ci;
         }

@@ -66,8 +66,17 @@ fn sincos_matches_libm() {
 #[test]
 fn small_angle_path_gives_the_reduced_bits() {
     let mut rng = Rng(5);
-    for _ in 0..100_000 {
-        let x = rng.sym(0.785);
+    let mut xs: Vec<f64> = (0..1_000_000).map(|_| rng.sym(0.785)).collect();
+    // tiny arguments (z and v underflow), the edges of the path, signed zeros
+    for e in [
+        1e-8f64, 1e-20, 1e-108, 1e-160, 1e-200, 1e-300, 5e-324, 0.785,
+    ] {
+        xs.extend([e, -e, e.next_up(), -e.next_down()]);
+    }
+    for i in 0..2000 {
+        xs.push(rng.sym(1e-150 * (i as f64 + 1.0)));
+    }
+    for &x in &xs {
         let fast = sincos_lanes(Lanes([x, 0.0, -0.0, 0.785]));
         let full = sincos_lanes(Lanes([x, 0.0, -0.0, 3.0])); // 3.0 forces the reduced path
         for i in 0..3 {

@@ -17,6 +17,8 @@ mod estimation;
 mod fold;
 mod metrics;
 mod stats;
+#[cfg(target_arch = "x86_64")]
+mod stats_avx512;
 
 pub use draws::{
     draw_run, stream, Dispersion, Kind, RunAir, Samples, SensorFactors, DISPERSION_FIELDS,

@@ -26,6 +26,20 @@ pub struct Stats {
     pub max: Vec<f64>,
     /// With an estimator: the estimation statistics of the same runs (merged with them).
     pub est: Option<Box<EstStats>>,
+    /// Chan's weights of the last full group pushed.
+    pub memo: WeightMemo,
+}
+
+/// Chan's weights of the last full group pushed, by the count before it: a group's steps
+/// usually all have the same count, so the division is made once per group, not per step. A
+/// memo, not part of the statistics' value: two memos are always equal.
+#[derive(Debug, Clone, Copy, Default)]
+pub struct WeightMemo(Option<(u64, Option<(f64, f64)>)>);
+
+impl PartialEq for WeightMemo {
+    fn eq(&self, _: &Self) -> bool {
+        true
+    }
 }
 
 impl Stats {
@@ -44,6 +58,7 @@ impl Stats {
             min,
             max,
             est: None,
+            memo: WeightMemo::default(),
         })
     }
 
@@ -89,6 +104,31 @@ impl Stats {
         active: &[bool; LANES],
         lanes: usize,
     ) {
+        // All eight flags at once (a bool is one byte, 0 or 1).
+        const ALL: u64 = u64::from_ne_bytes([1; LANES]);
+        if u64::from_ne_bytes(active.map(u8::from)) == ALL {
+            // A full group (the usual case): the whole update in registers.
+            let prior = self.count[k];
+            let w = match self.memo.0 {
+                Some((p, w)) if p == prior => w,
+                _ => {
+                    let w = ChanWeights::new(prior, LANES as u64).w;
+                    self.memo.0 = Some((prior, w));
+                    w
+                }
+            };
+            let o = k * 12;
+            let rows = super::stats_avx512::RowRefs {
+                mean: row(&mut self.mean, o),
+                m2: row(&mut self.m2, o),
+                min: row(&mut self.min, o),
+                max: row(&mut self.max, o),
+            };
+            // SAFETY: the caller checked that the CPU has AVX-512F.
+            unsafe { super::stats_avx512::push_full(x, w, rows) };
+            self.count[k] = prior + LANES as u64;
+            return;
+        }
         self.push(k, x, active, lanes)
     }
 
@@ -300,6 +340,81 @@ impl ChanWeights {
                 let d = mean_b - mean_a;
                 (mean_a + d * wb, m2_a + m2_b + d * d * wab)
             }
+        }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::kernel::Lanes;
+
+    /// A state whose values repeat and include ±0, so that ties and signed zeros are exercised.
+    fn state(seed: &mut u64) -> State<LANES> {
+        let pool = [0.0, -0.0, 1.5, -1.5, 3.0e-3, -7.25, 1e-300, -2.0e5];
+        std::array::from_fn(|_| {
+            Lanes(std::array::from_fn(|_| {
+                *seed ^= *seed << 13;
+                *seed ^= *seed >> 7;
+                *seed ^= *seed << 17;
+                let v = pool[(*seed % 8) as usize];
+                if *seed % 3 == 0 {
+                    v * (1.0 + (*seed >> 40) as f64 * 1e-6)
+                } else {
+                    v
+                }
+            }))
+        })
+    }
+
+    fn bits(s: &Stats) -> Vec<u64> {
+        [&s.mean, &s.m2, &s.min, &s.max]
+            .iter()
+            .flat_map(|v| v.iter().map(|x| x.to_bits()))
+            .chain(s.count.iter().copied())
+            .collect()
+    }
+
+    #[test]
+    fn every_simd_level_pushes_the_same_bits() {
+        let mut seed = 0x9E37_79B9_7F4A_7C15u64;
+        let steps = 4;
+        let mut want = Stats::new(steps).unwrap();
+        let mut got = Stats::new(steps).unwrap();
+        let full = [true; LANES];
+        let mut part = [false; LANES];
+        part[..5].iter_mut().for_each(|a| *a = true);
+        for g in 0..40 {
+            for k in 0..steps {
+                let x = state(&mut seed);
+                // mostly full groups; now and then a partial one (the general body)
+                let (active, lanes) = if (g + k) % 7 == 3 {
+                    (&part, 5)
+                } else {
+                    (&full, 8)
+                };
+                want.push(k, &x, active, lanes);
+                got.push_group(k, &x, active, lanes);
+            }
+        }
+        assert_eq!(bits(&got), bits(&want));
+        #[cfg(target_arch = "x86_64")]
+        if std::arch::is_x86_feature_detected!("avx512f") {
+            let mut seed = 0x9E37_79B9_7F4A_7C15u64;
+            let mut fast = Stats::new(steps).unwrap();
+            for g in 0..40 {
+                for k in 0..steps {
+                    let x = state(&mut seed);
+                    let (active, lanes) = if (g + k) % 7 == 3 {
+                        (&part, 5)
+                    } else {
+                        (&full, 8)
+                    };
+                    // SAFETY: the CPU has AVX-512F (checked above).
+                    unsafe { fast.push_avx512(k, &x, active, lanes) };
+                }
+            }
+            assert_eq!(bits(&fast), bits(&want));
         }
     }
 }

@@ -116,6 +116,7 @@ pub fn _chunk_from_state(state: &Bound<'_, PyDict>) -> PyResult<PyChunk> {
             min: mn[b * stride..(b + 1) * stride].to_vec(),
             max: mx[b * stride..(b + 1) * stride].to_vec(),
             est: None,
+            memo: Default::default(),
         })
         .collect();
     let mc: Vec<u64> = get("metric_counts")?.extract()?;

@@ -51,7 +51,8 @@ fn sincos_kernel(y0: f64, y1: f64) -> (f64, f64) {
 /// * sin: `y0 − ((z·(0.5·0 − v·rs) − 0) − v·S1)` is `y0 + (z·(v·rs) + v·S1)`: negating a
 ///   product or a sum commutes with rounding, and where a zero's sign differs it is added to a
 ///   non-zero y0 (for y0 = +0 both are +0);
-/// * cos: `z·rc − y0·0` is `z·rc`: y0·0 is ±0 and z·rc is never −0 (z ≥ 0, rc > 0 below π/4).
+/// * cos: `z·rc − y0·0` is `z·rc`: y0·0 is ±0 and z·rc is never −0 (z ≥ 0, and rc ≥ +0 below π/4:
+///   positive, or +0 where z·C1 underflows).
 #[inline(always)]
 fn sincos_small(y0: f64) -> (f64, f64) {
     let z = y0 * y0;

@@ -861,18 +861,28 @@ pub fn run_chunk(
     };
     let blocks: Vec<Stats> = threads::install(threads, || {
         if nblocks >= 2 * rayon::current_num_threads() {
+            // One scratch `part` per rayon job, not per block: each is (T+1) × 12 × 4 values,
+            // and fresh ones cost page faults (the f450 engine at N = 2·10⁴ took 36k page
+            // faults per run with them, 29k without). `reset` empties it for every unit, so
+            // which blocks share one does not matter.
             block_units
                 .into_par_iter()
-                .map(|units| {
-                    let mut block = Stats::new(len)?;
-                    let mut part = Stats::new(len)?;
-                    for unit in units {
-                        part.reset();
-                        fly(unit, &mut part)?;
-                        block.merge(&part)?;
-                    }
-                    Ok(block)
-                })
+                .map_init(
+                    || None,
+                    |scratch: &mut Option<Stats>, units| {
+                        let part = match scratch {
+                            Some(p) => p,
+                            None => scratch.insert(Stats::new(len)?),
+                        };
+                        let mut block = Stats::new(len)?;
+                        for unit in units {
+                            part.reset();
+                            fly(unit, part)?;
+                            block.merge(part)?;
+                        }
+                        Ok(block)
+                    },
+                )
                 .collect::<Result<Vec<Stats>>>()
         } else {
             let mut blocks = Vec::with_capacity(nblocks);

@@ -358,7 +358,14 @@ mod tests {
                 *seed ^= *seed >> 7;
                 *seed ^= *seed << 17;
                 let v = pool[(*seed % 8) as usize];
-                if *seed % 3 == 0 {
+                if seed.is_multiple_of(97) {
+                    // now and then an infinity (a NaN mean and M2 follow: one NaN pattern)
+                    if seed.is_multiple_of(2) {
+                        f64::INFINITY
+                    } else {
+                        f64::NEG_INFINITY
+                    }
+                } else if seed.is_multiple_of(3) {
                     v * (1.0 + (*seed >> 40) as f64 * 1e-6)
                 } else {
                     v
@@ -375,6 +382,8 @@ mod tests {
             .collect()
     }
 
+    /// Full groups go through the AVX-512 routine only on a CPU with AVX-512F; elsewhere this
+    /// compares the dispatched body (AVX2 or portable) with the portable one.
     #[test]
     fn every_simd_level_pushes_the_same_bits() {
         let mut seed = 0x9E37_79B9_7F4A_7C15u64;
@@ -415,6 +424,33 @@ mod tests {
                 }
             }
             assert_eq!(bits(&fast), bits(&want));
+        }
+    }
+
+    /// A row holding +0 (or −0) as its minimum and maximum, then a group whose minimum and
+    /// maximum are the other zero: every level keeps the same one.
+    #[test]
+    fn signed_zero_ties_are_broken_alike() {
+        let full = [true; LANES];
+        for (first, second) in [(0.0f64, -0.0f64), (-0.0, 0.0)] {
+            let group = |v: f64| -> State<LANES> { [Lanes::splat(v); 12] };
+            let mut want = Stats::new(1).unwrap();
+            want.push(0, &group(first), &full, LANES);
+            want.push(0, &group(second), &full, LANES);
+            let mut got = Stats::new(1).unwrap();
+            got.push_group(0, &group(first), &full, LANES);
+            got.push_group(0, &group(second), &full, LANES);
+            assert_eq!(bits(&got), bits(&want));
+            #[cfg(target_arch = "x86_64")]
+            if std::arch::is_x86_feature_detected!("avx512f") {
+                let mut fast = Stats::new(1).unwrap();
+                // SAFETY: the CPU has AVX-512F (checked above).
+                unsafe {
+                    fast.push_avx512(0, &group(first), &full, LANES);
+                    fast.push_avx512(0, &group(second), &full, LANES);
+                }
+                assert_eq!(bits(&fast), bits(&want));
+            }
         }
     }
 }

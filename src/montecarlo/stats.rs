@@ -382,47 +382,43 @@ mod tests {
             .collect()
     }
 
-    /// Full groups go through the AVX-512 routine only on a CPU with AVX-512F; elsewhere this
-    /// compares the dispatched body (AVX2 or portable) with the portable one.
-    #[test]
-    fn every_simd_level_pushes_the_same_bits() {
+    /// 40 groups of `steps` pushes from the same pseudo-random states, mostly full groups and
+    /// now and then a partial one (the general body), each pushed by `push`.
+    fn pushed(
+        steps: usize,
+        mut push: impl FnMut(&mut Stats, usize, &State<LANES>, &[bool; LANES], usize),
+    ) -> Stats {
         let mut seed = 0x9E37_79B9_7F4A_7C15u64;
-        let steps = 4;
-        let mut want = Stats::new(steps).unwrap();
-        let mut got = Stats::new(steps).unwrap();
+        let mut s = Stats::new(steps).unwrap();
         let full = [true; LANES];
         let mut part = [false; LANES];
         part[..5].iter_mut().for_each(|a| *a = true);
         for g in 0..40 {
             for k in 0..steps {
                 let x = state(&mut seed);
-                // mostly full groups; now and then a partial one (the general body)
                 let (active, lanes) = if (g + k) % 7 == 3 {
                     (&part, 5)
                 } else {
                     (&full, 8)
                 };
-                want.push(k, &x, active, lanes);
-                got.push_group(k, &x, active, lanes);
+                push(&mut s, k, &x, active, lanes);
             }
         }
+        s
+    }
+
+    /// Full groups go through the AVX-512 routine only on a CPU with AVX-512F; elsewhere this
+    /// compares the dispatched body (AVX2 or portable) with the portable one.
+    #[test]
+    fn every_simd_level_pushes_the_same_bits() {
+        let steps = 4;
+        let want = pushed(steps, |s, k, x, a, l| s.push(k, x, a, l));
+        let got = pushed(steps, |s, k, x, a, l| s.push_group(k, x, a, l));
         assert_eq!(bits(&got), bits(&want));
         #[cfg(target_arch = "x86_64")]
         if std::arch::is_x86_feature_detected!("avx512f") {
-            let mut seed = 0x9E37_79B9_7F4A_7C15u64;
-            let mut fast = Stats::new(steps).unwrap();
-            for g in 0..40 {
-                for k in 0..steps {
-                    let x = state(&mut seed);
-                    let (active, lanes) = if (g + k) % 7 == 3 {
-                        (&part, 5)
-                    } else {
-                        (&full, 8)
-                    };
-                    // SAFETY: the CPU has AVX-512F (checked above).
-                    unsafe { fast.push_avx512(k, &x, active, lanes) };
-                }
-            }
+            // SAFETY: the CPU has AVX-512F (checked above).
+            let fast = pushed(steps, |s, k, x, a, l| unsafe { s.push_avx512(k, x, a, l) });
             assert_eq!(bits(&fast), bits(&want));
         }
     }

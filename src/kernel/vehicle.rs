@@ -38,6 +38,11 @@ impl Vehicle {
     /// Validate `p` and precompute the constants.
     pub fn new(p: &QuadParams) -> Result<Self> {
         p.validate()?;
+        Ok(Self::from_valid(p))
+    }
+
+    /// Precompute the constants of `p`, which has passed [`QuadParams::validate`].
+    pub fn from_valid(p: &QuadParams) -> Self {
         let mg = p.mass * p.g;
         let mut inv_mass = 1.0 / p.mass;
         if mg * inv_mass != p.g {
@@ -60,7 +65,7 @@ impl Vehicle {
         let mi = p.mixer_inverse();
         let mixer: [[f64; 4]; 4] = std::array::from_fn(|i| std::array::from_fn(|j| m[(i, j)]));
         let mixer_inv: [[f64; 4]; 4] = std::array::from_fn(|i| std::array::from_fn(|j| mi[(i, j)]));
-        Ok(Vehicle {
+        Vehicle {
             mass: p.mass,
             inv_mass,
             inertia: p.inertia,
@@ -72,7 +77,7 @@ impl Vehicle {
             mixer_inv,
             hover_force: p.hover_force(),
             effects: p.effects,
-        })
+        }
     }
 }
 

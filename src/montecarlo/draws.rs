@@ -2,11 +2,18 @@
 //! initial state, in a fixed order, so that run i is the same whatever N, threads or chunking.
 
 use super::Study;
+use crate::alloc::alloc_f64;
 use crate::error::{Error, Result};
+use crate::kernel::cancel::Cancel;
+use crate::kernel::vehicle::{Vehicle, VehicleLanes};
+use crate::kernel::LANES;
 use crate::params::QuadParams;
+use crate::threads;
 use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
 use rand_distr::StandardNormal;
+use rayon::prelude::*;
+use std::sync::Mutex;
 
 /// Shape of the dispersion distributions.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
@@ -484,4 +491,129 @@ pub fn draw_run(
         ));
     }
     Ok((p, x0, air, sensor, rng))
+}
+
+/// What a run's flight needs besides its vehicle and start, kept only when the study uses it:
+/// its air, its sensor factors, and its stream where it stands after the draws.
+pub type Extra = (RunAir, SensorFactors, ChaCha8Rng);
+
+/// The draws of a chunk of runs, in run order.
+pub struct ChunkDraws {
+    /// The vehicles of each group of [`LANES`] runs (the chunk's runs 8g .. 8g + 8 in group g;
+    /// a short last group repeats its last run in the spare lanes).
+    pub plants: Vec<VehicleLanes<LANES>>,
+    /// Initial states, runs × 12.
+    pub x0: Vec<f64>,
+    /// Parameter rows, runs × [`PARAM_COLUMNS`].
+    pub params: Vec<f64>,
+    /// Every run's extras in run order when they were asked for, else empty.
+    pub extras: Vec<Extra>,
+}
+
+/// A run's parameter row: the [`SAMPLE_COLUMNS`] but x0.
+fn param_row(p: &QuadParams, air: &RunAir) -> [f64; PARAM_COLUMNS] {
+    let e = &p.effects;
+    [
+        p.mass,
+        p.inertia[0],
+        p.inertia[1],
+        p.inertia[2],
+        p.arm,
+        p.yaw_coeff,
+        p.max_rotor_force.unwrap_or(f64::INFINITY),
+        e.motor_tau,
+        e.drag[0],
+        e.drag[1],
+        e.drag[2],
+        air.mean[0],
+        air.mean[1],
+        air.mean[2],
+        air.scale,
+    ]
+}
+
+/// Draw runs `start .. start + count` on `threads`, a group of [`LANES`] runs per task, each
+/// written straight into its place: its vehicle into the group's lanes (which the flight then
+/// reads where they are), its start and parameters into their rows. (A table of whole draws in
+/// between was 17 MB of fresh pages at N = 2·10⁴, read back on one thread.) The error is the
+/// first failing run's, in run order, whatever the threads did first.
+pub fn draw_chunk(
+    study: &Study,
+    samples: &Samples,
+    start: usize,
+    count: usize,
+    extras: bool,
+    threads: Option<usize>,
+    cancel: &Cancel,
+) -> Result<ChunkDraws> {
+    let mut x0 = alloc_f64("x0", &[count, 12])?;
+    let mut params = alloc_f64("params", &[count, PARAM_COLUMNS])?;
+    let groups = count.div_ceil(LANES);
+    let mut plants: Vec<VehicleLanes<LANES>> = Vec::new();
+    let mut kept: Vec<Vec<Extra>> = Vec::new();
+    let memory = |what: &str, size: usize| Error::Memory {
+        what: what.into(),
+        bytes: Some(groups as u128 * size as u128),
+    };
+    plants
+        .try_reserve_exact(groups)
+        .map_err(|_| memory("vehicles", std::mem::size_of::<VehicleLanes<LANES>>()))?;
+    kept.try_reserve_exact(groups)
+        .map_err(|_| memory("draws", std::mem::size_of::<Vec<Extra>>()))?;
+    // A failed group's lanes hold the nominal vehicle until the error is returned.
+    let nominal = Vehicle::new(&study.nominal)?;
+    let first_error: Mutex<Option<(usize, Error)>> = Mutex::new(None);
+    threads::install(threads, || {
+        x0.par_chunks_mut(LANES * 12)
+            .zip(params.par_chunks_mut(LANES * PARAM_COLUMNS))
+            .enumerate()
+            .map(|(g, (xs, ps))| {
+                let mut pl = None;
+                let mut more = Vec::new();
+                let lanes = xs.len() / 12;
+                for i in 0..lanes {
+                    let l = g * LANES + i;
+                    let drawn = cancel
+                        .check()
+                        .and_then(|()| draw_run(study, samples, start + l, l));
+                    let (p, x, air, sensor, rng) = match drawn {
+                        Ok(d) => d,
+                        Err(e) => {
+                            let mut first = first_error.lock().unwrap_or_else(|p| p.into_inner());
+                            if first.as_ref().is_none_or(|(j, _)| l < *j) {
+                                *first = Some((l, e));
+                            }
+                            break;
+                        }
+                    };
+                    xs[i * 12..i * 12 + 12].copy_from_slice(&x);
+                    ps[i * PARAM_COLUMNS..(i + 1) * PARAM_COLUMNS]
+                        .copy_from_slice(&param_row(&p, &air));
+                    let v = Vehicle::from_valid(&p);
+                    match &mut pl {
+                        None => pl = Some(VehicleLanes::splat(&v)),
+                        // the spare lanes of a short group repeat its last run
+                        Some(pl) => {
+                            for j in if i + 1 == lanes { i..LANES } else { i..i + 1 } {
+                                pl.set_lane(j, &v);
+                            }
+                        }
+                    }
+                    if extras {
+                        more.push((air, sensor, rng));
+                    }
+                }
+                (pl.unwrap_or_else(|| VehicleLanes::splat(&nominal)), more)
+            })
+            .unzip_into_vecs(&mut plants, &mut kept);
+    })?;
+    if let Some((_, e)) = first_error.into_inner().unwrap_or_else(|p| p.into_inner()) {
+        return Err(e);
+    }
+    Ok(ChunkDraws {
+        plants,
+        x0,
+        params,
+        extras: kept.into_iter().flatten().collect(),
+    })
 }

@@ -21,8 +21,8 @@ mod stats;
 mod stats_avx512;
 
 pub use draws::{
-    draw_run, stream, Dispersion, Kind, RunAir, Samples, SensorFactors, DISPERSION_FIELDS,
-    PARAM_COLUMNS, SAMPLE_COLUMNS,
+    draw_chunk, draw_run, stream, ChunkDraws, Dispersion, Kind, RunAir, Samples, SensorFactors,
+    DISPERSION_FIELDS, PARAM_COLUMNS, SAMPLE_COLUMNS,
 };
 pub use estimation::{EstGather, EstStats};
 pub use fold::{Fold, Partial};
@@ -35,14 +35,14 @@ use crate::kernel::cancel::Cancel;
 use crate::kernel::envelope::Envelope;
 use crate::kernel::estimator::{Estimating, Estimator};
 use crate::kernel::feedback::{Controller, Feedback, Feedforward, Setpoint};
-use crate::kernel::fleet::{block_lanes, Fleet, PlantKind};
+use crate::kernel::fleet::PlantKind;
 use crate::kernel::fly::{Calm, Disturb, Flight, Observer};
-use crate::kernel::lanes::{lane_run, Lanes};
+use crate::kernel::lanes::{gather, lane_run, Lanes};
 use crate::kernel::motors::Instant;
 use crate::kernel::motors::Lagged;
 use crate::kernel::plant::State;
 use crate::kernel::status::RunStatus;
-use crate::kernel::vehicle::Vehicle;
+use crate::kernel::vehicle::VehicleLanes;
 use crate::kernel::weather::{LaneAir, Weather};
 use crate::kernel::{fly_block, LANES};
 use crate::params::QuadParams;
@@ -53,9 +53,6 @@ use rand::Rng;
 use rand_chacha::ChaCha8Rng;
 use rand_distr::StandardNormal;
 use rayon::prelude::*;
-
-/// A run's draws: vehicle, initial state, air, and its stream where it stands after them.
-type Drawn = (QuadParams, [f64; 12], RunAir, SensorFactors, ChaCha8Rng);
 
 /// Runs per statistics block.
 pub const STAT_BLOCK: usize = 1000;
@@ -406,6 +403,7 @@ impl Observer<LANES> for Gather<'_> {
 /// Runs per parallel work unit inside a statistics block (a multiple of [`LANES`] dividing
 /// [`STAT_BLOCK`]).
 const SUB: usize = 40;
+const _: () = assert!(SUB.is_multiple_of(LANES) && STAT_BLOCK.is_multiple_of(SUB));
 
 /// The runs of one work unit and where their results go.
 struct Unit<'a> {
@@ -428,7 +426,7 @@ struct Unit<'a> {
 fn fly_unit(
     study: &Study,
     flight: &Flight,
-    plants: &[Vehicle],
+    plants: &[VehicleLanes<LANES>],
     x0: &[f64],
     len: usize,
     noisy: bool,
@@ -452,7 +450,9 @@ fn fly_unit(
         let first = unit.first + g * LANES;
         let lanes = (n - g * LANES).min(LANES);
         let mut drive = Feedback::new(&study.ctrl, study.setpoint, study.feedforward, first, lanes);
-        let (pl, xs) = block_lanes(Fleet::PerRun(plants), x0, true, first, lanes);
+        // the chunk's groups of LANES runs start at multiples of LANES (units and blocks do)
+        let pl = &plants[first / LANES];
+        let xs = gather(x0, true, first, lanes);
         let kept_here = kept_lanes_total.saturating_sub(g * LANES).min(lanes);
         let kslice = &mut unit.kept[(g * LANES).min(kept_lanes_total) * len * nx..];
         let est = match (study.estimator, est_stats.as_deref_mut()) {
@@ -494,7 +494,7 @@ fn fly_unit(
                     None => fly_block(
                         study.model,
                         flight,
-                        &pl,
+                        pl,
                         xs,
                         lanes,
                         &mut drive,
@@ -519,7 +519,7 @@ fn fly_unit(
                         fly_block(
                             study.model,
                             flight,
-                            &pl,
+                            pl,
                             xs,
                             lanes,
                             &mut d,
@@ -540,7 +540,7 @@ fn fly_unit(
             let gusts = study.wind.map_or(&[][..], |w| &w.gusts[..]);
             let lanes_air: [LaneAir; LANES] =
                 std::array::from_fn(|i| air[lane_run(first, lanes, i)]);
-            let mut motors = Lagged::new(&pl, Lagged::hover(&pl), study.dt);
+            let mut motors = Lagged::new(pl, Lagged::hover(pl), study.dt);
             if noisy {
                 let mut weather = Weather::<LANES, true>::new(
                     lane_rngs,
@@ -677,58 +677,45 @@ pub fn run_chunk(
     let steps = study.steps;
     let len = steps + 1;
     checked_len("statistics", &[len, 12, 5])?;
-    // Draw every run's vehicle and start (cheap, sequential per run, parallel over runs).
-    let drawn: Vec<Result<Drawn>> = threads::install(threads, || {
-        (0..count)
-            .into_par_iter()
-            .map(|l| {
-                cancel.check()?;
-                draw_run(study, samples, start + l, l)
-            })
-            .collect()
-    })?;
-    let mut plants = Vec::with_capacity(count);
-    let mut x0 = alloc_f64("x0", &[count, 12])?;
-    let w = PARAM_COLUMNS;
-    let mut params = alloc_f64("params", &[count, w])?;
-    let mut rngs = Vec::with_capacity(count);
-    let mut airs = Vec::with_capacity(count);
     let m = study.estimator.map_or(0, |e| e.sensor.m());
     let disp = &study.dispersion;
     let sensor_dispersed = disp.sensor_noise > 0.0 || disp.sensor_bias > 0.0;
-    let mut sensors: Vec<SensorFactors> =
-        Vec::with_capacity(if sensor_dispersed { count } else { 0 });
+    let noisy = study.force_std > 0.0 || study.torque_std > 0.0;
+    // With vehicle effects on, every run flies the plant with them in its own air (the
+    // study's wind, dispersed or given per run; shared filters when the air is the same).
+    // Decided once per study (not per chunk): the nominal vehicle's effects, or effect samples.
+    let effects =
+        !study.nominal.effects.is_off() || samples.motor_tau.is_some() || samples.drag.is_some();
+    // Every run's vehicle and start (cheap, parallel over runs); its air, sensor factors and
+    // stream only when the flight uses them.
+    let ChunkDraws {
+        plants,
+        x0,
+        params,
+        extras,
+    } = draw_chunk(
+        study,
+        samples,
+        start,
+        count,
+        noisy || effects || sensor_dispersed,
+        threads,
+        cancel,
+    )?;
+    let mut rngs = Vec::new();
+    let mut airs = Vec::new();
+    let mut sensors: Vec<SensorFactors> = Vec::new();
     let mut sensor_factors = alloc_f64(
         "sensor_factors",
         &[if sensor_dispersed { count } else { 0 }, 2 * m],
     )?;
-    for (l, d) in drawn.into_iter().enumerate() {
-        let (p, x, air, sf, r) = d?;
+    for (l, extra) in extras.into_iter().enumerate() {
+        let (air, sf, r) = extra;
         if sensor_dispersed {
             sensor_factors[l * 2 * m..l * 2 * m + m].copy_from_slice(&sf[..m]);
             sensor_factors[l * 2 * m + m..(l + 1) * 2 * m].copy_from_slice(&sf[12..12 + m]);
             sensors.push(sf);
         }
-        plants.push(Vehicle::new(&p)?);
-        x0[l * 12..l * 12 + 12].copy_from_slice(&x);
-        let e = &p.effects;
-        params[l * w..l * w + w].copy_from_slice(&[
-            p.mass,
-            p.inertia[0],
-            p.inertia[1],
-            p.inertia[2],
-            p.arm,
-            p.yaw_coeff,
-            p.max_rotor_force.unwrap_or(f64::INFINITY),
-            e.motor_tau,
-            e.drag[0],
-            e.drag[1],
-            e.drag[2],
-            air.mean[0],
-            air.mean[1],
-            air.mean[2],
-            air.scale,
-        ]);
         rngs.push(r);
         airs.push(air);
     }
@@ -754,12 +741,6 @@ pub fn run_chunk(
         envelope: Some(study.envelope),
         cancel,
     };
-    let noisy = study.force_std > 0.0 || study.torque_std > 0.0;
-    // With vehicle effects on, every run flies the plant with them in its own air (the
-    // study's wind, dispersed or given per run; shared filters when the air is the same).
-    // Decided once per study (not per chunk): the nominal vehicle's effects, or effect samples.
-    let effects =
-        !study.nominal.effects.is_off() || samples.motor_tau.is_some() || samples.drag.is_some();
     let air: Option<Vec<LaneAir>> = if !effects {
         None
     } else {

@@ -2,6 +2,7 @@
 
 use super::*;
 use crate::discretize::{discretize, Method};
+use crate::kernel::vehicle::Vehicle;
 use crate::model::{model_6dof, Inputs};
 use crate::riccati::dlqr;
 use nalgebra::DMatrix;
@@ -133,4 +134,59 @@ fn bad_dispersions_are_rejected() {
         .unwrap_err()
         .to_string()
         .contains("samples.mass"));
+}
+
+#[test]
+fn chunk_draws_are_the_runs_draws_and_the_first_bad_run_is_named() {
+    let s = study(3000, 0);
+    let none = Samples::default();
+    // 1995 runs: a short last group (three runs, its spare lanes repeat the last)
+    let count = 1995;
+    for threads in [1, 2] {
+        let d = draw_chunk(&s, &none, 1000, count, true, Some(threads), &Cancel::new()).unwrap();
+        assert_eq!((d.plants.len(), d.extras.len()), (250, count));
+        for l in [0, 1, 7, 8, 999, 1991, 1992, 1993, 1994] {
+            let (p, x, air, sensor, rng) = draw_run(&s, &none, 1000 + l, l).unwrap();
+            let v = Vehicle::new(&p).unwrap();
+            let lanes = if l >= 1992 {
+                l % LANES..if l == 1994 { LANES } else { l % LANES + 1 }
+            } else {
+                l % LANES..l % LANES + 1
+            };
+            for i in lanes {
+                let mut one = d.plants[l / LANES];
+                one.set_lane(i, &v);
+                assert_eq!(one, d.plants[l / LANES], "run {l} lane {i}");
+            }
+            assert_eq!(&d.x0[l * 12..l * 12 + 12], &x[..]);
+            let row = &d.params[l * PARAM_COLUMNS..(l + 1) * PARAM_COLUMNS];
+            let fmax = p.max_rotor_force.unwrap_or(f64::INFINITY);
+            assert_eq!((row[0], row[6], row[14]), (p.mass, fmax, air.scale));
+            assert_eq!((d.extras[l].0, d.extras[l].1), (air, sensor));
+            assert_eq!(d.extras[l].2, rng);
+        }
+        let lean =
+            draw_chunk(&s, &none, 1000, count, false, Some(threads), &Cancel::new()).unwrap();
+        assert!(lean.extras.is_empty());
+        assert_eq!(
+            (lean.plants, lean.x0, lean.params),
+            (d.plants, d.x0, d.params)
+        );
+        // Three bad masses: the earliest run is named, whichever thread failed first.
+        let mut m = vec![1.5; 3000];
+        m[2900] = -1.0;
+        m[1700] = f64::NAN;
+        m[2100] = 0.0;
+        let bad = Samples {
+            mass: Some(&m[1000..]),
+            ..Samples::default()
+        };
+        let err = draw_chunk(&s, &bad, 1000, 2000, false, Some(threads), &Cancel::new());
+        let msg = err.err().unwrap().to_string();
+        assert!(msg.contains("samples[1700].mass"), "{msg}");
+    }
+    let cancel = Cancel::new();
+    cancel.cancel();
+    let err = draw_chunk(&s, &none, 0, 1000, false, Some(2), &cancel).err();
+    assert!(matches!(err, Some(Error::Interrupted)));
 }

@@ -506,8 +506,9 @@ pub struct ChunkDraws {
     pub x0: Vec<f64>,
     /// Parameter rows, runs × [`PARAM_COLUMNS`].
     pub params: Vec<f64>,
-    /// Every run's extras in run order when they were asked for, else empty.
-    pub extras: Vec<Extra>,
+    /// Per group, its runs' extras in run order when they were asked for (else every group's
+    /// list is empty).
+    pub extras: Vec<Vec<Extra>>,
 }
 
 /// A run's parameter row: the [`SAMPLE_COLUMNS`] but x0.
@@ -537,6 +538,9 @@ fn param_row(p: &QuadParams, air: &RunAir) -> [f64; PARAM_COLUMNS] {
 /// reads where they are), its start and parameters into their rows. (A table of whole draws in
 /// between was 17 MB of fresh pages at N = 2·10⁴, read back on one thread.) The error is the
 /// first failing run's, in run order, whatever the threads did first.
+///
+/// The caller has checked `samples` (each given column holds `count` runs' values, as
+/// [`super::run_chunk`] does).
 pub fn draw_chunk(
     study: &Study,
     samples: &Samples,
@@ -569,8 +573,8 @@ pub fn draw_chunk(
             .enumerate()
             .map(|(g, (xs, ps))| {
                 let mut pl = None;
-                let mut more = Vec::new();
                 let lanes = xs.len() / 12;
+                let mut more = Vec::with_capacity(if extras { lanes } else { 0 });
                 for i in 0..lanes {
                     let l = g * LANES + i;
                     let drawn = cancel
@@ -614,6 +618,6 @@ pub fn draw_chunk(
         plants,
         x0,
         params,
-        extras: kept.into_iter().flatten().collect(),
+        extras: kept,
     })
 }

@@ -21,8 +21,8 @@ mod stats;
 mod stats_avx512;
 
 pub use draws::{
-    draw_chunk, draw_run, stream, ChunkDraws, Dispersion, Kind, RunAir, Samples, SensorFactors,
-    DISPERSION_FIELDS, PARAM_COLUMNS, SAMPLE_COLUMNS,
+    draw_chunk, draw_run, stream, ChunkDraws, Dispersion, Extra, Kind, RunAir, Samples,
+    SensorFactors, DISPERSION_FIELDS, PARAM_COLUMNS, SAMPLE_COLUMNS,
 };
 pub use estimation::{EstGather, EstStats};
 pub use fold::{Fold, Partial};
@@ -686,31 +686,35 @@ pub fn run_chunk(
     // Decided once per study (not per chunk): the nominal vehicle's effects, or effect samples.
     let effects =
         !study.nominal.effects.is_off() || samples.motor_tau.is_some() || samples.drag.is_some();
-    // Every run's vehicle and start (cheap, parallel over runs); its air, sensor factors and
-    // stream only when the flight uses them.
+    // Every run's vehicle and start (cheap, parallel over groups of LANES runs); its air,
+    // sensor factors and stream only when the flight uses them.
+    let keep_extras = noisy || effects || sensor_dispersed;
     let ChunkDraws {
         plants,
         x0,
         params,
         extras,
-    } = draw_chunk(
-        study,
-        samples,
-        start,
-        count,
-        noisy || effects || sensor_dispersed,
-        threads,
-        cancel,
-    )?;
+    } = draw_chunk(study, samples, start, count, keep_extras, threads, cancel)?;
+    let kept_extras = if keep_extras { count } else { 0 };
     let mut rngs = Vec::new();
     let mut airs = Vec::new();
     let mut sensors: Vec<SensorFactors> = Vec::new();
+    let short = |what: &str, size: usize| Error::Memory {
+        what: what.into(),
+        bytes: Some(kept_extras as u128 * size as u128),
+    };
+    rngs.try_reserve_exact(kept_extras)
+        .map_err(|_| short("random streams", std::mem::size_of::<ChaCha8Rng>()))?;
+    airs.try_reserve_exact(kept_extras)
+        .map_err(|_| short("air", std::mem::size_of::<RunAir>()))?;
+    sensors
+        .try_reserve_exact(if sensor_dispersed { count } else { 0 })
+        .map_err(|_| short("sensor factors", std::mem::size_of::<SensorFactors>()))?;
     let mut sensor_factors = alloc_f64(
         "sensor_factors",
         &[if sensor_dispersed { count } else { 0 }, 2 * m],
     )?;
-    for (l, extra) in extras.into_iter().enumerate() {
-        let (air, sf, r) = extra;
+    for (l, (air, sf, r)) in extras.into_iter().flatten().enumerate() {
         if sensor_dispersed {
             sensor_factors[l * 2 * m..l * 2 * m + m].copy_from_slice(&sf[..m]);
             sensor_factors[l * 2 * m + m..(l + 1) * 2 * m].copy_from_slice(&sf[12..12 + m]);
@@ -719,6 +723,8 @@ pub fn run_chunk(
         rngs.push(r);
         airs.push(air);
     }
+    // (the noisy and effect flights take their streams from `rngs`, the effects their air)
+    debug_assert_eq!(rngs.len(), kept_extras);
     let kept_runs = study.keep.saturating_sub(start).min(count);
     let nx = study.width();
     let mut kept = alloc_f64("trajectories", &[kept_runs, len, nx])?;

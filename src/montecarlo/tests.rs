@@ -144,7 +144,11 @@ fn chunk_draws_are_the_runs_draws_and_the_first_bad_run_is_named() {
     let count = 1995;
     for threads in [1, 2] {
         let d = draw_chunk(&s, &none, 1000, count, true, Some(threads), &Cancel::new()).unwrap();
-        assert_eq!((d.plants.len(), d.extras.len()), (250, count));
+        let extras: Vec<&Extra> = d.extras.iter().flatten().collect();
+        assert_eq!(
+            (d.plants.len(), d.extras.len(), extras.len()),
+            (250, 250, count)
+        );
         for l in [0, 1, 7, 8, 999, 1991, 1992, 1993, 1994] {
             let (p, x, air, sensor, rng) = draw_run(&s, &none, 1000 + l, l).unwrap();
             let v = Vehicle::new(&p).unwrap();
@@ -162,12 +166,12 @@ fn chunk_draws_are_the_runs_draws_and_the_first_bad_run_is_named() {
             let row = &d.params[l * PARAM_COLUMNS..(l + 1) * PARAM_COLUMNS];
             let fmax = p.max_rotor_force.unwrap_or(f64::INFINITY);
             assert_eq!((row[0], row[6], row[14]), (p.mass, fmax, air.scale));
-            assert_eq!((d.extras[l].0, d.extras[l].1), (air, sensor));
-            assert_eq!(d.extras[l].2, rng);
+            assert_eq!((extras[l].0, extras[l].1), (air, sensor));
+            assert_eq!(extras[l].2, rng);
         }
         let lean =
             draw_chunk(&s, &none, 1000, count, false, Some(threads), &Cancel::new()).unwrap();
-        assert!(lean.extras.is_empty());
+        assert!(lean.extras.iter().all(Vec::is_empty));
         assert_eq!(
             (lean.plants, lean.x0, lean.params),
             (d.plants, d.x0, d.params)

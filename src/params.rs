@@ -244,41 +244,27 @@ impl QuadParams {
 }
 
 /// A finite, strictly positive, normal (not subnormal) number.
-#[inline]
 fn normal(arg: &str, value: f64) -> Result<f64> {
     positive(arg, value)?;
     if !value.is_normal() {
-        return Err(subnormal(arg, value));
+        return Err(Error::value(
+            arg,
+            format!("must not be subnormal (its reciprocal overflows), got {value:e}"),
+        ));
     }
     Ok(value)
 }
 
-#[cold]
-#[inline(never)]
-fn subnormal(arg: &str, value: f64) -> Error {
-    Error::value(
-        arg,
-        format!("must not be subnormal (its reciprocal overflows), got {value:e}"),
-    )
-}
-
 /// A quantity derived from the parameters (`what`) must be finite and normal; `arg` is blamed.
-#[inline]
 fn derived(arg: &str, what: &str, value: f64) -> Result<()> {
     if value.is_normal() {
         Ok(())
     } else {
-        Err(not_derived(arg, what, value))
+        Err(Error::value(
+            arg,
+            format!("out of range: {what} = {value:e} is not a finite, normal number"),
+        ))
     }
-}
-
-#[cold]
-#[inline(never)]
-fn not_derived(arg: &str, what: &str, value: f64) -> Error {
-    Error::value(
-        arg,
-        format!("out of range: {what} = {value:e} is not a finite, normal number"),
-    )
 }
 
 #[cfg(test)]

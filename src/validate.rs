@@ -12,19 +12,15 @@ pub fn finite(arg: &str, value: f64) -> Result<f64> {
 }
 
 /// Check that `value` is finite and strictly positive.
-#[inline]
 pub fn positive(arg: &str, value: f64) -> Result<f64> {
     if value.is_finite() && value > 0.0 {
         Ok(value)
     } else {
-        Err(not_positive(arg, value))
+        Err(Error::value(
+            arg,
+            format!("must be a finite number > 0, got {value}"),
+        ))
     }
-}
-
-#[cold]
-#[inline(never)]
-fn not_positive(arg: &str, value: f64) -> Error {
-    Error::value(arg, format!("must be a finite number > 0, got {value}"))
 }
 
 /// Check that every element of `values` is finite.

@@ -79,13 +79,19 @@ pub fn populate(addr: usize, bytes: usize) {
     let _ = (addr, bytes);
 }
 
-/// A `Vec` of `n` copies of `v`, reporting failure as [`Error::Memory`] naming `what`.
-pub fn try_vec<T: Clone>(what: &str, n: usize, v: T) -> Result<Vec<T>> {
+/// An empty `Vec` with room for `n` values, reporting failure as [`Error::Memory`] naming `what`.
+pub fn reserved<T>(what: &str, n: usize) -> Result<Vec<T>> {
     let mut out = Vec::new();
     out.try_reserve_exact(n).map_err(|_| Error::Memory {
         what: what.into(),
         bytes: Some(n as u128 * std::mem::size_of::<T>() as u128),
     })?;
+    Ok(out)
+}
+
+/// A `Vec` of `n` copies of `v`, reporting failure as [`Error::Memory`] naming `what`.
+pub fn try_vec<T: Clone>(what: &str, n: usize, v: T) -> Result<Vec<T>> {
+    let mut out = reserved(what, n)?;
     out.resize(n, v);
     Ok(out)
 }

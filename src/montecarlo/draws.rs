@@ -2,7 +2,7 @@
 //! initial state, in a fixed order, so that run i is the same whatever N, threads or chunking.
 
 use super::Study;
-use crate::alloc::alloc_f64;
+use crate::alloc::{alloc_f64, reserved};
 use crate::error::{Error, Result};
 use crate::kernel::cancel::Cancel;
 use crate::kernel::vehicle::{Vehicle, VehicleLanes};
@@ -553,17 +553,8 @@ pub fn draw_chunk(
     let mut x0 = alloc_f64("x0", &[count, 12])?;
     let mut params = alloc_f64("params", &[count, PARAM_COLUMNS])?;
     let groups = count.div_ceil(LANES);
-    let mut plants: Vec<VehicleLanes<LANES>> = Vec::new();
-    let mut kept: Vec<Vec<Extra>> = Vec::new();
-    let memory = |what: &str, size: usize| Error::Memory {
-        what: what.into(),
-        bytes: Some(groups as u128 * size as u128),
-    };
-    plants
-        .try_reserve_exact(groups)
-        .map_err(|_| memory("vehicles", std::mem::size_of::<VehicleLanes<LANES>>()))?;
-    kept.try_reserve_exact(groups)
-        .map_err(|_| memory("draws", std::mem::size_of::<Vec<Extra>>()))?;
+    let mut plants: Vec<VehicleLanes<LANES>> = reserved("vehicles", groups)?;
+    let mut kept: Vec<Vec<Extra>> = reserved("draws", groups)?;
     // A failed group's lanes hold the nominal vehicle until the error is returned.
     let nominal = Vehicle::new(&study.nominal)?;
     let first_error: Mutex<Option<(usize, Error)>> = Mutex::new(None);

@@ -29,7 +29,7 @@ pub use fold::{Fold, Partial};
 pub use metrics::{final_error, Metrics, SETTLE_POSITION, SETTLE_SPEED, SETTLE_TILT};
 pub use stats::Stats;
 
-use crate::alloc::alloc_f64;
+use crate::alloc::{alloc_f64, reserved};
 use crate::error::{Error, Result};
 use crate::kernel::cancel::Cancel;
 use crate::kernel::envelope::Envelope;
@@ -696,20 +696,10 @@ pub fn run_chunk(
         extras,
     } = draw_chunk(study, samples, start, count, keep_extras, threads, cancel)?;
     let kept_extras = if keep_extras { count } else { 0 };
-    let mut rngs = Vec::new();
-    let mut airs = Vec::new();
-    let mut sensors: Vec<SensorFactors> = Vec::new();
-    let short = |what: &str, size: usize| Error::Memory {
-        what: what.into(),
-        bytes: Some(kept_extras as u128 * size as u128),
-    };
-    rngs.try_reserve_exact(kept_extras)
-        .map_err(|_| short("random streams", std::mem::size_of::<ChaCha8Rng>()))?;
-    airs.try_reserve_exact(kept_extras)
-        .map_err(|_| short("air", std::mem::size_of::<RunAir>()))?;
-    sensors
-        .try_reserve_exact(if sensor_dispersed { count } else { 0 })
-        .map_err(|_| short("sensor factors", std::mem::size_of::<SensorFactors>()))?;
+    let mut rngs: Vec<ChaCha8Rng> = reserved("random streams", kept_extras)?;
+    let mut airs: Vec<RunAir> = reserved("air", kept_extras)?;
+    let mut sensors: Vec<SensorFactors> =
+        reserved("sensor factors", if sensor_dispersed { count } else { 0 })?;
     let mut sensor_factors = alloc_f64(
         "sensor_factors",
         &[if sensor_dispersed { count } else { 0 }, 2 * m],

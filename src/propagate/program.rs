@@ -20,6 +20,10 @@
 //! met a non-finite state and has the dense bits. Any other run is recomputed with every term
 //! (the full program), which is the dense kernel's arithmetic exactly.
 
+use super::masked::{
+    dense_phi, pattern, DensePhi, Fixed, Keep, Read, SIX_DOF_FREE, SIX_DOF_ROTOR, SIX_DOF_WRENCH,
+    THREE_DOF,
+};
 use super::{InputSeries, Problem};
 
 /// One product c · z_src of a partial sum.
@@ -44,6 +48,10 @@ pub(super) struct Program {
     keep: Vec<bool>,
     /// Some zero entry of Φ was left out (runs that meet a non-finite state need `full`).
     pub(super) pruned: bool,
+    /// The pattern of [`super::masked::PATTERNS`] that `keep` equals, if any.
+    pub(super) fixed: Option<usize>,
+    /// `keep` uses every entry of Φ.
+    pub(super) dense_phi: bool,
 }
 
 impl Program {
@@ -91,6 +99,7 @@ impl Program {
             xr.push(bx);
             ur.push(bu);
         }
+        let (fixed, dense_phi) = (pattern(n, m, &keep), dense_phi(n, m, &keep));
         Program {
             x,
             u,
@@ -99,6 +108,8 @@ impl Program {
             coef,
             keep,
             pruned,
+            fixed,
+            dense_phi,
         }
     }
 
@@ -237,7 +248,8 @@ impl Aligned {
 /// `out` (all states when `all`, else the final ones). Returns whether every final state is
 /// finite, or None (and stops) on meeting a non-finite per-run input.
 #[inline(always)]
-fn chunk<const W: usize, const N: usize, const M: usize>(
+fn chunk<const W: usize, const N: usize, const M: usize, K: Keep>(
+    keep: K,
     prog: &Program,
     prob: &Problem,
     first: usize,
@@ -292,7 +304,7 @@ fn chunk<const W: usize, const N: usize, const M: usize>(
             }
         };
         if N > 0 {
-            super::masked::step::<N, M, W>(&prog.coef, &prog.keep, x, u, y);
+            super::masked::step::<N, M, W, K>(&prog.coef, keep, x, u, y);
         } else {
             step::<W>(prog, n, x, u, y);
         }
@@ -331,13 +343,30 @@ fn sized<const W: usize>(
     all: bool,
 ) -> Option<bool> {
     let a = (prog, prob, first, count, out, all);
-    match (prob.sys.n, prob.sys.m) {
-        (12, 4) => chunk::<W, 12, 4>(a.0, a.1, a.2, a.3, a.4, a.5),
-        (12, 1) => chunk::<W, 12, 1>(a.0, a.1, a.2, a.3, a.4, a.5),
-        (12, 0) => chunk::<W, 12, 0>(a.0, a.1, a.2, a.3, a.4, a.5),
-        (6, 4) => chunk::<W, 6, 4>(a.0, a.1, a.2, a.3, a.4, a.5),
-        (6, 0) => chunk::<W, 6, 0>(a.0, a.1, a.2, a.3, a.4, a.5),
-        _ => chunk::<W, 0, 0>(a.0, a.1, a.2, a.3, a.4, a.5),
+    let read = Read(&prog.keep);
+    let dense = DensePhi::<12>(&prog.keep);
+    match (prob.sys.n, prob.sys.m, prog.fixed) {
+        (12, 4, Some(SIX_DOF_WRENCH)) => {
+            chunk::<W, 12, 4, _>(Fixed::<SIX_DOF_WRENCH>, a.0, a.1, a.2, a.3, a.4, a.5)
+        }
+        (12, 4, Some(SIX_DOF_ROTOR)) => {
+            chunk::<W, 12, 4, _>(Fixed::<SIX_DOF_ROTOR>, a.0, a.1, a.2, a.3, a.4, a.5)
+        }
+        (12, 0, Some(SIX_DOF_FREE)) => {
+            chunk::<W, 12, 0, _>(Fixed::<SIX_DOF_FREE>, a.0, a.1, a.2, a.3, a.4, a.5)
+        }
+        (6, 4, Some(THREE_DOF)) => {
+            chunk::<W, 6, 4, _>(Fixed::<THREE_DOF>, a.0, a.1, a.2, a.3, a.4, a.5)
+        }
+        (12, 4, _) if prog.dense_phi => chunk::<W, 12, 4, _>(dense, a.0, a.1, a.2, a.3, a.4, a.5),
+        (12, 1, _) if prog.dense_phi => chunk::<W, 12, 1, _>(dense, a.0, a.1, a.2, a.3, a.4, a.5),
+        (12, 0, _) if prog.dense_phi => chunk::<W, 12, 0, _>(dense, a.0, a.1, a.2, a.3, a.4, a.5),
+        (12, 4, _) => chunk::<W, 12, 4, _>(read, a.0, a.1, a.2, a.3, a.4, a.5),
+        (12, 1, _) => chunk::<W, 12, 1, _>(read, a.0, a.1, a.2, a.3, a.4, a.5),
+        (12, 0, _) => chunk::<W, 12, 0, _>(read, a.0, a.1, a.2, a.3, a.4, a.5),
+        (6, 4, _) => chunk::<W, 6, 4, _>(read, a.0, a.1, a.2, a.3, a.4, a.5),
+        (6, 0, _) => chunk::<W, 6, 0, _>(read, a.0, a.1, a.2, a.3, a.4, a.5),
+        _ => chunk::<W, 0, 0, _>(read, a.0, a.1, a.2, a.3, a.4, a.5),
     }
 }
 

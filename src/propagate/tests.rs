@@ -297,42 +297,113 @@ fn batch_kernels_equal_the_dense_kernel_bitwise() {
     }
 }
 
+/// The paper's models and dense closed loops of them, each as Discrete, with the fixed pattern
+/// its batch kernel should use (None: the kernel that reads the program's).
+fn paper_systems() -> Vec<(String, Discrete, Option<usize>)> {
+    use super::masked::{SIX_DOF_FREE, SIX_DOF_ROTOR, SIX_DOF_WRENCH, THREE_DOF};
+    use crate::discretize::{discretize, Method};
+    use crate::model::{model_3dof, model_6dof, Inputs};
+    let mut out = Vec::new();
+    for name in crate::params::PRESETS {
+        let p = crate::QuadParams::preset(name).unwrap();
+        for method in [Method::Zoh, Method::Tustin] {
+            for (inputs, fixed) in [
+                (Inputs::Wrench, SIX_DOF_WRENCH),
+                (Inputs::Rotor, SIX_DOF_ROTOR),
+            ] {
+                let d = discretize(&model_6dof(&p, inputs), 2e-3, method).unwrap();
+                let what = format!("{name} 6DOF {inputs:?} {method:?}");
+                out.push((what, Discrete::new(&d.a, &d.b).unwrap(), Some(fixed)));
+                if inputs == Inputs::Wrench {
+                    let free = Discrete::new(&d.a, &DMatrix::zeros(12, 0)).unwrap();
+                    out.push((
+                        format!("{name} 6DOF free {method:?}"),
+                        free,
+                        Some(SIX_DOF_FREE),
+                    ));
+                }
+            }
+            let d = discretize(&model_3dof(&p), 2e-3, method).unwrap();
+            let what = format!("{name} 3DOF {method:?}");
+            out.push((what, Discrete::new(&d.a, &d.b).unwrap(), Some(THREE_DOF)));
+        }
+        let s = model_6dof(&p, Inputs::Wrench);
+        let (phi, gam) = crate::integrate::rk4_step_matrices(&s.a, &s.b, 1e-3).unwrap();
+        let sys = Discrete::new(&phi, &gam).unwrap();
+        let fixed = sys.programs().0.fixed;
+        out.push((format!("{name} 6DOF RK4 step"), sys, fixed));
+        // Euler keeps fewer entries than the ZOH pattern: the kernel that reads them.
+        let d = discretize(&s, 2e-3, Method::Euler).unwrap();
+        out.push((
+            format!("{name} 6DOF Euler"),
+            Discrete::new(&d.a, &d.b).unwrap(),
+            None,
+        ));
+    }
+    out
+}
+
+#[test]
+fn paper_models_use_their_fixed_patterns() {
+    for (what, sys, fixed) in paper_systems() {
+        let prog = sys.programs().0;
+        assert_eq!(prog.fixed, fixed, "{what}");
+        assert_eq!(prog.dense_phi, what.contains("closed loop"), "{what}");
+    }
+    // One more nonzero entry, or one fewer, and the pattern no longer applies.
+    let (_, sys, _) = &paper_systems()[0];
+    for (i, j, v) in [(5, 0, 1e-9), (0, 0, 0.0)] {
+        let mut phi = DMatrix::from_row_slice(12, 12, &sys.phi_rm);
+        phi[(i, j)] = v;
+        let gam = DMatrix::from_row_slice(12, 4, &sys.gam_rm);
+        assert_eq!(Discrete::new(&phi, &gam).unwrap().programs().0.fixed, None);
+    }
+}
+
 #[test]
 fn paper_models_equal_the_dense_kernel_bitwise() {
-    use crate::discretize::{discretize, Method};
-    use crate::model::{model_6dof, Inputs};
-    let p = crate::QuadParams::preset("f450").unwrap();
-    let s = model_6dof(&p, Inputs::Wrench);
-    let d = discretize(&s, 1e-3, Method::Zoh).unwrap();
-    let (phi, gam) = crate::integrate::rk4_step_matrices(&s.a, &s.b, 1e-3).unwrap();
-    for sys in [
-        Discrete::new(&d.a, &d.b).unwrap(),
-        Discrete::new(&phi, &gam).unwrap(),
-        Discrete::new(&d.a, &DMatrix::zeros(12, 0)).unwrap(),
-    ] {
+    // Every fixed pattern and the kernels that read theirs, against the dense kernel: zero
+    // starts (−0.0 products) and starts near the largest double (the runs overflow to inf and
+    // NaN, and are computed again by the full program).
+    for (what, sys, _) in paper_systems() {
+        let (n, m) = (sys.n(), sys.m());
         let (runs, steps) = (70, 300);
-        let x0 = random(runs * 12, 5);
-        let u = random(runs * steps * sys.m(), 6);
-        let prob = Problem {
-            sys: &sys,
-            x0: InitialStates::PerRun(&x0),
-            u: if sys.m() == 0 {
-                InputSeries::None
-            } else {
-                InputSeries::PerRun(&u)
-            },
-            runs,
-            steps,
-            cancel: None,
-        };
-        assert_eq!(
-            bits(&propagate(&prob, Some(2)).unwrap()),
-            bits(&run_dense(&prob, Some(1), false).unwrap())
-        );
-        assert_eq!(
-            bits(&simulate(&prob, Some(2)).unwrap()),
-            bits(&run_dense(&prob, Some(1), true).unwrap())
-        );
+        let mut x0 = random(runs * n, 5);
+        x0[..2 * n].fill(0.0);
+        x0[40 * n..41 * n].fill(1.5e308);
+        x0[63 * n + 4] = -1.7e308;
+        let u = random(runs * steps * m, 6);
+        let drives = [
+            InputSeries::None,
+            InputSeries::Constant(&u[..m]),
+            InputSeries::Shared(&u[..steps * m]),
+            InputSeries::PerRun(&u),
+        ];
+        for drive in drives
+            .into_iter()
+            .filter(|d| (m == 0) == matches!(d, InputSeries::None))
+        {
+            let prob = Problem {
+                sys: &sys,
+                x0: InitialStates::PerRun(&x0),
+                u: drive,
+                runs,
+                steps,
+                cancel: None,
+            };
+            let dense = run_dense(&prob, Some(1), false).unwrap();
+            assert!(dense.iter().any(|v| !v.is_finite()), "{what}: no overflow");
+            let want = bits(&dense);
+            assert!(
+                bits(&propagate(&prob, Some(2)).unwrap()) == want,
+                "{what} {drive:?}"
+            );
+            let want = bits(&run_dense(&prob, Some(1), true).unwrap());
+            assert!(
+                bits(&simulate(&prob, Some(2)).unwrap()) == want,
+                "{what} {drive:?}"
+            );
+        }
     }
 }
 

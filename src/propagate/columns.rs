@@ -13,6 +13,7 @@
 //! in every row are kept (in the first group), so that a non-finite state still reaches the
 //! final state; a run whose final state is not finite is recomputed by the dense kernel.
 
+use super::masked::{group_mask, PATTERNS};
 use super::Problem;
 
 /// Rows per group (one AVX2 register of doubles).
@@ -30,6 +31,8 @@ pub(super) struct Columns {
     /// Some column of a group's Φ was left out (a non-finite final state then needs the dense
     /// kernel).
     pub(super) pruned: bool,
+    /// The pattern of [`super::masked::PATTERNS`] whose groups `keep` equals, if any.
+    pub(super) fixed: Option<usize>,
 }
 
 impl Columns {
@@ -48,6 +51,7 @@ impl Columns {
                 coef: Vec::new(),
                 keep: Vec::new(),
                 pruned: false,
+                fixed: None,
             };
         }
         let zero_col: Vec<bool> = (0..n)
@@ -70,13 +74,32 @@ impl Columns {
                 keep.push(used);
             }
         }
+        let fixed = (0..PATTERNS.len()).find(|&p| {
+            let mask = group_mask(p, G);
+            PATTERNS[p].n == n
+                && PATTERNS[p].m == m
+                && (0..n.div_ceil(G)).all(|g| {
+                    (0..n + m).all(|j| keep[g * (n + m) + j] == ((mask >> (16 * g + j)) & 1 == 1))
+                })
+        });
         Columns {
             n,
             m,
             coef,
             keep,
             pruned,
+            fixed,
         }
+    }
+
+    /// Bit 16 g + j: whether group g uses column j.
+    pub(super) fn mask(&self) -> u64 {
+        let w = self.n + self.m;
+        let mut mask = 0;
+        for (e, _) in self.keep.iter().enumerate().filter(|(_, &k)| k) {
+            mask |= 1 << (16 * (e / w) + e % w);
+        }
+        mask
     }
 }
 

@@ -13,6 +13,9 @@
 use core::arch::x86_64::*;
 
 use super::{Columns, G};
+use crate::propagate::masked::{
+    group_mask, SIX_DOF_FREE, SIX_DOF_ROTOR, SIX_DOF_WRENCH, THREE_DOF,
+};
 use crate::propagate::{InputSeries, Problem};
 
 /// Lane `L` of `v` in every lane.
@@ -29,11 +32,12 @@ fn lane<const L: usize>(v: __m256d) -> __m256d {
     }
 }
 
-/// One step: the three row groups of Φ x (+ Γ u when `U`).
+/// One step: the three row groups of Φ x (+ Γ u when `U`); the columns each group uses are
+/// `F` when it is not 0 (known at compile time, so the branches fold away), else `mask`.
 #[inline(always)]
-fn step<const N: usize, const M: usize, const U: bool>(
+fn step<const N: usize, const M: usize, const U: bool, const F: u64>(
     coef: &[[f64; G]],
-    mask: &[u16; 3],
+    mask: u64,
     x: &[__m256d; 3],
     u: &[f64],
 ) -> [__m256d; 3] {
@@ -45,7 +49,7 @@ fn step<const N: usize, const M: usize, const U: bool>(
         each!(GI in [0 1 2] {
             if GI * G < N {
                 let cg = &coef[GI * width..(GI + 1) * width];
-                let kg = mask[GI];
+                let kg = ((if F != 0 { F } else { mask }) >> (16 * GI)) as u16;
                 let mut p = [_mm256_setzero_pd(); 4];
                 each!(J in [0 1 2 3 4 5 6 7 8 9 10 11 12 13 14 15] {
                     if J < width && (J < N || U) && kg & (1 << J) != 0 {
@@ -87,7 +91,7 @@ fn store<const N: usize>(y: &[__m256d; 3], out: &mut [f64]) {
 }
 
 #[inline(always)]
-fn run_impl<const N: usize, const M: usize, const U: bool>(
+fn run_impl<const N: usize, const M: usize, const U: bool, const F: u64>(
     c: &Columns,
     prob: &Problem,
     out: &mut [f64],
@@ -95,14 +99,7 @@ fn run_impl<const N: usize, const M: usize, const U: bool>(
 ) -> bool {
     let width = N + M;
     let coef = &c.coef[..N.div_ceil(G) * width];
-    let mut mask = [0u16; 3];
-    for (g, m) in mask.iter_mut().enumerate().take(N.div_ceil(G)) {
-        for j in 0..width {
-            if c.keep[g * width + j] {
-                *m |= 1 << j;
-            }
-        }
-    }
+    let mask = c.mask();
     let (u, stride): (&[f64], usize) = match prob.u {
         InputSeries::None => (&[], 0),
         InputSeries::Constant(u) => (u, 0),
@@ -126,7 +123,7 @@ fn run_impl<const N: usize, const M: usize, const U: bool>(
         } else {
             &[]
         };
-        x = step::<N, M, U>(coef, &mask, &x, uk);
+        x = step::<N, M, U, F>(coef, mask, &x, uk);
         if all {
             store::<N>(&x, &mut out[(k + 1) * N..]);
         }
@@ -145,10 +142,27 @@ fn run_sized<const N: usize, const M: usize>(
     out: &mut [f64],
     all: bool,
 ) -> bool {
-    if matches!(prob.u, InputSeries::None) {
-        run_impl::<N, M, false>(c, prob, out, all)
-    } else {
-        run_impl::<N, M, true>(c, prob, out, all)
+    const WRENCH: u64 = group_mask(SIX_DOF_WRENCH, G);
+    const ROTOR: u64 = group_mask(SIX_DOF_ROTOR, G);
+    const FREE: u64 = group_mask(SIX_DOF_FREE, G);
+    const THREE: u64 = group_mask(THREE_DOF, G);
+    let none = matches!(prob.u, InputSeries::None);
+    // A pattern is used only for its own size (it is fixed at compile time for that size).
+    match (c.fixed, none) {
+        (Some(SIX_DOF_WRENCH), false) if (N, M) == (12, 4) => {
+            run_impl::<N, M, true, WRENCH>(c, prob, out, all)
+        }
+        (Some(SIX_DOF_ROTOR), false) if (N, M) == (12, 4) => {
+            run_impl::<N, M, true, ROTOR>(c, prob, out, all)
+        }
+        (Some(SIX_DOF_FREE), _) if (N, M) == (12, 0) => {
+            run_impl::<N, M, false, FREE>(c, prob, out, all)
+        }
+        (Some(THREE_DOF), false) if (N, M) == (6, 4) => {
+            run_impl::<N, M, true, THREE>(c, prob, out, all)
+        }
+        (_, true) => run_impl::<N, M, false, 0>(c, prob, out, all),
+        (_, false) => run_impl::<N, M, true, 0>(c, prob, out, all),
     }
 }
 

@@ -119,6 +119,17 @@ pub(super) const PATTERNS: [Pattern; 4] = [
     },
 ];
 
+/// Pattern `p`'s rows ORed in groups of `G` (for the one-run kernel): bit 16 g + j is set
+/// when column j has an entry in some row of group g.
+pub(super) const fn group_mask(p: usize, g: usize) -> u64 {
+    let (rows, mut mask, mut i) = (&PATTERNS[p].rows, 0u64, 0);
+    while i < 12 {
+        mask |= (rows[i] as u64) << (16 * (i / g));
+        i += 1;
+    }
+    mask
+}
+
 /// Whether `keep` (n × (n + m)) uses every entry of Φ.
 pub(super) fn dense_phi(n: usize, m: usize, keep: &[bool]) -> bool {
     (0..n).all(|i| keep[i * (n + m)..i * (n + m) + n].iter().all(|&k| k))

@@ -348,6 +348,7 @@ fn paper_models_use_their_fixed_patterns() {
     for (what, sys, fixed) in paper_systems() {
         let prog = sys.programs().0;
         assert_eq!(prog.fixed, fixed, "{what}");
+        assert_eq!(sys.columns().fixed, prog.fixed, "{what}: one-run kernel");
         assert_eq!(prog.dense_phi, what.contains("closed loop"), "{what}");
     }
     // One more nonzero entry, or one fewer, and the pattern no longer applies.

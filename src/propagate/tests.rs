@@ -23,6 +23,24 @@ fn system(n: usize, m: usize) -> Discrete {
     Discrete::new(&phi, &DMatrix::from_vec(n, m, random(n * m, 2))).unwrap()
 }
 
+/// `runs` runs of `sys` from per-run starts `x0`, driven by `u`.
+fn per_run<'a>(
+    sys: &'a Discrete,
+    x0: &'a [f64],
+    u: InputSeries<'a>,
+    runs: usize,
+    steps: usize,
+) -> Problem<'a> {
+    Problem {
+        sys,
+        x0: InitialStates::PerRun(x0),
+        u,
+        runs,
+        steps,
+        cancel: None,
+    }
+}
+
 /// Plain reference loop.
 fn naive(sys: &Discrete, x0: &[f64], u: &[f64], steps: usize) -> Vec<f64> {
     let (n, m) = (sys.n, sys.m);
@@ -60,14 +78,7 @@ fn batch_equals_singles_bitwise() {
         } else {
             InputSeries::PerRun(&u)
         };
-        let prob = Problem {
-            sys: &sys,
-            x0: InitialStates::PerRun(&x0),
-            u: drive,
-            runs,
-            steps,
-            cancel: None,
-        };
+        let prob = per_run(&sys, &x0, drive, runs, steps);
         let all = simulate(&prob, Some(2)).unwrap();
         let fin = propagate(&prob, Some(1)).unwrap();
         for r in 0..runs {
@@ -384,14 +395,7 @@ fn paper_models_equal_the_dense_kernel_bitwise() {
             .into_iter()
             .filter(|d| (m == 0) == matches!(d, InputSeries::None))
         {
-            let prob = Problem {
-                sys: &sys,
-                x0: InitialStates::PerRun(&x0),
-                u: drive,
-                runs,
-                steps,
-                cancel: None,
-            };
+            let prob = per_run(&sys, &x0, drive, runs, steps);
             let dense = run_dense(&prob, Some(1), false).unwrap();
             assert!(dense.iter().any(|v| !v.is_finite()), "{what}: no overflow");
             let want = bits(&dense);

@@ -106,9 +106,15 @@ fn pool(n: usize) -> Result<Arc<ThreadPool>> {
         return Ok(p);
     }
     // Built with the lock released: a fork from another thread meanwhile finds it free.
-    let p = ThreadPoolBuilder::new()
+    let mut builder = ThreadPoolBuilder::new()
         .num_threads(n)
-        .thread_name(|i| format!("quadrs-{i}"))
+        .thread_name(|i| format!("quadrs-{i}"));
+    if cfg!(debug_assertions) {
+        // Unoptimized, the SIMD kernels' frames (every size and pattern inlined) can outgrow
+        // the default 2 MiB; optimized builds use a small fraction of it.
+        builder = builder.stack_size(16 << 20);
+    }
+    let p = builder
         .build()
         .map_err(|e| Error::Numerical(format!("threads: cannot start {n} threads: {e}")))?;
     let mut all = lock();

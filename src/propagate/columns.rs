@@ -1,7 +1,8 @@
 //! The one-run kernel for the common sizes (n = 12 or 6, m = 0, 1 or 4): the rows of
 //! x⁺ = Φ x + Γ u in groups of four (one vector each), unrolled at compile time, with the
 //! partial sums in registers and one branch per column of a group on whether it has a
-//! nonzero entry there.
+//! nonzero entry there (with AVX2, the paper's models have their group masks fixed at compile
+//! time, and the branches fold away: see [`super::patterns`]).
 //!
 //! One long run is a chain of dependent steps, so its speed is the latency of one step. The
 //! dense kernel keeps its partial sums in memory and multiplies every column into every row,
@@ -13,7 +14,7 @@
 //! in every row are kept (in the first group), so that a non-finite state still reaches the
 //! final state; a run whose final state is not finite is recomputed by the dense kernel.
 
-use super::masked::{group_mask, PATTERNS};
+use super::patterns::group_pattern;
 use super::Problem;
 
 /// Rows per group (one AVX2 register of doubles).
@@ -31,7 +32,9 @@ pub(super) struct Columns {
     /// Some column of a group's Φ was left out (a non-finite final state then needs the dense
     /// kernel).
     pub(super) pruned: bool,
-    /// The pattern of [`super::masked::PATTERNS`] whose groups `keep` equals, if any.
+    /// Bit 16 g + j: whether group g uses column j (`keep` as bits).
+    pub(super) mask: u64,
+    /// The pattern of [`super::patterns::PATTERNS`] whose group mask is `mask`, if any.
     pub(super) fixed: Option<usize>,
 }
 
@@ -51,6 +54,7 @@ impl Columns {
                 coef: Vec::new(),
                 keep: Vec::new(),
                 pruned: false,
+                mask: 0,
                 fixed: None,
             };
         }
@@ -74,32 +78,19 @@ impl Columns {
                 keep.push(used);
             }
         }
-        let fixed = (0..PATTERNS.len()).find(|&p| {
-            let mask = group_mask(p, G);
-            PATTERNS[p].n == n
-                && PATTERNS[p].m == m
-                && (0..n.div_ceil(G)).all(|g| {
-                    (0..n + m).all(|j| keep[g * (n + m) + j] == ((mask >> (16 * g + j)) & 1 == 1))
-                })
-        });
+        let w = n + m;
+        let mask = (0..keep.len())
+            .filter(|&e| keep[e])
+            .fold(0u64, |mask, e| mask | 1 << (16 * (e / w) + e % w));
         Columns {
             n,
             m,
             coef,
             keep,
             pruned,
-            fixed,
+            mask,
+            fixed: group_pattern(n, m, mask, G),
         }
-    }
-
-    /// Bit 16 g + j: whether group g uses column j.
-    pub(super) fn mask(&self) -> u64 {
-        let w = self.n + self.m;
-        let mut mask = 0;
-        for (e, _) in self.keep.iter().enumerate().filter(|(_, &k)| k) {
-            mask |= 1 << (16 * (e / w) + e % w);
-        }
-        mask
     }
 }
 

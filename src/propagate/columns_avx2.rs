@@ -13,7 +13,7 @@
 use core::arch::x86_64::*;
 
 use super::{Columns, G};
-use crate::propagate::masked::{
+use crate::propagate::patterns::{
     group_mask, SIX_DOF_FREE, SIX_DOF_ROTOR, SIX_DOF_WRENCH, THREE_DOF,
 };
 use crate::propagate::{InputSeries, Problem};
@@ -99,7 +99,7 @@ fn run_impl<const N: usize, const M: usize, const U: bool, const F: u64>(
 ) -> bool {
     let width = N + M;
     let coef = &c.coef[..N.div_ceil(G) * width];
-    let mask = c.mask();
+    let mask = c.mask;
     let (u, stride): (&[f64], usize) = match prob.u {
         InputSeries::None => (&[], 0),
         InputSeries::Constant(u) => (u, 0),
@@ -135,36 +135,25 @@ fn run_impl<const N: usize, const M: usize, const U: bool, const F: u64>(
     out[last..last + N].iter().all(|v| v.is_finite())
 }
 
+/// [`run_impl`] for the columns `F` (0: read from `c`), with or without inputs.
 #[target_feature(enable = "avx2")]
-fn run_sized<const N: usize, const M: usize>(
+fn run_sized<const N: usize, const M: usize, const F: u64>(
     c: &Columns,
     prob: &Problem,
     out: &mut [f64],
     all: bool,
 ) -> bool {
-    const WRENCH: u64 = group_mask(SIX_DOF_WRENCH, G);
-    const ROTOR: u64 = group_mask(SIX_DOF_ROTOR, G);
-    const FREE: u64 = group_mask(SIX_DOF_FREE, G);
-    const THREE: u64 = group_mask(THREE_DOF, G);
-    let none = matches!(prob.u, InputSeries::None);
-    // A pattern is used only for its own size (it is fixed at compile time for that size).
-    match (c.fixed, none) {
-        (Some(SIX_DOF_WRENCH), false) if (N, M) == (12, 4) => {
-            run_impl::<N, M, true, WRENCH>(c, prob, out, all)
-        }
-        (Some(SIX_DOF_ROTOR), false) if (N, M) == (12, 4) => {
-            run_impl::<N, M, true, ROTOR>(c, prob, out, all)
-        }
-        (Some(SIX_DOF_FREE), _) if (N, M) == (12, 0) => {
-            run_impl::<N, M, false, FREE>(c, prob, out, all)
-        }
-        (Some(THREE_DOF), false) if (N, M) == (6, 4) => {
-            run_impl::<N, M, true, THREE>(c, prob, out, all)
-        }
-        (_, true) => run_impl::<N, M, false, 0>(c, prob, out, all),
-        (_, false) => run_impl::<N, M, true, 0>(c, prob, out, all),
+    if matches!(prob.u, InputSeries::None) {
+        run_impl::<N, M, false, F>(c, prob, out, all)
+    } else {
+        run_impl::<N, M, true, F>(c, prob, out, all)
     }
 }
+
+const WRENCH: u64 = group_mask(SIX_DOF_WRENCH, G);
+const ROTOR: u64 = group_mask(SIX_DOF_ROTOR, G);
+const FREE: u64 = group_mask(SIX_DOF_FREE, G);
+const THREE: u64 = group_mask(THREE_DOF, G);
 
 /// [`super::run`] with AVX2, for a CPU that has it.
 ///
@@ -173,12 +162,16 @@ fn run_sized<const N: usize, const M: usize>(
 pub(super) unsafe fn run(c: &Columns, prob: &Problem, out: &mut [f64], all: bool) -> Option<bool> {
     // SAFETY: the caller guarantees AVX2.
     unsafe {
-        Some(match (c.n, c.m) {
-            (12, 4) => run_sized::<12, 4>(c, prob, out, all),
-            (12, 1) => run_sized::<12, 1>(c, prob, out, all),
-            (12, 0) => run_sized::<12, 0>(c, prob, out, all),
-            (6, 4) => run_sized::<6, 4>(c, prob, out, all),
-            (6, 0) => run_sized::<6, 0>(c, prob, out, all),
+        Some(match (c.n, c.m, c.fixed) {
+            (12, 4, Some(SIX_DOF_WRENCH)) => run_sized::<12, 4, WRENCH>(c, prob, out, all),
+            (12, 4, Some(SIX_DOF_ROTOR)) => run_sized::<12, 4, ROTOR>(c, prob, out, all),
+            (12, 0, Some(SIX_DOF_FREE)) => run_sized::<12, 0, FREE>(c, prob, out, all),
+            (6, 4, Some(THREE_DOF)) => run_sized::<6, 4, THREE>(c, prob, out, all),
+            (12, 4, _) => run_sized::<12, 4, 0>(c, prob, out, all),
+            (12, 1, _) => run_sized::<12, 1, 0>(c, prob, out, all),
+            (12, 0, _) => run_sized::<12, 0, 0>(c, prob, out, all),
+            (6, 4, _) => run_sized::<6, 4, 0>(c, prob, out, all),
+            (6, 0, _) => run_sized::<6, 0, 0>(c, prob, out, all),
             _ => return None,
         })
     }

@@ -374,6 +374,7 @@ fn single(prob: &Problem, out: &mut [f64], all: bool) {
 mod columns;
 mod dense;
 mod masked;
+mod patterns;
 mod program;
 mod stage;
 #[cfg(test)]

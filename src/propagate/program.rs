@@ -20,10 +20,8 @@
 //! met a non-finite state and has the dense bits. Any other run is recomputed with every term
 //! (the full program), which is the dense kernel's arithmetic exactly.
 
-use super::masked::{
-    dense_phi, pattern, DensePhi, Fixed, Keep, Read, SIX_DOF_FREE, SIX_DOF_ROTOR, SIX_DOF_WRENCH,
-    THREE_DOF,
-};
+use super::masked::{DensePhi, Fixed, Keep, Read};
+use super::patterns::{dense_phi, pattern, SIX_DOF_FREE, SIX_DOF_ROTOR, SIX_DOF_WRENCH, THREE_DOF};
 use super::{InputSeries, Problem};
 
 /// One product c · z_src of a partial sum.
@@ -48,7 +46,7 @@ pub(super) struct Program {
     keep: Vec<bool>,
     /// Some zero entry of Φ was left out (runs that meet a non-finite state need `full`).
     pub(super) pruned: bool,
-    /// The pattern of [`super::masked::PATTERNS`] that `keep` equals, if any.
+    /// The pattern of [`super::patterns::PATTERNS`] that `keep` equals, if any.
     pub(super) fixed: Option<usize>,
     /// `keep` uses every entry of Φ.
     pub(super) dense_phi: bool,
@@ -344,7 +342,7 @@ fn sized<const W: usize>(
 ) -> Option<bool> {
     let a = (prog, prob, first, count, out, all);
     let read = Read(&prog.keep);
-    let dense = DensePhi::<12>(&prog.keep);
+    let dense = DensePhi(&prog.keep);
     match (prob.sys.n, prob.sys.m, prog.fixed) {
         (12, 4, Some(SIX_DOF_WRENCH)) => {
             chunk::<W, 12, 4, _>(Fixed::<SIX_DOF_WRENCH>, a.0, a.1, a.2, a.3, a.4, a.5)

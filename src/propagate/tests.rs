@@ -311,7 +311,7 @@ fn batch_kernels_equal_the_dense_kernel_bitwise() {
 /// The paper's models and dense closed loops of them, each as Discrete, with the fixed pattern
 /// its batch kernel should use (None: the kernel that reads the program's).
 fn paper_systems() -> Vec<(String, Discrete, Option<usize>)> {
-    use super::masked::{SIX_DOF_FREE, SIX_DOF_ROTOR, SIX_DOF_WRENCH, THREE_DOF};
+    use super::patterns::{SIX_DOF_FREE, SIX_DOF_ROTOR, SIX_DOF_WRENCH, THREE_DOF};
     use crate::discretize::{discretize, Method};
     use crate::model::{model_3dof, model_6dof, Inputs};
     let mut out = Vec::new();
@@ -340,9 +340,9 @@ fn paper_systems() -> Vec<(String, Discrete, Option<usize>)> {
         }
         let s = model_6dof(&p, Inputs::Wrench);
         let (phi, gam) = crate::integrate::rk4_step_matrices(&s.a, &s.b, 1e-3).unwrap();
+        // A is nilpotent of order 4, so the RK4 step has the ZOH pattern.
         let sys = Discrete::new(&phi, &gam).unwrap();
-        let fixed = sys.programs().0.fixed;
-        out.push((format!("{name} 6DOF RK4 step"), sys, fixed));
+        out.push((format!("{name} 6DOF RK4 step"), sys, Some(SIX_DOF_WRENCH)));
         // Euler keeps fewer entries than the ZOH pattern: the kernel that reads them.
         let d = discretize(&s, 2e-3, Method::Euler).unwrap();
         out.push((
@@ -350,6 +350,18 @@ fn paper_systems() -> Vec<(String, Discrete, Option<usize>)> {
             Discrete::new(&d.a, &d.b).unwrap(),
             None,
         ));
+        // A closed loop Φ − Γ K is dense (every entry of Φ kept, Γ's read at run time).
+        let d = discretize(&s, 2e-3, Method::Zoh).unwrap();
+        let k = DMatrix::from_vec(4, 12, random(48, 9)) * 0.1;
+        let acl = &d.a - &d.b * k;
+        for gam in [
+            d.b.clone(),
+            d.b.columns(0, 1).into_owned(),
+            DMatrix::zeros(12, 0),
+        ] {
+            let what = format!("{name} closed loop m={}", gam.ncols());
+            out.push((what, Discrete::new(&acl, &gam).unwrap(), None));
+        }
     }
     out
 }
@@ -393,7 +405,7 @@ fn paper_models_equal_the_dense_kernel_bitwise() {
         ];
         for drive in drives
             .into_iter()
-            .filter(|d| (m == 0) == matches!(d, InputSeries::None))
+            .filter(|d| m > 0 || matches!(d, InputSeries::None))
         {
             let prob = per_run(&sys, &x0, drive, runs, steps);
             let dense = run_dense(&prob, Some(1), false).unwrap();
@@ -408,6 +420,25 @@ fn paper_models_equal_the_dense_kernel_bitwise() {
                 bits(&simulate(&prob, Some(2)).unwrap()) == want,
                 "{what} {drive:?}"
             );
+            // One run (the column program), finite and overflowing.
+            for run in [5, 40] {
+                let u1 = match drive {
+                    InputSeries::PerRun(u) => {
+                        InputSeries::PerRun(&u[run * steps * m..][..steps * m])
+                    }
+                    other => other,
+                };
+                let one = per_run(&sys, &x0[run * n..(run + 1) * n], u1, 1, steps);
+                for all in [false, true] {
+                    let want = bits(&run_dense(&one, Some(1), all).unwrap());
+                    let got = if all {
+                        simulate(&one, None)
+                    } else {
+                        propagate(&one, None)
+                    };
+                    assert!(bits(&got.unwrap()) == want, "{what} {drive:?} run {run}");
+                }
+            }
         }
     }
 }

@@ -22,7 +22,7 @@
 
 use super::feedback::Feedback;
 use super::fly::{Command, Drive};
-use super::lanes::{gather, Lanes};
+use super::lanes::{gather, Flags, Lanes};
 use super::plant::RigidBody;
 use super::plant::State;
 use super::sensor::{wrap, Sensor, SensorLanes};
@@ -648,7 +648,7 @@ impl<const W: usize> Drive<W> for Estimating<'_, W> {
         k: usize,
         x: &State<W>,
         v: &VehicleLanes<W>,
-    ) -> ([Lanes<W>; 4], [bool; W]) {
+    ) -> ([Lanes<W>; 4], Flags<W>) {
         if !k.is_multiple_of(self.every) {
             return self.inner.command(k, &self.xhat, v);
         }
@@ -666,7 +666,7 @@ impl<const W: usize> Drive<W> for Estimating<'_, W> {
         x: &State<W>,
         produced: &[Lanes<W>; 4],
         v: &VehicleLanes<W>,
-    ) -> ([Lanes<W>; 4], [bool; W]) {
+    ) -> ([Lanes<W>; 4], Flags<W>) {
         if !k.is_multiple_of(self.every) {
             return self.inner.rotors(k, &self.xhat, produced, v);
         }
@@ -686,7 +686,7 @@ impl<const W: usize> Drive<W> for Estimating<'_, W> {
         x: &State<W>,
         produced: Option<&[Lanes<W>; 4]>,
         v: &VehicleLanes<W>,
-    ) -> Option<([[Lanes<W>; 4]; 3], [bool; W])> {
+    ) -> Option<([[Lanes<W>; 4]; 3], Flags<W>)> {
         if !self.inner.is_staged() {
             return None;
         }

@@ -1,7 +1,7 @@
 //! The closed-loop input policy: state feedback through the nominal mixer, with saturation.
 
 use super::fly::{Command, Drive};
-use super::lanes::{gather, Lanes};
+use super::lanes::{gather, Flags, Lanes};
 use super::plant::State;
 use super::vehicle::{mix_lanes, VehicleLanes};
 use crate::error::{Error, Result};
@@ -101,8 +101,12 @@ pub struct Feedback<'a, const W: usize> {
     setpoint: Setpoint<'a>,
     feedforward: Feedforward<'a>,
     per_run: Option<State<W>>,
+    /// The last command; its clipping mask is filled only under a staged feed-forward (else
+    /// [`Drive::last`] derives it from `raw`).
     cmd: Command<W>,
-    any_sat: [bool; W],
+    /// The rotor forces of the last command before clipping.
+    raw: [Lanes<W>; 4],
+    any_sat: Flags<W>,
     /// K (x − x_ref) (and the motor feedback) of the last control instant.
     ke: [Lanes<W>; 4],
 }
@@ -126,7 +130,8 @@ impl<'a, const W: usize> Feedback<'a, W> {
             feedforward,
             per_run,
             cmd: Command::default(),
-            any_sat: [false; W],
+            raw: [Lanes::splat(0.0); 4],
+            any_sat: [0; W],
             ke: [Lanes::splat(0.0); 4],
         }
     }
@@ -150,7 +155,8 @@ impl<const W: usize> Feedback<'_, W> {
         pl: &VehicleLanes<W>,
     ) {
         let ctrl = self.ctrl;
-        if k.is_multiple_of(ctrl.every) {
+        // (`every == 1` first: the usual case, without a division per step)
+        if ctrl.every == 1 || k.is_multiple_of(ctrl.every) {
             let r: State<W> = match self.setpoint {
                 Setpoint::Fixed(r) => splat12(r),
                 Setpoint::Series(r) => splat12(&r[k * 12..k * 12 + 12]),
@@ -189,31 +195,31 @@ impl<const W: usize> Feedback<'_, W> {
     }
 
     /// The command U = ff − K e and its clipped rotor forces F = M_nom⁻¹ (U + [m g, 0, 0, 0])
-    /// into `cmd`; per lane whether any rotor was clipped.
+    /// into `cmd` (the forces before clipping into `raw`); per lane whether any rotor was
+    /// clipped. The per-rotor mask is not stored here: written byte by byte every step, it cost
+    /// more than the clipping (see [`clip_mask`]).
     #[inline(always)]
-    fn mix(&mut self, ff: &[f64; 4], pl: &VehicleLanes<W>) -> [bool; W] {
+    fn mix(&mut self, ff: &[f64; 4], pl: &VehicleLanes<W>) -> Flags<W> {
         let ctrl = self.ctrl;
-        let cmd = &mut self.cmd;
-        let u = &mut cmd.u;
-        for a in 0..4 {
-            u[a] = Lanes::splat(ff[a]) - self.ke[a];
-        }
+        let u: [Lanes<W>; 4] = std::array::from_fn(|a| Lanes::splat(ff[a]) - self.ke[a]);
         let shifted = [u[0] + Lanes::splat(ctrl.thrust0), u[1], u[2], u[3]];
-        for (rr, row) in ctrl.minv.iter().enumerate() {
+        let mut any = [0; W];
+        each!(R in [0 1 2 3] {
+            let row = &ctrl.minv[R];
             let raw = ((Lanes::splat(row[0]) * shifted[0] + Lanes::splat(row[1]) * shifted[1])
                 + Lanes::splat(row[2]) * shifted[2])
                 + Lanes::splat(row[3]) * shifted[3];
+            let mut f = raw;
             for i in 0..W {
                 let v = raw.0[i];
                 let c = v.max(0.0).min(pl.fmax.0[i]);
-                cmd.sat[rr][i] = c != v;
-                cmd.f[rr].0[i] = c;
+                any[i] |= (c != v) as u64;
+                f.0[i] = c;
             }
-        }
-        let mut any = [false; W];
-        for i in 0..W {
-            any[i] = cmd.sat[0][i] || cmd.sat[1][i] || cmd.sat[2][i] || cmd.sat[3][i];
-        }
+            self.raw[R] = raw;
+            self.cmd.f[R] = f;
+        });
+        self.cmd.u = u;
         any
     }
 
@@ -228,21 +234,22 @@ impl<const W: usize> Feedback<'_, W> {
         x: &State<W>,
         produced: Option<&[Lanes<W>; 4]>,
         pl: &VehicleLanes<W>,
-    ) -> ([[Lanes<W>; 4]; 3], [bool; W]) {
+    ) -> ([[Lanes<W>; 4]; 3], Flags<W>) {
         self.update(k, x, produced, pl);
         let at = |j: usize| [v[j * 4], v[j * 4 + 1], v[j * 4 + 2], v[j * 4 + 3]];
         let mut f = [[Lanes::splat(0.0); 4]; 3];
-        let mut any = [false; W];
+        let mut any = [0; W];
         let mut clipped = [[false; W]; 4];
         // Stages at t_k + dt and t_k + dt/2 first, then t_k: `cmd` ends as the command at t_k,
         // its clipping mask that of any stage (as the saturated-step count).
         for s in [2, 1, 0] {
             let sat = self.mix(&at(2 * k + s), pl);
             f[s] = self.cmd.f;
+            let mask = clip_mask(&self.cmd.f, &self.raw);
             for i in 0..W {
                 any[i] |= sat[i];
-                for (r, c) in clipped.iter_mut().enumerate() {
-                    c[i] |= self.cmd.sat[r][i];
+                for (c, m) in clipped.iter_mut().zip(&mask) {
+                    c[i] |= m[i];
                 }
             }
         }
@@ -250,6 +257,12 @@ impl<const W: usize> Feedback<'_, W> {
         self.any_sat = any;
         (f, any)
     }
+}
+
+/// Per rotor and lane: was the force clipped (the clipped forces `f` differ from the `raw`).
+#[inline(always)]
+fn clip_mask<const W: usize>(f: &[Lanes<W>; 4], raw: &[Lanes<W>; 4]) -> [[bool; W]; 4] {
+    std::array::from_fn(|r| std::array::from_fn(|i| f[r].0[i] != raw[r].0[i]))
 }
 
 #[inline(always)]
@@ -270,7 +283,7 @@ impl<const W: usize> Drive<W> for Feedback<'_, W> {
         k: usize,
         x: &State<W>,
         pl: &VehicleLanes<W>,
-    ) -> ([Lanes<W>; 4], [bool; W]) {
+    ) -> ([Lanes<W>; 4], Flags<W>) {
         self.update(k, x, None, pl);
         (mix_lanes(pl, &self.cmd.f), self.any_sat)
     }
@@ -282,13 +295,17 @@ impl<const W: usize> Drive<W> for Feedback<'_, W> {
         x: &State<W>,
         produced: &[Lanes<W>; 4],
         pl: &VehicleLanes<W>,
-    ) -> ([Lanes<W>; 4], [bool; W]) {
+    ) -> ([Lanes<W>; 4], Flags<W>) {
         self.update(k, x, Some(produced), pl);
         (self.cmd.f, self.any_sat)
     }
 
     fn last(&self, _: &VehicleLanes<W>) -> Command<W> {
-        self.cmd
+        let mut cmd = self.cmd;
+        if !self.is_staged() {
+            cmd.sat = clip_mask(&cmd.f, &self.raw);
+        }
+        cmd
     }
 
     #[inline(always)]
@@ -298,7 +315,7 @@ impl<const W: usize> Drive<W> for Feedback<'_, W> {
         x: &State<W>,
         produced: Option<&[Lanes<W>; 4]>,
         pl: &VehicleLanes<W>,
-    ) -> Option<([[Lanes<W>; 4]; 3], [bool; W])> {
+    ) -> Option<([[Lanes<W>; 4]; 3], Flags<W>)> {
         let Feedforward::Staged(v) = self.feedforward else {
             return None;
         };

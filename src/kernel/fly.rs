@@ -19,7 +19,7 @@
 
 use super::cancel::Cancel;
 use super::envelope::Envelope;
-use super::lanes::Lanes;
+use super::lanes::{Flags, Lanes};
 use super::motors::Rotors;
 use super::plant::{Plant, State};
 use super::status::RunStatus;
@@ -57,12 +57,8 @@ pub trait Drive<const W: usize> {
     const COUNT_FAILED_STEPS: bool;
     /// The wrench `[T, τx, τy, τz]` held over step `k` from state `x`, and per lane whether any
     /// rotor force was clipped.
-    fn command(
-        &mut self,
-        k: usize,
-        x: &State<W>,
-        v: &VehicleLanes<W>,
-    ) -> ([Lanes<W>; 4], [bool; W]);
+    fn command(&mut self, k: usize, x: &State<W>, v: &VehicleLanes<W>)
+        -> ([Lanes<W>; 4], Flags<W>);
     /// The last command in full (asked only by observers that record inputs).
     fn last(&self, v: &VehicleLanes<W>) -> Command<W>;
     /// The rotor forces commanded over step `k` (clipped, as the wrench of [`Drive::command`]
@@ -74,7 +70,7 @@ pub trait Drive<const W: usize> {
         x: &State<W>,
         produced: &[Lanes<W>; 4],
         v: &VehicleLanes<W>,
-    ) -> ([Lanes<W>; 4], [bool; W]);
+    ) -> ([Lanes<W>; 4], Flags<W>);
     /// The clipped rotor forces at the three RK4 stage times of step `k` (t_k, t_k + dt/2,
     /// t_k + dt) and the clipping mask, when the drive's command varies within the step (a
     /// staged feed-forward); `None` (the default) when it holds one command over the step.
@@ -85,7 +81,7 @@ pub trait Drive<const W: usize> {
         _x: &State<W>,
         _produced: Option<&[Lanes<W>; 4]>,
         _v: &VehicleLanes<W>,
-    ) -> Option<([[Lanes<W>; 4]; 3], [bool; W])> {
+    ) -> Option<([[Lanes<W>; 4]; 3], Flags<W>)> {
         None
     }
     /// True when the drive acts on an estimate of the state (else the loop never asks for it).
@@ -390,7 +386,7 @@ fn count_saturated<const W: usize, D: Drive<W>>(
     sat_steps: &mut [u64; W],
     active: &[bool; W],
     code: &[StepStatus; W],
-    any_sat: &[bool; W],
+    any_sat: &Flags<W>,
 ) {
     for i in 0..W {
         let counted = if D::COUNT_FAILED_STEPS {
@@ -398,7 +394,7 @@ fn count_saturated<const W: usize, D: Drive<W>>(
         } else {
             active[i] & (code[i] == StepStatus::Ok)
         };
-        sat_steps[i] += (counted & any_sat[i]) as u64;
+        sat_steps[i] += counted as u64 & any_sat[i];
     }
 }
 

@@ -57,6 +57,14 @@ impl<const W: usize> Neg for Lanes<W> {
     }
 }
 
+/// Per-lane flags as 64-bit integers, 0 or 1 (which lanes clipped a rotor force).
+///
+/// Not `[bool; W]`: built from vector compares, bytes cost a dozen instructions per flag on
+/// AVX-512F (LLVM moves each bit out of the mask register on its own, and merged the masks of
+/// two rotors into one first); 64-bit lanes are one compare, one mask OR per rotor and one
+/// move at the end.
+pub type Flags<const W: usize> = [u64; W];
+
 /// The run of lane `i` of the block whose lane 0 is run `first` and `lanes` of whose lanes fly:
 /// padding lanes repeat the last run.
 #[inline(always)]

@@ -2,7 +2,7 @@
 //! wrench as given), held over each step.
 
 use super::fly::{Command, Drive};
-use super::lanes::{lane_run, Lanes};
+use super::lanes::{lane_run, Flags, Lanes};
 use super::plant::State;
 use super::vehicle::{clip_lanes, mix_lanes, VehicleLanes};
 
@@ -38,7 +38,7 @@ pub struct FromArrays<'a, const W: usize> {
     /// The step last read (its command is what [`Drive::last`] rebuilds).
     last: usize,
     /// A constant input, clipped and mixed once: the wrench and the saturation mask.
-    fixed: ([Lanes<W>; 4], [bool; W]),
+    fixed: ([Lanes<W>; 4], Flags<W>),
 }
 
 impl<'a, const W: usize> FromArrays<'a, W> {
@@ -61,7 +61,7 @@ impl<'a, const W: usize> FromArrays<'a, W> {
             first,
             lanes,
             last: 0,
-            fixed: ([Lanes::splat(0.0); 4], [false; W]),
+            fixed: ([Lanes::splat(0.0); 4], [0; W]),
         };
         if layout == InputLayout::Constant {
             me.fixed = me.wrench(&me.read(0), v);
@@ -98,12 +98,12 @@ impl<'a, const W: usize> FromArrays<'a, W> {
 
     /// The wrench of inputs `u` and the lanes where a rotor force was clipped.
     #[inline(always)]
-    fn wrench(&self, u: &[Lanes<W>; 4], v: &VehicleLanes<W>) -> ([Lanes<W>; 4], [bool; W]) {
+    fn wrench(&self, u: &[Lanes<W>; 4], v: &VehicleLanes<W>) -> ([Lanes<W>; 4], Flags<W>) {
         if self.kind == InputKind::RotorForces {
             let (fc, s) = clip_lanes(v, u);
             (mix_lanes(v, &fc), s)
         } else {
-            (*u, [false; W])
+            (*u, [0; W])
         }
     }
 }
@@ -117,7 +117,7 @@ impl<const W: usize> Drive<W> for FromArrays<'_, W> {
         k: usize,
         _: &State<W>,
         v: &VehicleLanes<W>,
-    ) -> ([Lanes<W>; 4], [bool; W]) {
+    ) -> ([Lanes<W>; 4], Flags<W>) {
         self.last = k;
         if self.layout == InputLayout::Constant {
             return self.fixed;
@@ -133,7 +133,7 @@ impl<const W: usize> Drive<W> for FromArrays<'_, W> {
         _: &State<W>,
         _: &[Lanes<W>; 4],
         v: &VehicleLanes<W>,
-    ) -> ([Lanes<W>; 4], [bool; W]) {
+    ) -> ([Lanes<W>; 4], Flags<W>) {
         self.last = k;
         let u = self.read(if self.layout == InputLayout::Constant {
             0
@@ -149,7 +149,7 @@ impl<const W: usize> Drive<W> for FromArrays<'_, W> {
             for r in 0..4 {
                 f[r] = (m[r][0] * u[0] + m[r][1] * u[1]) + (m[r][2] * u[2] + m[r][3] * u[3]);
             }
-            (f, [false; W])
+            (f, [0; W])
         }
     }
 

@@ -133,7 +133,12 @@ pub fn apply_step<const W: usize>(
         failed |= active[i] && code[i] != StepStatus::Ok;
     }
     if take.iter().all(|&t| t) {
-        *x = *xn; // the common case: every lane steps
+        // The common case: every lane steps. Copied component by component: as one 768-byte
+        // assignment it was a call of `memcpy`, around which every live vector register of the
+        // flight loop was saved and restored.
+        each_component!(J => {
+            x[J] = xn[J];
+        });
     } else {
         for j in 0..12 {
             for i in 0..W {

@@ -1,7 +1,7 @@
 //! The vehicle: per-vehicle constants precomputed from [`QuadParams`], their lane form, the
 //! mixer and rotor-force clipping.
 
-use super::lanes::Lanes;
+use super::lanes::{Flags, Lanes};
 use crate::effects::Effects;
 use crate::error::Result;
 use crate::params::QuadParams;
@@ -201,9 +201,9 @@ pub fn mix_lanes<const W: usize>(pl: &VehicleLanes<W>, f: &[Lanes<W>; 4]) -> [La
 pub fn clip_lanes<const W: usize>(
     pl: &VehicleLanes<W>,
     f: &[Lanes<W>; 4],
-) -> ([Lanes<W>; 4], [bool; W]) {
+) -> ([Lanes<W>; 4], Flags<W>) {
     let mut out = *f;
-    let mut sat = [false; W];
+    let mut sat = [0; W];
     for v in out.iter_mut() {
         for i in 0..W {
             let x = v.0[i];
@@ -215,7 +215,7 @@ pub fn clip_lanes<const W: usize>(
             } else {
                 x
             };
-            sat[i] |= y != x;
+            sat[i] |= (y != x) as u64;
             v.0[i] = y;
         }
     }

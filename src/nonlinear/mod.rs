@@ -158,7 +158,7 @@ pub fn derivative_effects(
 /// Clip each rotor force to `[0, fmax]`; the flag says whether any was clipped.
 pub fn clip_forces(plant: &Vehicle, f: &[f64; 4]) -> ([f64; 4], bool) {
     let (c, s) = clip_lanes(&VehicleLanes::<1>::splat(plant), &one(f));
-    (unone(&c), s[0])
+    (unone(&c), s[0] != 0)
 }
 
 /// One RK4 step with rotor forces `f` held over the step, used as given (clip first with

@@ -133,6 +133,15 @@ mod tests {
             };
             assert_eq!(status[i], want, "lane {i}");
         }
+        // Only an inactive lane outside: nothing changes.
+        let mut x = [Lanes::<8>::splat(0.1); 12];
+        x[2].0[3] = -5e3;
+        let mut active = [true; 8];
+        active[3] = false;
+        let mut status = [RunStatus::Ok; 8];
+        env.check(&x, 2, &mut active, &mut status);
+        assert_eq!(active, [true, true, true, false, true, true, true, true]);
+        assert_eq!(status, [RunStatus::Ok; 8]);
         // Nothing outside: nothing changes.
         let x = [Lanes::<8>::splat(0.1); 12];
         let mut active = [true; 8];

@@ -20,7 +20,7 @@
 //! M_nom F (the plant's arithmetic), and P⁻ = Φ P Φᵀ + Qd with Φ = I + A h + (A h)²/2, A the
 //! analytic Jacobian ∂f/∂x at (x̂, M_nom F) and h = `every` · dt. Its NEES uses its own P.
 
-use super::feedback::Feedback;
+use super::feedback::{is_instant, Feedback};
 use super::fly::{Command, Drive};
 use super::lanes::{gather, Flags, Lanes};
 use super::plant::RigidBody;
@@ -649,12 +649,12 @@ impl<const W: usize> Drive<W> for Estimating<'_, W> {
         x: &State<W>,
         v: &VehicleLanes<W>,
     ) -> ([Lanes<W>; 4], Flags<W>) {
-        if !k.is_multiple_of(self.every) {
+        if !is_instant(k, self.every) {
             return self.inner.command(k, &self.xhat, v);
         }
         let nu = self.correct(k, x);
         let out = self.inner.command(k, &self.xhat, v);
-        let f = self.inner.last(v).f;
+        let f = *self.inner.forces();
         self.predict(&nu, &f);
         out
     }
@@ -667,7 +667,7 @@ impl<const W: usize> Drive<W> for Estimating<'_, W> {
         produced: &[Lanes<W>; 4],
         v: &VehicleLanes<W>,
     ) -> ([Lanes<W>; 4], Flags<W>) {
-        if !k.is_multiple_of(self.every) {
+        if !is_instant(k, self.every) {
             return self.inner.rotors(k, &self.xhat, produced, v);
         }
         let nu = self.correct(k, x);
@@ -690,12 +690,12 @@ impl<const W: usize> Drive<W> for Estimating<'_, W> {
         if !self.inner.is_staged() {
             return None;
         }
-        if !k.is_multiple_of(self.every) {
+        if !is_instant(k, self.every) {
             return self.inner.staged(k, &self.xhat, produced, v);
         }
         let nu = self.correct(k, x);
         let out = self.inner.staged(k, &self.xhat, produced, v);
-        let f = self.inner.last(v).f;
+        let f = *self.inner.forces();
         self.predict(&nu, &f);
         out
     }
@@ -716,7 +716,7 @@ impl<const W: usize> Drive<W> for Estimating<'_, W> {
 
     #[inline(always)]
     fn finish(&mut self, k: usize, x: &State<W>) {
-        if k.is_multiple_of(self.every) {
+        if is_instant(k, self.every) {
             self.correct(k, x);
         }
     }

@@ -3,7 +3,7 @@
 use super::fly::{Command, Drive};
 use super::lanes::{gather, Flags, Lanes};
 use super::plant::State;
-use super::vehicle::{mix_lanes, VehicleLanes};
+use super::vehicle::{clip_mask, mix_lanes, VehicleLanes};
 use crate::error::{Error, Result};
 use crate::params::QuadParams;
 use crate::validate::all_finite;
@@ -138,6 +138,12 @@ impl<'a, const W: usize> Feedback<'a, W> {
 }
 
 impl<const W: usize> Feedback<'_, W> {
+    /// The rotor forces of the last command (clipped), without building its clipping mask.
+    #[inline(always)]
+    pub fn forces(&self) -> &[Lanes<W>; 4] {
+        &self.cmd.f
+    }
+
     /// True when its feed-forward is evaluated at the RK4 stage times.
     #[inline(always)]
     pub fn is_staged(&self) -> bool {
@@ -155,8 +161,7 @@ impl<const W: usize> Feedback<'_, W> {
         pl: &VehicleLanes<W>,
     ) {
         let ctrl = self.ctrl;
-        // (`every == 1` first: the usual case, without a division per step)
-        if ctrl.every == 1 || k.is_multiple_of(ctrl.every) {
+        if is_instant(k, ctrl.every) {
             let r: State<W> = match self.setpoint {
                 Setpoint::Fixed(r) => splat12(r),
                 Setpoint::Series(r) => splat12(&r[k * 12..k * 12 + 12]),
@@ -259,12 +264,6 @@ impl<const W: usize> Feedback<'_, W> {
     }
 }
 
-/// Per rotor and lane: was the force clipped (the clipped forces `f` differ from the `raw`).
-#[inline(always)]
-fn clip_mask<const W: usize>(f: &[Lanes<W>; 4], raw: &[Lanes<W>; 4]) -> [[bool; W]; 4] {
-    std::array::from_fn(|r| std::array::from_fn(|i| f[r].0[i] != raw[r].0[i]))
-}
-
 #[inline(always)]
 fn splat12<const W: usize>(r: &[f64]) -> State<W> {
     let mut out = [Lanes::splat(0.0); 12];
@@ -323,6 +322,13 @@ impl<const W: usize> Drive<W> for Feedback<'_, W> {
     }
 }
 
+/// True when step `k` is a control instant of a controller run every `every` steps (≥ 1):
+/// `every == 1` is tested first, the usual case, without a division per step.
+#[inline(always)]
+pub fn is_instant(k: usize, every: usize) -> bool {
+    every == 1 || k.is_multiple_of(every)
+}
+
 /// The full-state setpoint of a hover setpoint `(x, y, z, ψ)`: those four in their places
 /// (states 0, 1, 2 and 8), every other state zero (at rest, level).
 pub fn expand_setpoint(hover: &[f64; 4]) -> [f64; 12] {
@@ -330,4 +336,119 @@ pub fn expand_setpoint(hover: &[f64; 4]) -> [f64; 12] {
     r[..3].copy_from_slice(&hover[..3]);
     r[8] = hover[3];
     r
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::kernel::vehicle::Vehicle;
+
+    /// Lanes: 0 inside, 1 above a small fmax, 2 below zero (thrust pulled down), 3 NaN.
+    fn setup() -> (Controller, VehicleLanes<4>, State<4>) {
+        let p = QuadParams::preset("f450").unwrap();
+        let mut k = DMatrix::zeros(4, 12);
+        k[(0, 0)] = 1.0; // U_T = −x
+        let ctrl = Controller::new(&k, &p, 1).unwrap();
+        let mut pl = VehicleLanes::<4>::splat(&Vehicle::new(&p).unwrap());
+        pl.fmax.0[1] = 0.1;
+        let mut x = [Lanes::splat(0.0); 12];
+        x[0].0[2] = 100.0;
+        x[0].0[3] = f64::NAN;
+        (ctrl, pl, x)
+    }
+
+    /// The rotor forces before clipping, computed apart: M⁻¹ (U + [m g, 0, 0, 0]).
+    fn raw_forces(ctrl: &Controller, u: &[Lanes<4>; 4]) -> [Lanes<4>; 4] {
+        let s = [u[0] + Lanes::splat(ctrl.thrust0), u[1], u[2], u[3]];
+        std::array::from_fn(|r| {
+            let m = &ctrl.minv[r];
+            ((Lanes::splat(m[0]) * s[0] + Lanes::splat(m[1]) * s[1]) + Lanes::splat(m[2]) * s[2])
+                + Lanes::splat(m[3]) * s[3]
+        })
+    }
+
+    fn clipped(raw: f64, fmax: f64) -> bool {
+        raw.is_nan() || raw < 0.0 || raw > fmax
+    }
+
+    /// The per-rotor mask that a recorder reads and the per-lane flag that counts saturated
+    /// steps both say which forces were clipped, including a NaN force.
+    #[test]
+    fn clipping_mask_and_flags_say_which_forces_were_clipped() {
+        let (ctrl, pl, x) = setup();
+        let mut fb =
+            Feedback::<4>::new(&ctrl, Setpoint::Fixed(&[0.0; 12]), Feedforward::Zero, 0, 4);
+        let (_, any) = fb.command(0, &x, &pl);
+        let cmd = fb.last(&pl);
+        let raw = raw_forces(&ctrl, &cmd.u);
+        for i in 0..4 {
+            let mut want_any = false;
+            for r in 0..4 {
+                let want = clipped(raw[r].0[i], pl.fmax.0[i]);
+                assert_eq!(cmd.sat[r][i], want, "rotor {r}, lane {i}");
+                want_any |= want;
+            }
+            assert_eq!(any[i], want_any as u64, "lane {i}");
+        }
+        assert_eq!(any, [0, 1, 1, 1]);
+        // Lagged motors read the same forces and flags.
+        let (f, any_r) = fb.rotors(0, &x, &[Lanes::splat(0.0); 4], &pl);
+        assert_eq!(any_r, any);
+        assert_eq!(
+            f.map(|l| l.0.map(f64::to_bits)),
+            cmd.f.map(|l| l.0.map(f64::to_bits))
+        );
+    }
+
+    /// Between control instants the command, its mask and its flags are held.
+    #[test]
+    fn held_commands_keep_their_mask() {
+        let (mut ctrl, pl, x) = setup();
+        ctrl.every = 3;
+        let mut fb =
+            Feedback::<4>::new(&ctrl, Setpoint::Fixed(&[0.0; 12]), Feedforward::Zero, 0, 4);
+        let (_, any0) = fb.command(0, &x, &pl);
+        let sat0 = fb.last(&pl).sat;
+        let calm = [Lanes::splat(0.0); 12];
+        for k in 1..3 {
+            let (_, any) = fb.command(k, &calm, &pl);
+            assert_eq!(any, any0, "step {k}");
+            assert_eq!(fb.last(&pl).sat, sat0, "step {k}");
+        }
+        // At the next instant the calm state clips only where fmax is below hover.
+        let (_, any) = fb.command(3, &calm, &pl);
+        assert_eq!(any, [0, 1, 0, 0]);
+    }
+
+    /// Under a staged feed-forward the mask and the flag are those of any of the three stage
+    /// times, and the forces recorded are those at t_k.
+    #[test]
+    fn staged_mask_is_that_of_any_stage() {
+        let (ctrl, pl, _) = setup();
+        let calm = [Lanes::splat(0.0); 12];
+        // Feed-forward at t_k and t_k + dt/2: none; at t_k + dt: a thrust pulling every force
+        // below zero.
+        let big = 4.0 * ctrl.thrust0;
+        let ff = [0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, -big, 0.0, 0.0, 0.0];
+        let mut fb = Feedback::<4>::new(
+            &ctrl,
+            Setpoint::Fixed(&[0.0; 12]),
+            Feedforward::Staged(&ff),
+            0,
+            4,
+        );
+        let (f, any) = fb.staged(0, &calm, None, &pl).unwrap();
+        // Stage 3 pulls every force below zero: every lane clipped at some stage.
+        assert_eq!(any, [1, 1, 1, 1]);
+        let cmd = fb.last(&pl);
+        assert!(cmd.sat.iter().all(|r| r.iter().all(|&s| s)));
+        // The recorded forces are those at t_k, where only lane 1 clipped.
+        assert_eq!(
+            cmd.f.map(|l| l.0.map(f64::to_bits)),
+            f[0].map(|l| l.0.map(f64::to_bits))
+        );
+        for (r, fr) in f[2].iter().enumerate() {
+            assert_eq!(fr.0, [0.0; 4], "rotor {r} at t_k + dt");
+        }
+    }
 }

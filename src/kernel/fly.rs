@@ -36,7 +36,8 @@ pub struct Command<const W: usize> {
     pub u: [Lanes<W>; 4],
     /// The rotor forces applied after clipping (open loop with a wrench input: the wrench).
     pub f: [Lanes<W>; 4],
-    /// Per rotor and lane: was the force clipped.
+    /// Per rotor and lane: was the force clipped (under a staged feed-forward: at any of the
+    /// step's three stage times).
     pub sat: [[bool; W]; 4],
 }
 
@@ -55,14 +56,14 @@ pub trait Drive<const W: usize> {
     /// Whether a step that fails still counts as a saturated step (closed loop: yes, the
     /// command was applied; open loop: no, only taken steps count).
     const COUNT_FAILED_STEPS: bool;
-    /// The wrench `[T, τx, τy, τz]` held over step `k` from state `x`, and per lane whether any
-    /// rotor force was clipped.
+    /// The wrench `[T, τx, τy, τz]` held over step `k` from state `x`, and per lane 1 if any
+    /// rotor force was clipped (else 0).
     fn command(&mut self, k: usize, x: &State<W>, v: &VehicleLanes<W>)
         -> ([Lanes<W>; 4], Flags<W>);
     /// The last command in full (asked only by observers that record inputs).
     fn last(&self, v: &VehicleLanes<W>) -> Command<W>;
     /// The rotor forces commanded over step `k` (clipped, as the wrench of [`Drive::command`]
-    /// is made of) and the clipping mask, for lagged motors; `produced` are the rotors' forces
+    /// is made of) and per lane 1 if any was clipped, for lagged motors; `produced` are the rotors' forces
     /// at the start of the step (state feedback may read them).
     fn rotors(
         &mut self,
@@ -72,7 +73,7 @@ pub trait Drive<const W: usize> {
         v: &VehicleLanes<W>,
     ) -> ([Lanes<W>; 4], Flags<W>);
     /// The clipped rotor forces at the three RK4 stage times of step `k` (t_k, t_k + dt/2,
-    /// t_k + dt) and the clipping mask, when the drive's command varies within the step (a
+    /// t_k + dt) and per lane 1 if any was clipped at any stage, when the drive's command varies within the step (a
     /// staged feed-forward); `None` (the default) when it holds one command over the step.
     #[inline(always)]
     fn staged(

@@ -1,4 +1,5 @@
-//! Lanes: `W` runs side by side, one `f64` each, with element-wise IEEE arithmetic.
+//! Lanes: `W` runs side by side, one `f64` each, with element-wise IEEE arithmetic, and
+//! [`Flags`], one 0-or-1 integer per run.
 //!
 //! Every kernel of the crate works on structure-of-arrays blocks of [`LANES`] runs: each state
 //! component is a `Lanes<LANES>`. All operations are lane-local and no fused multiply-add is
@@ -60,8 +61,8 @@ impl<const W: usize> Neg for Lanes<W> {
 /// Per-lane flags as 64-bit integers, 0 or 1 (which lanes clipped a rotor force).
 ///
 /// Not `[bool; W]`: built from vector compares, bytes cost a dozen instructions per flag on
-/// AVX-512F (LLVM moves each bit out of the mask register on its own, and merged the masks of
-/// two rotors into one first); 64-bit lanes are one compare, one mask OR per rotor and one
+/// AVX-512F (LLVM moved each bit out of the mask register on its own, after merging the masks
+/// of two rotors into one); 64-bit lanes cost one compare and one mask OR per rotor and one
 /// move at the end.
 pub type Flags<const W: usize> = [u64; W];
 

@@ -1,7 +1,8 @@
 //! The flight kernel: one loop that flies blocks of runs, whatever the plant, the inputs and
 //! what is recorded.
 //!
-//! * [`lanes`]: `Lanes<W>`, `W` runs side by side; [`LANES`] runs per block.
+//! * [`lanes`]: `Lanes<W>`, `W` runs side by side, and their `Flags<W>`; [`LANES`] runs per
+//!   block.
 //! * [`sincos`]: the kernels' sin and cos (≤ 1 ulp, the same bits at any width).
 //! * [`vehicle`]: per-vehicle constants, the mixer and rotor clipping.
 //! * [`plant`]: the plant pieces ([`plant::RigidBody`], [`plant::Linear6`]) behind one trait.

@@ -4,7 +4,7 @@
 use super::fly::{Command, Drive};
 use super::lanes::{lane_run, Flags, Lanes};
 use super::plant::State;
-use super::vehicle::{clip_lanes, mix_lanes, VehicleLanes};
+use super::vehicle::{clip_lanes, clip_mask, mix_lanes, VehicleLanes};
 
 /// The layout of an input array.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
@@ -162,11 +162,7 @@ impl<const W: usize> Drive<W> for FromArrays<'_, W> {
         };
         if self.kind == InputKind::RotorForces {
             cmd.f = clip_lanes(v, &u).0;
-            for j in 0..4 {
-                for i in 0..W {
-                    cmd.sat[j][i] = cmd.f[j].0[i] != u[j].0[i];
-                }
-            }
+            cmd.sat = clip_mask(&cmd.f, &u);
         }
         cmd
     }

@@ -196,6 +196,13 @@ pub fn mix_lanes<const W: usize>(pl: &VehicleLanes<W>, f: &[Lanes<W>; 4]) -> [La
     w
 }
 
+/// Per rotor and lane: was the force clipped (the clipped forces `f` differ from the forces
+/// `raw` before clipping; a NaN force is clipped).
+#[inline(always)]
+pub fn clip_mask<const W: usize>(f: &[Lanes<W>; 4], raw: &[Lanes<W>; 4]) -> [[bool; W]; 4] {
+    std::array::from_fn(|r| std::array::from_fn(|i| f[r].0[i] != raw[r].0[i]))
+}
+
 /// Clip every rotor force to `[0, fmax]`; the mask says which lanes had any force clipped.
 #[inline(always)]
 pub fn clip_lanes<const W: usize>(

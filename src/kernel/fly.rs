@@ -63,8 +63,8 @@ pub trait Drive<const W: usize> {
     /// The last command in full (asked only by observers that record inputs).
     fn last(&self, v: &VehicleLanes<W>) -> Command<W>;
     /// The rotor forces commanded over step `k` (clipped, as the wrench of [`Drive::command`]
-    /// is made of) and per lane 1 if any was clipped, for lagged motors; `produced` are the rotors' forces
-    /// at the start of the step (state feedback may read them).
+    /// is made of) and per lane 1 if any was clipped, for lagged motors; `produced` are the
+    /// rotors' forces at the start of the step (state feedback may read them).
     fn rotors(
         &mut self,
         k: usize,
@@ -73,8 +73,9 @@ pub trait Drive<const W: usize> {
         v: &VehicleLanes<W>,
     ) -> ([Lanes<W>; 4], Flags<W>);
     /// The clipped rotor forces at the three RK4 stage times of step `k` (t_k, t_k + dt/2,
-    /// t_k + dt) and per lane 1 if any was clipped at any stage, when the drive's command varies within the step (a
-    /// staged feed-forward); `None` (the default) when it holds one command over the step.
+    /// t_k + dt) and per lane 1 if any was clipped at any stage, when the drive's command
+    /// varies within the step (a staged feed-forward); `None` (the default) when it holds one
+    /// command over the step.
     #[inline(always)]
     fn staged(
         &mut self,

@@ -26,13 +26,12 @@ pub(super) struct Columns {
     n: usize,
     m: usize,
     /// Group g, column j (of n + m): the group's four coefficients (zero past row n), at
-    /// `coef[g (n + m) + j]`, and whether the kernel uses them.
+    /// `coef[g (n + m) + j]`; whether the kernel uses them is bit 16 g + j of `mask`.
     coef: Vec<[f64; G]>,
-    keep: Vec<bool>,
     /// Some column of a group's Φ was left out (a non-finite final state then needs the dense
     /// kernel).
     pub(super) pruned: bool,
-    /// Bit 16 g + j: whether group g uses column j (`keep` as bits).
+    /// Bit 16 g + j: whether group g uses column j.
     pub(super) mask: u64,
     /// The pattern of [`super::patterns::PATTERNS`] whose group mask is `mask`, if any.
     pub(super) fixed: Option<usize>,
@@ -52,7 +51,6 @@ impl Columns {
                 n,
                 m,
                 coef: Vec::new(),
-                keep: Vec::new(),
                 pruned: false,
                 mask: 0,
                 fixed: None,
@@ -61,7 +59,7 @@ impl Columns {
         let zero_col: Vec<bool> = (0..n)
             .map(|j| (0..n).all(|i| phi_rm[i * n + j] == 0.0))
             .collect();
-        let (mut coef, mut keep, mut pruned) = (Vec::new(), Vec::new(), false);
+        let (mut coef, mut mask, mut pruned) = (Vec::new(), 0u64, false);
         for g in 0..n.div_ceil(G) {
             for j in 0..n + m {
                 let c: [f64; G] = std::array::from_fn(|l| {
@@ -75,18 +73,13 @@ impl Columns {
                 let used = c.iter().any(|&v| v != 0.0) || (j < n && zero_col[j] && g == 0);
                 pruned |= j < n && !used;
                 coef.push(c);
-                keep.push(used);
+                mask |= u64::from(used) << (16 * g + j);
             }
         }
-        let w = n + m;
-        let mask = (0..keep.len())
-            .filter(|&e| keep[e])
-            .fold(0u64, |mask, e| mask | 1 << (16 * (e / w) + e % w));
         Columns {
             n,
             m,
             coef,
-            keep,
             pruned,
             mask,
             fixed: group_pattern(n, m, mask, G),
@@ -105,19 +98,14 @@ fn madd(p: &mut [f64; G], c: &[f64; G], v: f64) {
 #[inline(always)]
 fn step<const N: usize, const M: usize>(c: &Columns, x: &[f64], u: Option<&[f64]>, y: &mut [f64]) {
     let width = N + M;
-    let (coef, keep, x, y) = (
-        &c.coef[..N.div_ceil(G) * width],
-        &c.keep[..N.div_ceil(G) * width],
-        &x[..N],
-        &mut y[..N],
-    );
+    let (coef, x, y) = (&c.coef[..N.div_ceil(G) * width], &x[..N], &mut y[..N]);
     each!(GI in [0 1 2] {
         if GI * G < N {
-            let (cg, kg) = (&coef[GI * width..(GI + 1) * width], &keep[GI * width..(GI + 1) * width]);
+            let cg = &coef[GI * width..(GI + 1) * width];
             // Four separate accumulators: they stay in registers.
             let (mut p0, mut p1, mut p2, mut p3) = ([0.0f64; G], [0.0f64; G], [0.0f64; G], [0.0f64; G]);
             each!(J in [0 1 2 3 4 5 6 7 8 9 10 11 12 13 14 15] {
-                if J < width && kg[J] {
+                if J < width && (c.mask >> (16 * GI + J)) & 1 != 0 {
                     let v = if J < N { Some(x[J]) } else { u.map(|u| u[J - N]) };
                     if let Some(v) = v {
                         match J & 3 {
